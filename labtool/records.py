@@ -1,0 +1,100 @@
+"""Plain records passed between the store, the model, volumetrics and reports.
+
+The store builds these from SQLite rows; the model, volumetrics and report code take them
+as input and never touch SQLite themselves (data flow: importers -> store -> records ->
+volumetrics / model / calibration -> report).
+
+Units are in the field names: ``_mm`` millimetres, ``_pct`` percent, ``_g`` grams,
+``_pa_s`` pascal-seconds, ``_kpa`` kilopascals, ``_deg`` degrees. Specific gravities (G*)
+are dimensionless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEFAULT_BINDER_VISCOSITY_PA_S = 0.28
+"""Superpave compacts where the binder viscosity is 0.28 +/- 0.03 Pa·s (DOMAIN.md)."""
+
+
+@dataclass(frozen=True)
+class Gradation:
+    """Percent passing by sieve, coarsest sieve first (sieve sizes strictly decreasing).
+
+    The pan is implicit: everything passing the finest sieve.
+    """
+
+    sieve_mm: tuple[float, ...]
+    pct_passing: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.sieve_mm) != len(self.pct_passing):
+            raise ValueError("sieve_mm and pct_passing must have the same length")
+
+
+@dataclass(frozen=True)
+class Mix:
+    """A mix design as stored. ``None`` means the lab did not give the value."""
+
+    id: str
+    gradation: Gradation | None = None
+    pb_pct: float | None = None
+    """Binder content, percent by total mix mass."""
+    gb: float | None = None
+    """Binder specific gravity."""
+    gsb: float | None = None
+    """Bulk specific gravity of the combined aggregate."""
+    gse: float | None = None
+    """Effective specific gravity of the aggregate, when the lab reports one."""
+    gmm: float | None = None
+    """Theoretical maximum specific gravity of the mix (mean of its Rice results)."""
+    nmas_mm: float | None = None
+    binder_grade: str | None = None
+    binder_viscosity_pa_s: float = DEFAULT_BINDER_VISCOSITY_PA_S
+    """Binder viscosity at the compaction temperature."""
+    binder_viscosity_defaulted: bool = True
+    ndes: int | None = None
+    traffic_mesal: float | None = None
+    """Design traffic, million ESALs over 20 years."""
+    r50_override_mm: float | None = None
+    """Median radius to use instead of the computed one (reproduces the paper's Table 1)."""
+    notes: str | None = None
+    extra: dict = field(default_factory=dict)
+    """Other values the mix file carried (for example the FHWA JMF's as-built values)."""
+
+
+@dataclass(frozen=True)
+class SpecimenCurve:
+    """One compacted specimen and its densification curve.
+
+    ``pct_gmm`` is corrected %Gmm at each gyration (DOMAIN.md: 100·C·Gmb_est(N)/Gmm).
+    For curve-only specimens (the compactor software already converted heights), the height
+    and Gmb_est arrays are ``None``.
+    """
+
+    id: str
+    mix_id: str
+    gyration: np.ndarray
+    """Gyration numbers, strictly increasing (an N = 0 row is allowed)."""
+    pct_gmm: np.ndarray
+    height_mm: np.ndarray | None = None
+    gmb_est: np.ndarray | None = None
+    gmb: float | None = None
+    """Measured bulk specific gravity of the specimen at the end of compaction."""
+    gmm: float | None = None
+    """Gmm used for this specimen's %Gmm."""
+    correction: float | None = None
+    """Correction factor C = Gmb_measured / Gmb_est(N_final)."""
+    mass_g: float | None = None
+    diameter_mm: float | None = None
+    pressure_kpa: float | None = None
+    angle_deg: float | None = None
+    gyration_target: int | None = None
+    flags: tuple[str, ...] = ()
+
+    @property
+    def phi_mix(self) -> np.ndarray:
+        """Mixture volume fraction phi_mix = %Gmm/100 at each gyration."""
+        return self.pct_gmm / 100.0
