@@ -1,0 +1,94 @@
+"""Readers: turn the files a lab produces into parsed records (see ``parsed.py``).
+
+``read_file`` recognises each sheet by its content — an SGC log, a gravities table, a mix
+design, or the FHWA workbook — never by its name. Readers only read and check; writing is
+the store's job (``labtool.store.imports``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from labtool.importers.fhwa import looks_like_fhwa, parse_fhwa
+from labtool.importers.gravities import looks_like_gravities, parse_gravities
+from labtool.importers.mix_design import looks_like_mix_design, parse_mix_design
+from labtool.importers.parsed import ParsedFile
+from labtool.importers.sgc_log import looks_like_sgc_log, parse_sgc_log
+from labtool.importers.tables import read_table_file
+from labtool.errors import Problem
+
+
+def read_file(path: Path, display_name: str | None = None) -> ParsedFile:
+    """Read and check one file. Problems are collected in ``ParsedFile.problems``."""
+    path = Path(path)
+    name = display_name or str(path)
+    try:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        return ParsedFile(name, "unknown", "0" * 64, problems=[Problem(name, f"cannot read file ({exc.strerror}); expected a readable file")])
+    table = read_table_file(path, name)
+    parsed = ParsedFile(name, "unknown", sha, problems=list(table.problems))
+    if table.problems and not table.sheets:
+        return parsed
+    if looks_like_fhwa(table):
+        mixes, specimens, gmms, problems, warnings = parse_fhwa(table)
+        parsed.kind = "fhwa_workbook"
+        parsed.mixes, parsed.specimens, parsed.gmm = mixes, specimens, gmms
+        parsed.problems += problems
+        parsed.warnings += warnings
+        return parsed
+    kinds = []
+    for sheet in table.sheets:
+        if not any(any(c is not None for c in row) for row in sheet.rows):
+            continue
+        if looks_like_mix_design(sheet):
+            mixes, gmms, problems, warnings = parse_mix_design(sheet, name)
+            parsed.mixes += mixes
+            parsed.gmm += gmms
+            kinds.append("mix_design")
+        elif looks_like_gravities(sheet):
+            gmms, gmbs, problems, warnings = parse_gravities(sheet, name)
+            parsed.gmm += gmms
+            parsed.gmb += gmbs
+            kinds.append("gravities")
+        elif looks_like_sgc_log(sheet):
+            spec, gmbs, gmms, problems, warnings = parse_sgc_log(sheet, name)
+            if spec is not None:
+                parsed.specimens.append(spec)
+            parsed.gmb += gmbs
+            parsed.gmm += gmms
+            kinds.append("sgc_log")
+        else:
+            if table.kind == "text":
+                parsed.problems.append(Problem(name, "content not recognised; expected an SGC log (a 'Gyration' and a 'Height (mm)' column), a gravities table ('Test', 'Value' or masses) or a mix design ('Mix ID' and 'Sieve (mm)' rows)"))
+            else:
+                parsed.warnings.append(Problem(name, "sheet not recognised as an SGC log, gravities or mix design; skipped", sheet.name))
+            continue
+        parsed.problems += problems
+        parsed.warnings += warnings
+    if not kinds and not parsed.problems:
+        parsed.problems.append(Problem(name, "holds no SGC log, gravities or mix design; expected at least one (see docs/import-formats.md)"))
+    distinct = sorted(set(kinds))
+    parsed.kind = distinct[0] if len(distinct) == 1 else "run_workbook"
+    _check_duplicates(parsed)
+    return parsed
+
+
+def _check_duplicates(parsed: ParsedFile) -> None:
+    """The same specimen, mix or result twice in one file is a mistake, not a replace."""
+    for label, records, key in (
+        ("mix", parsed.mixes, lambda m: m.id),
+        ("specimen", parsed.specimens, lambda s: s.id),
+        ("Gmb of specimen", parsed.gmb, lambda g: g.specimen_id),
+        ("Gmm sample", parsed.gmm, lambda g: f"{g.mix_id} / {g.sample}"),
+    ):
+        seen = {}
+        for rec in records:
+            k = key(rec)
+            if k in seen:
+                w = rec.where
+                parsed.problems.append(Problem(w.file, f"{label} '{k}' appears twice in this file (also at {seen[k]}); expected it once", w.sheet, w.row, w.column))
+            else:
+                w = rec.where
+                seen[k] = ":".join(str(x) for x in (w.sheet, w.row) if x is not None) or "above"

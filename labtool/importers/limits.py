@@ -1,0 +1,29 @@
+"""Plausible ranges for imported values (DOMAIN.md). A value outside is refused with the
+range in the message; a value inside the range but outside the standard's tolerance is
+imported with a warning."""
+
+MOULD_DIAMETERS_MM = (100.0, 101.6, 150.0)
+DIAMETER_TOLERANCE_MM = 0.5
+HEIGHT_RANGE_MM = (30.0, 200.0)
+HEIGHT_RISE_TOLERANCE_MM = 0.1
+"""A log's height may tick up by one reading step (0.1 mm) from noise, never more."""
+PRESSURE_RANGE_KPA = (300.0, 900.0)
+"""Outside this the value is surely in the wrong unit or mistyped."""
+PRESSURE_NOMINAL_KPA, PRESSURE_TOLERANCE_KPA = 600.0, 18.0
+ANGLE_RANGE_DEG = (0.5, 2.5)
+ANGLE_NOMINALS_DEG, ANGLE_TOLERANCE_DEG = (1.16, 1.25), 0.03
+SPECIFIC_GRAVITY_RANGE = (1.5, 3.5)
+PCT_GMM_RANGE = (50.0, 105.0)
+"""Compactor-reported %Gmm: above 100 happens only with a wrong Gmm, so up to 105 is kept
+(flagged) rather than refused; below 50 is not an asphalt specimen."""
+MASS_RANGE_G = (500.0, 15000.0)
+MAX_GYRATIONS = 10_000
+BINDER_CONTENT_RANGE_PCT = (0.5, 15.0)
+BINDER_VISCOSITY_RANGE_PA_S = (0.001, 1000.0)
+GB_RANGE = (0.95, 1.15)
+SSD_ABSORPTION_LIMIT_PCT = 2.0
+"""Above 2 % water absorption the SSD method is not valid (use T 331 / T 275)."""
+GMM_D2S = 0.014
+"""Single-operator acceptable range of two Rice results (check: overridable)."""
+GMB_D2S = 0.02
+"""Single-operator acceptable range of two SSD results (check: overridable)."""

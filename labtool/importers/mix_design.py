@@ -1,0 +1,187 @@
+"""Mix design sheets: a label column and one column per mix.
+
+    Mix ID            | 3N30    | 3N50
+    Pb (%)            | 5.5     | 5.3
+    Gb                | 1.03    | 1.03
+    ...
+    Sieve (mm)        | % passing
+    12.5              | 100     | 100
+    9.5               | 94.1    | 94.7
+
+Property rows come first (any order), then the 'Sieve (mm)' row, then one row per sieve,
+coarsest first. See docs/import-formats.md for every recognised label.
+"""
+
+from __future__ import annotations
+
+import re
+
+from labtool.errors import column_letter
+from labtool.importers import limits
+from labtool.importers.cells import clean_text, norm_label, parse_number
+from labtool.importers.parsed import ParsedGmm, ParsedMix, Where
+from labtool.importers.tables import Sheet
+
+MIX_ID = re.compile(r"^(mix|mix id|mix design|mixture|job mix|jmf)( id| name)?$")
+SIEVE = re.compile(r"^sieve( size)?( mm)?$|^sieve opening( mm)?$")
+
+PROPERTIES: list[tuple[str, re.Pattern, str]] = [
+    ("nmas_mm", re.compile(r"^(nmas|nominal maximum (aggregate )?size)\b"), "number"),
+    ("pb_pct", re.compile(r"^(pb|binder content|asphalt content|ac)\b"), "number"),
+    ("gsb", re.compile(r"^(gsb|aggregate bulk specific gravity|bulk specific gravity of aggregate)\b"), "number"),
+    ("gse", re.compile(r"^(gse|effective specific gravity)\b"), "number"),
+    ("gb", re.compile(r"^(gb|binder specific gravity)\b"), "number"),
+    ("gmm", re.compile(r"^(gmm|maximum specific gravity|rice)\b"), "number"),
+    ("binder_viscosity_pa_s", re.compile(r"^(binder )?viscosity\b"), "viscosity"),
+    ("binder_grade", re.compile(r"^(binder grade|binder|pg|performance grade|binder pg)\b"), "text"),
+    ("traffic_mesal", re.compile(r"^(design )?traffic\b|^esals?\b"), "number"),
+    ("ndes", re.compile(r"^(ndes|n design|design gyrations|ndesign)\b"), "integer"),
+    ("r50_override_mm", re.compile(r"^r50\b"), "number"),
+    ("notes", re.compile(r"^(notes?|remarks?|comments?)\b"), "text"),
+]
+
+US_SIEVES_MM = {
+    "2 in": 50.0, "1 1 2 in": 37.5, "1 in": 25.0, "3 4 in": 19.0, "1 2 in": 12.5, "3 8 in": 9.5,
+    "1 4 in": 6.3, "no 4": 4.75, "no 8": 2.36, "no 16": 1.18, "no 30": 0.6, "no 50": 0.3,
+    "no 100": 0.15, "no 200": 0.075,
+}
+
+
+def _find_rows(sheet: Sheet) -> tuple[int | None, int | None]:
+    mix_row = sieve_row = None
+    for r, row in enumerate(sheet.rows[:300]):
+        label = norm_label(row[0]) if row else ""
+        if mix_row is None and MIX_ID.match(label):
+            mix_row = r
+        elif sieve_row is None and SIEVE.match(label):
+            sieve_row = r
+    return mix_row, sieve_row
+
+
+def looks_like_mix_design(sheet: Sheet) -> bool:
+    mix_row, sieve_row = _find_rows(sheet)
+    return mix_row is not None and sieve_row is not None and mix_row < sieve_row
+
+
+def sieve_size_mm(cell) -> float | None:
+    """Sieve opening in mm from '12.5', 12.5, '12.5 mm', 'No. 4', '3/8 in'."""
+    try:
+        x = parse_number(cell)
+        return x
+    except ValueError:
+        pass
+    label = norm_label(str(cell).replace("/", " ").replace('"', " in"))
+    m = re.fullmatch(r"(\d+(?: \d+)?) mm", label)
+    if m:
+        return float(m.group(1).replace(" ", "."))
+    label = label.replace("inches", "in").replace("inch", "in").replace("number", "no")
+    return US_SIEVES_MM.get(label)
+
+
+def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[ParsedGmm], list, list]:
+    where = Where(file, sheet.name)
+    problems, warnings = [], []
+    rows = sheet.rows
+    mix_row, sieve_row = _find_rows(sheet)
+    if mix_row is None or sieve_row is None:
+        return [], [], [where.problem("no 'Mix ID' row followed by a 'Sieve (mm)' row; expected the mix design layout")], []
+    ids_row = rows[mix_row]
+    columns = [(i, clean_text(c)) for i, c in enumerate(ids_row) if i > 0 and clean_text(c) is not None]
+    if not columns:
+        return [], [], [where.problem("'Mix ID' row has no mix ids; expected one column per mix", mix_row + 1)], []
+    seen = {}
+    for i, mix_id in columns:
+        if mix_id in seen:
+            problems.append(where.problem(f"mix '{mix_id}' appears in two columns ({column_letter(seen[mix_id])} and {column_letter(i)}); expected each mix once", mix_row + 1, column_letter(i)))
+        seen[mix_id] = i
+    mixes = {i: ParsedMix(id=mix_id, where=Where(file, sheet.name, mix_row + 1, column_letter(i))) for i, mix_id in columns}
+    gmms: list[ParsedGmm] = []
+
+    for r in range(mix_row + 1, sieve_row):
+        row = rows[r]
+        if not row or row[0] is None:
+            continue
+        label = norm_label(row[0])
+        prop = next(((k, kind) for k, pat, kind in PROPERTIES if pat.match(label)), None)
+        if prop is None:
+            warnings.append(where.problem(f"row label '{row[0]}' is not a known mix property; row kept out of the store", r + 1, "A"))
+            continue
+        key, kind = prop
+        for i, mix in mixes.items():
+            cell = row[i] if i < len(row) else None
+            if cell is None:
+                continue
+            at = (r + 1, column_letter(i))
+            if kind == "text":
+                setattr(mix, key, clean_text(cell))
+                continue
+            try:
+                x = parse_number(cell)
+            except ValueError as exc:
+                problems.append(where.problem(f"{row[0]}: {exc}; expected a number", *at))
+                continue
+            if kind == "viscosity":
+                words = set(label.split())
+                if words & {"cp", "mpa"}:
+                    x = x / 1000.0
+                lo, hi = limits.BINDER_VISCOSITY_RANGE_PA_S
+                if not lo <= x <= hi:
+                    problems.append(where.problem(f"binder viscosity {x:g} Pa·s is outside {lo:g}–{hi:g}; expected Pa·s (or label the row 'Viscosity (cP)')", *at))
+                    continue
+            if kind == "integer":
+                if x != int(x) or x <= 0:
+                    problems.append(where.problem(f"{row[0]} {x:g} is not a positive whole number", *at))
+                    continue
+                x = int(x)
+            if key == "pb_pct" and not limits.BINDER_CONTENT_RANGE_PCT[0] <= x <= limits.BINDER_CONTENT_RANGE_PCT[1]:
+                problems.append(where.problem(f"Pb {x:g} % is outside 0.5–15 %; expected binder content in percent of total mix mass", *at))
+                continue
+            if key == "gb" and not limits.GB_RANGE[0] <= x <= limits.GB_RANGE[1]:
+                problems.append(where.problem(f"Gb {x:g} is outside 0.95–1.15; expected a binder specific gravity", *at))
+                continue
+            if key in ("gsb", "gse", "gmm") and not limits.SPECIFIC_GRAVITY_RANGE[0] < x < limits.SPECIFIC_GRAVITY_RANGE[1]:
+                problems.append(where.problem(f"{row[0]} {x:g} is outside 1.5–3.5; expected a specific gravity", *at))
+                continue
+            if (key in ("nmas_mm", "r50_override_mm") and x <= 0) or (key == "traffic_mesal" and x < 0):
+                problems.append(where.problem(f"{row[0]} {x:g} is not positive", *at))
+                continue
+            if key == "gmm":
+                gmms.append(ParsedGmm(mix.id, "mix design", "value", x, Where(file, sheet.name, *at)))
+            else:
+                setattr(mix, key, x)
+
+    for r in range(sieve_row + 1, len(rows)):
+        row = rows[r]
+        if not row or all(c is None for c in row):
+            continue
+        if norm_label(row[0]) == "pan":
+            continue
+        size = sieve_size_mm(row[0])
+        if size is None or size <= 0:
+            problems.append(where.problem(f"sieve '{row[0]}' is not a sieve size; expected an opening in mm (e.g. 4.75) or a US name (No. 4)", r + 1, "A"))
+            continue
+        for i, mix in mixes.items():
+            cell = row[i] if i < len(row) else None
+            try:
+                p = parse_number(cell)
+            except ValueError as exc:
+                problems.append(where.problem(f"% passing: {exc}; expected a percentage", r + 1, column_letter(i)))
+                continue
+            if p is None:
+                continue  # a mix may skip a sieve
+            if not 0 <= p <= 100:
+                problems.append(where.problem(f"% passing {p:g} is outside 0–100", r + 1, column_letter(i)))
+                continue
+            if mix.sieves:
+                prev_size, prev_p = mix.sieves[-1]
+                if size >= prev_size:
+                    problems.append(where.problem(f"sieve {size:g} mm follows {prev_size:g} mm; expected sieves from coarsest to finest", r + 1, "A"))
+                    continue
+                if p > prev_p + 1e-9:
+                    problems.append(where.problem(f"mix {mix.id}: {p:g} % passes {size:g} mm but only {prev_p:g} % passes {prev_size:g} mm; expected % passing not to increase toward finer sieves", r + 1, column_letter(i)))
+                    continue
+            mix.sieves.append((size, p))
+    for i, mix in mixes.items():
+        if len(mix.sieves) < 2:
+            problems.append(where.problem(f"mix {mix.id} has {len(mix.sieves)} sieve rows; expected a gradation with at least two sieves", sieve_row + 1, column_letter(i)))
+    return list(mixes.values()), gmms, problems, warnings

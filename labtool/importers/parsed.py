@@ -1,0 +1,146 @@
+"""What the readers produce: plain records of what a file says, with where it said it.
+
+Readers check each value against what the lab could have meant (plausible ranges, units)
+and report problems with their location; they compute nothing from the model. The store
+writes these records as they are.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+
+from labtool.errors import Problem
+
+
+@dataclass(frozen=True)
+class Where:
+    file: str
+    sheet: str | None = None
+    row: int | None = None
+    column: str | None = None
+
+    def problem(self, message: str, row: int | None = None, column: str | None = None) -> Problem:
+        return Problem(self.file, message, self.sheet, row if row is not None else self.row,
+                       column if column is not None else self.column)
+
+
+@dataclass
+class ParsedMix:
+    id: str
+    where: Where
+    sieves: list[tuple[float, float]] = field(default_factory=list)
+    """(sieve size mm, percent passing), coarsest first."""
+    nmas_mm: float | None = None
+    pb_pct: float | None = None
+    gb: float | None = None
+    gsb: float | None = None
+    gse: float | None = None
+    binder_grade: str | None = None
+    binder_viscosity_pa_s: float | None = None
+    traffic_mesal: float | None = None
+    ndes: int | None = None
+    r50_override_mm: float | None = None
+    notes: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    def content(self) -> dict:
+        d = asdict(self)
+        d.pop("where")
+        return d
+
+
+@dataclass
+class ParsedGyration:
+    n: int
+    height_mm: float | None
+    pct_gmm_reported: float | None
+    extra: dict | None = None
+
+
+@dataclass
+class ParsedSpecimen:
+    id: str
+    mix_id: str
+    where: Where
+    curve_kind: str  # 'heights' or 'pct_gmm'
+    gyrations: list[ParsedGyration]
+    mass_g: float | None = None
+    diameter_mm: float | None = None
+    pressure_kpa: float | None = None
+    angle_deg: float | None = None
+    compacted_on: str | None = None
+    gyration_target: int | None = None
+    extra_columns: list[str] = field(default_factory=list)
+
+    def content(self) -> dict:
+        d = asdict(self)
+        d.pop("where")
+        return d
+
+
+@dataclass
+class ParsedGmm:
+    mix_id: str
+    sample: str
+    method: str  # 'value', 'bowl', 'flask'
+    gmm: float
+    where: Where
+    mass_dry_g: float | None = None
+    mass_in_water_g: float | None = None
+    mass_flask_water_g: float | None = None
+    mass_flask_sample_water_g: float | None = None
+
+    def content(self) -> dict:
+        d = asdict(self)
+        d.pop("where")
+        return d
+
+
+@dataclass
+class ParsedGmb:
+    specimen_id: str
+    method: str  # 'value', 'ssd'
+    gmb: float
+    where: Where
+    mass_dry_g: float | None = None
+    mass_ssd_g: float | None = None
+    mass_in_water_g: float | None = None
+    absorption_pct: float | None = None
+    mix_id: str | None = None
+
+    def content(self) -> dict:
+        d = asdict(self)
+        d.pop("where")
+        d.pop("mix_id")
+        return d
+
+
+@dataclass
+class ParsedFile:
+    """Everything one file holds, and what is wrong with it."""
+
+    file: str
+    kind: str
+    sha256: str
+    mixes: list[ParsedMix] = field(default_factory=list)
+    specimens: list[ParsedSpecimen] = field(default_factory=list)
+    gmm: list[ParsedGmm] = field(default_factory=list)
+    gmb: list[ParsedGmb] = field(default_factory=list)
+    problems: list[Problem] = field(default_factory=list)
+    warnings: list[Problem] = field(default_factory=list)
+
+    def row_counts(self) -> dict:
+        return {
+            "mixes": len(self.mixes),
+            "specimens": len(self.specimens),
+            "gyrations": sum(len(s.gyrations) for s in self.specimens),
+            "gmm_results": len(self.gmm),
+            "gmb_results": len(self.gmb),
+        }
+
+
+def content_hash(content: dict) -> str:
+    """sha256 of a record's content in canonical JSON: equal content, equal hash."""
+    return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()

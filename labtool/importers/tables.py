@@ -1,0 +1,216 @@
+"""Read any supported file into sheets of cells, recognising the format by content.
+
+A *sheet* is a name and a grid of cells (rows of str/float/int/None). Workbooks
+(xlsx/xlsm/xls/ods) are read with python-calamine; text files (CSV, TSV, semicolon CSV with
+decimal commas, plain-text printer dumps) are decoded as utf-8, utf-8-sig or cp1252 and split
+on the delimiter that the content uses. The extension is only a claim: a file whose bytes
+are not what its extension says is refused with a clear message.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree
+
+from python_calamine import CalamineWorkbook
+
+from labtool.errors import Problem, column_letter
+
+Cell = str | float | int | None
+
+MAX_FILE_BYTES = 50 * 1024 * 1024
+"""Refuse files larger than this (a height log is a few kB; a run workbook well under 1 MB)."""
+MAX_ROWS = 200_000
+"""Refuse sheets with more rows than this (10,000 gyrations is already far beyond any test)."""
+MAX_UNZIPPED_BYTES = 500 * 1024 * 1024
+"""Refuse workbooks whose parts would unpack to more than this (zip bombs)."""
+
+WORKBOOK_EXTENSIONS = {".xlsx", ".xlsm", ".xls", ".ods"}
+TEXT_EXTENSIONS = {".csv", ".tsv", ".txt", ".dat", ".prn", ""}
+
+
+@dataclass
+class Sheet:
+    name: str | None
+    """Sheet name for workbooks; None for a text file (one sheet)."""
+    rows: list[list[Cell]]
+
+
+@dataclass
+class Table:
+    file: str
+    kind: str
+    """'workbook' or 'text'."""
+    sheets: list[Sheet]
+    problems: list[Problem]
+
+
+def read_table_file(path: Path, display_name: str | None = None) -> Table:
+    """Read ``path`` into sheets. Problems (wrong format, empty file, uncached formulas) are
+    returned in ``Table.problems`` rather than raised, so the caller reports them all."""
+    name = display_name or path.name
+    problems: list[Problem] = []
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        return Table(name, "unknown", [], [Problem(name, f"cannot read file ({exc.strerror}); expected a readable file")])
+    if size == 0:
+        return Table(name, "unknown", [], [Problem(name, "file is empty; expected an SGC log, gravities, mix design or run workbook")])
+    if size > MAX_FILE_BYTES:
+        return Table(name, "unknown", [], [Problem(name, f"file is {size / 1e6:.0f} MB; expected at most {MAX_FILE_BYTES / 1e6:.0f} MB")])
+    data = path.read_bytes()
+    ext = path.suffix.lower()
+    is_zip = data[:4] == b"PK\x03\x04"
+    is_ole = data[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1"
+    if ext in WORKBOOK_EXTENSIONS or is_zip or is_ole:
+        if ext in (".xlsx", ".xlsm", ".ods") and not is_zip:
+            return Table(name, "unknown", [], [Problem(name, f"is not a {ext} workbook (its content is not a zip package); expected a workbook saved by Excel or LibreOffice, or rename it to .csv if it is text")])
+        if ext == ".xls" and not is_ole:
+            return Table(name, "unknown", [], [Problem(name, "is not an .xls workbook; expected an Excel 97-2003 file (or rename it to match its content)")])
+        if ext in TEXT_EXTENSIONS and ext:
+            return Table(name, "unknown", [], [Problem(name, f"has a {ext} name but its content is a binary workbook; expected text (or rename it .xlsx)")])
+        return _read_workbook(path, name, data, is_zip)
+    return _read_text(name, data)
+
+
+def _read_workbook(path: Path, name: str, data: bytes, is_zip: bool) -> Table:
+    problems: list[Problem] = []
+    if is_zip:
+        try:
+            with zipfile.ZipFile(io.BytesIO(data)) as zf:
+                unpacked = sum(info.file_size for info in zf.infolist())
+                if unpacked > MAX_UNZIPPED_BYTES:
+                    return Table(name, "workbook", [], [Problem(name, f"workbook would unpack to {unpacked / 1e6:.0f} MB; expected at most {MAX_UNZIPPED_BYTES / 1e6:.0f} MB")])
+                problems.extend(_uncached_formulas(zf, name))
+        except zipfile.BadZipFile:
+            return Table(name, "workbook", [], [Problem(name, "is a damaged zip package; expected a workbook saved by Excel or LibreOffice")])
+    try:
+        wb = CalamineWorkbook.from_path(str(path))
+        sheets = []
+        for sheet_name in wb.sheet_names:
+            rows = wb.get_sheet_by_name(sheet_name).to_python(skip_empty_area=False)
+            if len(rows) > MAX_ROWS:
+                problems.append(Problem(name, f"has {len(rows)} rows; expected at most {MAX_ROWS}", sheet=sheet_name))
+                continue
+            sheets.append(Sheet(sheet_name, [[_clean_cell(c) for c in row] for row in rows]))
+    except Exception as exc:  # calamine raises its own error types for damaged files
+        return Table(name, "workbook", [], [Problem(name, f"cannot be read as a workbook ({exc}); expected an .xlsx, .xls or .ods file")])
+    return Table(name, "workbook", sheets, problems)
+
+
+def _clean_cell(c: object) -> Cell:
+    if c is None or c == "":
+        return None
+    if isinstance(c, bool):
+        return str(c)
+    if isinstance(c, (int, float)):
+        return c
+    if isinstance(c, str):
+        s = c.strip()
+        return s or None
+    return str(c)  # dates, times: keep as text; the importers parse what they need
+
+
+_NS = {"m": "http://schemas.openxmlformats.org/spreadsheetml/2006/main"}
+_REL_NS = "{http://schemas.openxmlformats.org/officeDocument/2006/relationships}id"
+
+
+def _uncached_formulas(zf: zipfile.ZipFile, name: str) -> list[Problem]:
+    """Cells holding a formula without a cached value (a workbook written by a program and
+    never opened in Excel): calamine would read them as empty."""
+    try:
+        names = zf.namelist()
+        if "xl/workbook.xml" not in names:
+            return []
+        wb = ElementTree.fromstring(zf.read("xl/workbook.xml"))
+        rels = ElementTree.fromstring(zf.read("xl/_rels/workbook.xml.rels"))
+    except (KeyError, ElementTree.ParseError):
+        return []
+    targets = {r.get("Id"): r.get("Target") for r in rels}
+    problems = []
+    for sh in wb.iterfind("m:sheets/m:sheet", _NS):
+        target = targets.get(sh.get(_REL_NS), "")
+        part = "xl/" + target.lstrip("/").removeprefix("xl/")
+        if part not in names:
+            continue
+        for _, el in ElementTree.iterparse(zf.open(part)):
+            if el.tag.endswith("}c"):
+                f = el.find("m:f", _NS)
+                v = el.find("m:v", _NS)
+                if f is not None and (v is None or v.text is None):
+                    ref = el.get("r", "")
+                    m = re.match(r"([A-Z]+)(\d+)", ref)
+                    problems.append(Problem(
+                        name, "formula has no saved value; open the workbook in Excel or LibreOffice and save it, then import again",
+                        sheet=sh.get("name"), row=int(m.group(2)) if m else None, column=m.group(1) if m else None))
+                    if len(problems) >= 20:
+                        return problems
+                el.clear()
+    return problems
+
+
+def decode_text(data: bytes) -> str:
+    """utf-8 (with or without BOM), else cp1252 (Windows lab PCs), else latin-1."""
+    for encoding in ("utf-8-sig", "cp1252"):
+        try:
+            return data.decode(encoding)
+        except UnicodeDecodeError:
+            continue
+    return data.decode("latin-1")
+
+
+def _read_text(name: str, data: bytes) -> Table:
+    if b"\x00" in data[:4096]:
+        return Table(name, "text", [], [Problem(name, "is a binary file; expected a text height log (CSV/TSV/TXT) or a workbook")])
+    text = decode_text(data)
+    lines = text.splitlines()
+    if len(lines) > MAX_ROWS:
+        return Table(name, "text", [], [Problem(name, f"has {len(lines)} lines; expected at most {MAX_ROWS}")])
+    if not any(line.strip() for line in lines):
+        return Table(name, "text", [], [Problem(name, "holds only blank lines; expected an SGC log, gravities or mix design")])
+    delimiter = sniff_delimiter(lines)
+    if delimiter is None:
+        rows = [_split_whitespace(line) for line in lines]
+    else:
+        rows = [[c.strip() or None for c in r] for r in csv.reader(lines, delimiter=delimiter)]
+    return Table(name, "text", [Sheet(None, rows)], [])
+
+
+def sniff_delimiter(lines: list[str]) -> str | None:
+    """Tab, semicolon or comma: whichever splits the most non-empty lines into the same
+    number (>1) of fields. Semicolon wins over comma when both split (decimal commas)."""
+    sample = [ln for ln in lines if ln.strip()][:200]
+    best, best_score = None, 0
+    for delim in ("\t", ";", ","):
+        counts = [len(next(csv.reader([ln], delimiter=delim))) for ln in sample]
+        multi = [c for c in counts if c > 1]
+        if not multi:
+            continue
+        common = max(set(multi), key=multi.count)
+        score = multi.count(common)
+        if score > best_score:
+            best, best_score = delim, score
+    return best
+
+
+def _split_whitespace(line: str) -> list[Cell]:
+    """Plain-text dumps: 'Label: value' lines stay one label and one value; other lines split
+    on runs of two or more spaces when present (headers like 'Height (mm)'), else on any space."""
+    s = line.strip()
+    if not s:
+        return []
+    m = re.match(r"^([^:]{1,60}):\s*(.*)$", s)
+    if m and not re.match(r"^[\d.,\s-]+$", s):
+        return [m.group(1).strip(), m.group(2).strip() or None]
+    parts = re.split(r"\s{2,}", s) if re.search(r"\s{2,}", s) else s.split()
+    return [p.strip() for p in parts if p.strip()]
+
+
+def cell_ref(row0: int, col0: int | None) -> tuple[int, str | None]:
+    """1-based row number and column letter for a 0-based position."""
+    return row0 + 1, (column_letter(col0) if col0 is not None else None)

@@ -1,0 +1,266 @@
+"""Writing parsed files into the store: one transaction per command, all or nothing.
+
+Rules (README, docs/store.md):
+- A file whose sha256 is already in the store is a no-op, reported as such.
+- A record (mix, specimen, Gmm sample, Gmb result) whose content equals the stored one is
+  left alone; a different content for an existing id is refused unless ``replace``, and a
+  replace first copies the old record with its child rows into ``superseded``.
+- Cross-references are checked before anything is written: a specimen's mix must be in the
+  store or in the same command; a Gmb's specimen likewise.
+"""
+
+from __future__ import annotations
+
+import getpass
+import json
+import sqlite3
+import sys
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+from labtool import __version__
+from labtool.errors import ImportFailed, Problem
+from labtool.importers import read_file
+from labtool.importers.parsed import ParsedFile, content_hash
+from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S
+from labtool.store.db import transaction
+
+
+@dataclass
+class FileOutcome:
+    file: str
+    kind: str
+    sha256: str
+    status: str  # 'imported', 'already imported', 'unchanged', 'would import'
+    import_id: int | None = None
+    added: dict = field(default_factory=dict)
+    replaced: dict = field(default_factory=dict)
+    unchanged: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    mixes: list[str] = field(default_factory=list)
+    """Mixes this file touches (its own, its specimens', its gravities')."""
+
+    def to_json(self) -> dict:
+        return self.__dict__.copy()
+
+
+def os_user() -> str:
+    try:
+        return getpass.getuser()
+    except Exception:  # no user name in a container without passwd entry
+        return "unknown"
+
+
+def import_files(conn: sqlite3.Connection, paths: list[Path], *, replace: bool = False,
+                 dry_run: bool = False, command: str | None = None) -> list[FileOutcome]:
+    """Read, check and store ``paths`` in one transaction. Raises ImportFailed listing every
+    problem of every file, having written nothing."""
+    parsed = [read_file(Path(p)) for p in paths]
+    problems = [p for f in parsed for p in f.problems]
+    if problems:
+        raise ImportFailed(problems)
+    command = command or " ".join(["labtool"] + sys.argv[1:])
+    outcomes: list[FileOutcome] = []
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        _check_references(conn, parsed)
+        for f in parsed:
+            outcomes.append(_store_file(conn, f, replace=replace, command=command))
+        if dry_run:
+            conn.execute("ROLLBACK")
+            for o in outcomes:
+                if o.status == "imported":
+                    o.status, o.import_id = "would import", None
+        else:
+            conn.execute("COMMIT")
+    except BaseException:
+        if conn.in_transaction:
+            conn.execute("ROLLBACK")
+        raise
+    return outcomes
+
+
+def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> None:
+    mixes = {m.id for f in parsed for m in f.mixes} | {r[0] for r in conn.execute("SELECT id FROM mixes")}
+    specimens = {s.id: s.mix_id for f in parsed for s in f.specimens}
+    stored = dict(conn.execute("SELECT id, mix_id FROM specimens").fetchall())
+    problems = []
+    for f in parsed:
+        for s in f.specimens:
+            if s.mix_id not in mixes:
+                w = s.where
+                problems.append(Problem(w.file, f"specimen {s.id}: mix '{s.mix_id}' is not in the store or in this import; expected its mix design imported first or in the same command", w.sheet, w.row, w.column))
+        for g in f.gmm:
+            if g.mix_id not in mixes:
+                w = g.where
+                problems.append(Problem(w.file, f"Gmm for mix '{g.mix_id}': the mix is not in the store or in this import; expected its mix design first", w.sheet, w.row, w.column))
+        for g in f.gmb:
+            mix_of = specimens.get(g.specimen_id, stored.get(g.specimen_id))
+            w = g.where
+            if mix_of is None:
+                problems.append(Problem(w.file, f"Gmb for specimen '{g.specimen_id}': the specimen is not in the store or in this import; expected its height log first or in the same command", w.sheet, w.row, w.column))
+            elif g.mix_id is not None and g.mix_id != mix_of:
+                problems.append(Problem(w.file, f"Gmb row says specimen '{g.specimen_id}' is of mix '{g.mix_id}', but the specimen is of mix '{mix_of}'", w.sheet, w.row, w.column))
+    if problems:
+        raise ImportFailed(problems)
+
+
+def _store_file(conn: sqlite3.Connection, f: ParsedFile, *, replace: bool, command: str) -> FileOutcome:
+    touched = {m.id for m in f.mixes} | {s.mix_id for s in f.specimens} | {g.mix_id for g in f.gmm}
+    touched |= {r[0] for g in f.gmb for r in conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (g.specimen_id,))}
+    touched |= {s.mix_id for g in f.gmb for s in f.specimens if s.id == g.specimen_id}
+    outcome = FileOutcome(f.file, f.kind, f.sha256, "imported", warnings=[str(w) for w in f.warnings],
+                          mixes=sorted(touched))
+    earlier = conn.execute("SELECT id, imported_at FROM imports WHERE sha256 = ? ORDER BY id LIMIT 1", (f.sha256,)).fetchone()
+    if earlier is not None:
+        outcome.status = "already imported"
+        outcome.import_id = earlier["id"]
+        outcome.warnings.append(f"{f.file}: identical to import #{earlier['id']} of {earlier['imported_at']}; nothing written")
+        return outcome
+    cur = conn.execute(
+        "INSERT INTO imports (file_name, sha256, kind, imported_at, tool_version, os_user, command, row_counts) VALUES (?,?,?,?,?,?,?,?)",
+        (Path(f.file).name, f.sha256, f.kind, datetime.now(timezone.utc).isoformat(timespec="seconds"),
+         __version__, os_user(), command, json.dumps(f.row_counts())))
+    import_id = cur.lastrowid
+    outcome.import_id = import_id
+    conflicts: list[Problem] = []
+
+    def upsert(entity: str, key: str, table: str, where_sql: str, where_args: tuple, content: dict, insert) -> None:
+        sha = content_hash(content)
+        row = conn.execute(f"SELECT * FROM {table} WHERE {where_sql}", where_args).fetchone()
+        if row is None:
+            insert(sha)
+            outcome.added[entity] = outcome.added.get(entity, 0) + 1
+            return
+        old_sha = row["content_sha256"] if "content_sha256" in row.keys() else content_hash(_stored_content(conn, entity, row))
+        if old_sha == sha:
+            outcome.unchanged[entity] = outcome.unchanged.get(entity, 0) + 1
+            return
+        if not replace:
+            conflicts.append((entity, key))
+            return
+        snapshot = _snapshot(conn, entity, row)
+        conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
+                     (entity, key, import_id, json.dumps(snapshot, default=str)))
+        _delete(conn, entity, row)
+        insert(sha)
+        outcome.replaced[entity] = outcome.replaced.get(entity, 0) + 1
+
+    for m in f.mixes:
+        upsert("mix", m.id, "mixes", "id = ?", (m.id,), m.content(), lambda sha, m=m: _insert_mix(conn, m, import_id, sha))
+    for s in f.specimens:
+        upsert("specimen", s.id, "specimens", "id = ?", (s.id,), s.content(), lambda sha, s=s: _insert_specimen(conn, s, import_id, sha))
+    for g in f.gmm:
+        upsert("gmm", f"{g.mix_id} / {g.sample}", "gmm_results", "mix_id = ? AND sample = ?", (g.mix_id, g.sample),
+               g.content(), lambda sha, g=g: _insert_gmm(conn, g, import_id))
+    for g in f.gmb:
+        upsert("gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
+               lambda sha, g=g: _insert_gmb(conn, g, import_id))
+    if conflicts:
+        raise ImportFailed([Problem(f.file, f"{entity} '{key}' is already in the store with different values; expected new ids, or --replace to supersede the stored record (it stays retrievable)") for entity, key in conflicts])
+    if not outcome.added and not outcome.replaced:
+        outcome.status = "unchanged"
+    return outcome
+
+
+def _insert_mix(conn, m, import_id, sha) -> None:
+    defaulted = m.binder_viscosity_pa_s is None
+    conn.execute(
+        """INSERT INTO mixes (id, import_id, content_sha256, nmas_mm, pb_pct, gb, gsb, gse, binder_grade,
+           binder_viscosity_pa_s, binder_viscosity_defaulted, traffic_mesal, ndes, r50_override_mm, notes, extra)
+           VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?) ON CONFLICT (id) DO UPDATE SET
+           import_id = excluded.import_id, content_sha256 = excluded.content_sha256, nmas_mm = excluded.nmas_mm,
+           pb_pct = excluded.pb_pct, gb = excluded.gb, gsb = excluded.gsb, gse = excluded.gse,
+           binder_grade = excluded.binder_grade, binder_viscosity_pa_s = excluded.binder_viscosity_pa_s,
+           binder_viscosity_defaulted = excluded.binder_viscosity_defaulted, traffic_mesal = excluded.traffic_mesal,
+           ndes = excluded.ndes, r50_override_mm = excluded.r50_override_mm, notes = excluded.notes, extra = excluded.extra""",
+        (m.id, import_id, sha, m.nmas_mm, m.pb_pct, m.gb, m.gsb, m.gse, m.binder_grade,
+         DEFAULT_BINDER_VISCOSITY_PA_S if defaulted else m.binder_viscosity_pa_s, int(defaulted),
+         m.traffic_mesal, m.ndes, m.r50_override_mm, m.notes, json.dumps(m.extra, default=str)))
+    conn.executemany("INSERT INTO gradations (mix_id, sieve_mm, pct_passing) VALUES (?,?,?)",
+                     [(m.id, size, p) for size, p in m.sieves])
+
+
+def _insert_specimen(conn, s, import_id, sha) -> None:
+    conn.execute(
+        """INSERT INTO specimens (id, mix_id, import_id, content_sha256, curve_kind, mass_g, diameter_mm, pressure_kpa,
+           angle_deg, compacted_on, gyration_target, extra_columns) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)
+           ON CONFLICT (id) DO UPDATE SET mix_id = excluded.mix_id, import_id = excluded.import_id,
+           content_sha256 = excluded.content_sha256, curve_kind = excluded.curve_kind, mass_g = excluded.mass_g,
+           diameter_mm = excluded.diameter_mm, pressure_kpa = excluded.pressure_kpa, angle_deg = excluded.angle_deg,
+           compacted_on = excluded.compacted_on, gyration_target = excluded.gyration_target,
+           extra_columns = excluded.extra_columns""",
+        (s.id, s.mix_id, import_id, sha, s.curve_kind, s.mass_g, s.diameter_mm, s.pressure_kpa, s.angle_deg,
+         s.compacted_on, s.gyration_target, json.dumps(s.extra_columns)))
+    conn.executemany("INSERT INTO gyrations (specimen_id, n, height_mm, pct_gmm_reported, extra) VALUES (?,?,?,?,?)",
+                     [(s.id, g.n, g.height_mm, g.pct_gmm_reported, json.dumps(g.extra) if g.extra else None) for g in s.gyrations])
+
+
+def _insert_gmm(conn, g, import_id) -> None:
+    conn.execute(
+        """INSERT INTO gmm_results (mix_id, sample, import_id, method, gmm, mass_dry_g, mass_in_water_g,
+           mass_flask_water_g, mass_flask_sample_water_g) VALUES (?,?,?,?,?,?,?,?,?)""",
+        (g.mix_id, g.sample, import_id, g.method, g.gmm, g.mass_dry_g, g.mass_in_water_g,
+         g.mass_flask_water_g, g.mass_flask_sample_water_g))
+
+
+def _insert_gmb(conn, g, import_id) -> None:
+    conn.execute(
+        """INSERT INTO gmb_results (specimen_id, import_id, method, gmb, mass_dry_g, mass_ssd_g, mass_in_water_g,
+           absorption_pct) VALUES (?,?,?,?,?,?,?,?)""",
+        (g.specimen_id, import_id, g.method, g.gmb, g.mass_dry_g, g.mass_ssd_g, g.mass_in_water_g, g.absorption_pct))
+
+
+_GMM_FIELDS = ("mix_id", "sample", "method", "gmm", "mass_dry_g", "mass_in_water_g", "mass_flask_water_g", "mass_flask_sample_water_g")
+_GMB_FIELDS = ("specimen_id", "method", "gmb", "mass_dry_g", "mass_ssd_g", "mass_in_water_g", "absorption_pct")
+
+
+def _stored_content(conn, entity: str, row: sqlite3.Row) -> dict:
+    """The content dict of a stored gravity result, shaped like ParsedGmm/ParsedGmb.content()."""
+    fields = _GMM_FIELDS if entity == "gmm" else _GMB_FIELDS
+    return {k: row[k] for k in fields}
+
+
+def _snapshot(conn, entity: str, row: sqlite3.Row) -> dict:
+    snap = {"row": dict(row)}
+    if entity == "mix":
+        snap["gradations"] = [dict(r) for r in conn.execute("SELECT * FROM gradations WHERE mix_id = ?", (row["id"],))]
+    elif entity == "specimen":
+        snap["gyrations"] = [dict(r) for r in conn.execute("SELECT * FROM gyrations WHERE specimen_id = ? ORDER BY n", (row["id"],))]
+    return snap
+
+
+def _delete(conn, entity: str, row: sqlite3.Row) -> None:
+    """Remove what the replacing record rewrites. Mixes and specimens are updated in place
+    (their gravities and specimens refer to them and must survive), so only their child rows
+    (gradation, gyrations) go."""
+    if entity == "mix":
+        conn.execute("DELETE FROM gradations WHERE mix_id = ?", (row["id"],))
+    elif entity == "specimen":
+        conn.execute("DELETE FROM gyrations WHERE specimen_id = ?", (row["id"],))
+    elif entity == "gmm":
+        conn.execute("DELETE FROM gmm_results WHERE mix_id = ? AND sample = ?", (row["mix_id"], row["sample"]))
+    else:
+        conn.execute("DELETE FROM gmb_results WHERE specimen_id = ?", (row["specimen_id"],))
+
+
+def replicate_warnings(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: float, gmb_d2s: float) -> list[str]:
+    """Replicate ranges above the d2s limits: Rice results of a mix, and Gmb of its specimens
+    compacted to the same gyration count."""
+    out = []
+    for mix_id in mix_ids:
+        lo, hi, n = conn.execute("SELECT min(gmm), max(gmm), count(*) FROM gmm_results WHERE mix_id = ?", (mix_id,)).fetchone()
+        if n > 1 and hi - lo > gmm_d2s + 1e-12:
+            out.append(f"mix {mix_id}: Gmm results range {lo:.3f}–{hi:.3f} ({hi - lo:.3f}) exceeds d2s {gmm_d2s:g}")
+        rows = conn.execute(
+            """SELECT max(g.n) AS n_final, b.gmb FROM specimens s JOIN gmb_results b ON b.specimen_id = s.id
+               JOIN gyrations g ON g.specimen_id = s.id WHERE s.mix_id = ? GROUP BY s.id""", (mix_id,)).fetchall()
+        by_n: dict[int, list[float]] = {}
+        for r in rows:
+            by_n.setdefault(r["n_final"], []).append(r["gmb"])
+        for n_final, values in sorted(by_n.items()):
+            if len(values) > 1 and max(values) - min(values) > gmb_d2s + 1e-12:
+                out.append(f"mix {mix_id}: Gmb of specimens compacted to N = {n_final} range {min(values):.3f}–{max(values):.3f} "
+                           f"({max(values) - min(values):.3f}) exceeds d2s {gmb_d2s:g}")
+    return out
