@@ -21,7 +21,7 @@ MIX = Mix(id="M1", gradation=GRADATION, pb_pct=5.0, gb=1.030, gsb=2.650, gmm=2.5
           traffic_mesal=1.0)
 
 # A curve exactly log-linear: G = C1 + 9·log10 N with C1 chosen so that G(75) = 96.0:
-# C1 = 96.0 - 9·log10 75 = 96.0 - 9·1.875061 = 79.124454.  Recorded N = 0..115 (N = 0 at 75 %).
+# C1 = 96.0 - 9·log10 75 = 96.0 - 9·1.8750613 = 79.124448.  Recorded N = 0..115 (N = 0 at 75 %).
 K = 9.0
 C1 = 96.0 - K * np.log10(75)
 N_ALL = np.arange(0, 116)
@@ -41,10 +41,10 @@ def test_specimen_hand_worked():
     r = specimen_volumetrics(curve(), MIX, load_criteria())
     assert REQUIRED_KEYS <= set(r)
     assert (r["nini"], r["ndes"], r["nmax"]) == (7, 75, 115)
-    # %Gmm(7) = 79.124454 + 9·0.845098 = 86.730336
-    # %Gmm(115) = 79.124454 + 9·2.060698 = 97.670737
+    # %Gmm(7) = 79.124448 + 9·0.845098 = 86.730330
+    # %Gmm(115) = 79.124448 + 9·2.060698 = 97.670729
     assert_allclose([r["pct_gmm_nini"], r["pct_gmm_ndes"], r["pct_gmm_nmax"]],
-                    [86.730336, 96.0, 97.670737], atol=2e-6)
+                    [86.730330, 96.0, 97.670729], atol=1e-6)
     # Gmb(Ndes) = 2.500·96.0/100 = 2.400; Va = 100 - 96.0 = 4.0
     # VMA = 100 - 2.400·95/2.650 = 13.962264; VFA = 100·(13.962264 - 4)/13.962264 = 71.3514
     assert_allclose([r["gmb_ndes"], r["va"], r["vma"], r["vfa"]],
@@ -56,7 +56,7 @@ def test_specimen_hand_worked():
     assert_allclose([r["gse"], r["pba"], r["pbe"], r["dp"]],
                     [2.703039, 0.762661, 4.275472, 1.052515], atol=1e-6)
     assert r["nmas_mm"] == 12.5 and r["nmas_source"].startswith("gradation")
-    # exact log curve: k = 9, C1 = 79.124454 over N = 1..75; N92 = 10^((92 - C1)/9) = 26.93
+    # exact log curve: k = 9, C1 = 79.124448 over N = 1..75; N92 = 10^((92 - C1)/9) = 10^1.430617 = 26.96
     assert_allclose([r["k"], r["c1"]], [K, C1], atol=1e-9)
     assert (r["fit"]["n_from"], r["fit"]["n_to"]) == (1.0, 75.0)
     assert_allclose(r["n92"], 10 ** ((92 - C1) / K), rtol=1e-3)
@@ -80,7 +80,7 @@ def test_ndes_override_moves_levels_and_va():
     r = specimen_volumetrics(curve(), MIX, None, ndes=100)
     assert (r["nini"], r["ndes"], r["nmax"]) == (8, 100, 160)
     assert r["levels_source"].startswith("Ndes 100 given as override")
-    # %Gmm(100) = 79.124454 + 9·2 = 97.124454 -> Va = 2.875546
+    # %Gmm(100) = 79.124448 + 9·2 = 97.124448 -> Va = 2.875552
     assert_allclose(r["va"], 100 - (C1 + 18.0), atol=1e-9)
     assert r["pct_gmm_nmax"] is None
     assert r["not_available"]["pct_gmm_nmax"] == \
@@ -179,3 +179,12 @@ def test_single_specimen_mix():
 def test_mix_refuses_other_mixes_specimens():
     with pytest.raises(ValueError, match="do not belong to mix M1"):
         mix_volumetrics(MIX, [curve(mix_id="other")])
+
+
+def test_mix_pct_gmm_nmax_from_the_nmax_specimens_only():
+    # two Ndes specimens stop at N = 75; one Nmax specimen runs to 115 (97.670729 at Nmax)
+    short = [curve(N_ALL[:76], G_ALL[:76], cid=c) for c in ("D1", "D2")]
+    m = mix_volumetrics(MIX, short + [curve(cid="X1")])
+    assert m["pct_gmm_nmax"] == pytest.approx(97.670729, abs=1e-6)
+    assert any("1 of 3 specimens whose log reaches Nmax (X1)" in n for n in m["notes"])
+    assert by_name(m["checks"])["pct_gmm_nmax"]["pass"] is True

@@ -177,7 +177,7 @@ def specimen_volumetrics(curve: SpecimenCurve, mix: Mix, criteria: CriteriaSet |
     for key, level in LEVELS_PCT.items():
         out[key] = ix.n_at_pct_gmm(n, g, level)
         if out[key] is None:
-            na[key] = f"not available: curve never reaches {level:g} %Gmm (last record {g[-1]:.2f} at N = {last:g})"
+            na[key] = f"not available: curve never reaches {level:g} %Gmm"
 
     fit_to = fit_to_n if fit_to_n is not None else (levels.ndes if levels else None)
     fit = ix.log_linear_fit(n, g, fit_from_n, fit_to)
@@ -230,7 +230,8 @@ def mix_volumetrics(mix: Mix, curves: list[SpecimenCurve], criteria: CriteriaSet
     """Per-specimen results, their mean and replicate spread, and checks on the mean.
 
     The top-level quantity keys are the means over the specimens (``None`` unless every
-    specimen has the value, so a mean never hides a specimen that did not reach a level);
+    specimen has the value, so a mean never hides a specimen that did not reach a level;
+    the exception is ``pct_gmm_nmax``, the mean of the specimens whose log reaches Nmax);
     ``spread[key]`` gives n, min, max, range and sd (sample sd, None for one specimen) over
     the specimens that have it. ``options`` go to ``specimen_volumetrics``.
     """
@@ -253,6 +254,13 @@ def mix_volumetrics(mix: Mix, curves: list[SpecimenCurve], criteria: CriteriaSet
         spread[key] = _spread(have) if have else None
         if specimens and len(have) == len(specimens):
             out[key] = statistics.fmean(have)
+            continue
+        if key == "pct_gmm_nmax" and have:
+            # %Gmm at Nmax is verified on the specimens compacted to Nmax, usually not all
+            out[key] = statistics.fmean(have)
+            ids = [s["specimen_id"] for s in specimens if s[key] is not None]
+            notes.append(f"pct_gmm_nmax: mean of the {len(have)} of {len(specimens)} specimens "
+                         f"whose log reaches Nmax ({', '.join(ids)})")
             continue
         out[key] = None
         if not specimens:
