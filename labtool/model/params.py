@@ -1,0 +1,218 @@
+"""Every constant of the hybrid compaction model, with its unit and source, and the
+selectable readings (:class:`ModelOptions`).
+
+The paper is T. Man, "A Hybrid Model to Predict the Gyratory Compaction of Hot Mixed
+Asphalt" (preprint 2019); equation numbers below are the paper's. Where the paper leaves a
+quantity undefined, the reading follows ``design/MODEL.md`` (cited as MODEL §n). Units:
+SI inside the code (m, s, Pa, kg); options use the lab's units (kPa, rpm, degrees, mm) and
+say so in their names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+
+GRAVITY_M_S2 = 9.81
+"""Gravitational acceleration [m/s²], used in Eq. 7's time scale t* = t·sqrt(g/r)."""
+
+COARSE_LIMIT_MM = 2.36
+"""Coarse aggregate is retained on 2.36 mm; the FAM is everything finer plus binder (paper §1)."""
+
+DEFAULT_PHI0 = 0.81
+"""Mixture volume fraction before the first gyration when neither the user nor a specimen
+gives one [-]. It is the median (81.5 %Gmm, rounded down to 0.81) of the nine N = 0 values of
+the FHWA PITC workbook (77.9-85.1 %Gmm), the only per-gyration data the project holds; see
+docs/model.md. Calibration replaces it with a relation."""
+
+DEFAULT_GSB = 2.65
+"""Aggregate bulk specific gravity when the mix does not give one [-] (MODEL §3)."""
+
+DEFAULT_GB = 1.03
+"""Binder specific gravity when the mix does not give one [-] (MODEL §3)."""
+
+DEFAULT_PB_PCT = 5.0
+"""Binder content when the mix does not give one [% of mix mass]; a typical dense-graded
+value, always reported as a defaulted input."""
+
+WATER_DENSITY_KG_M3 = 1000.0
+"""Density of water [kg/m³]; particle density rho_p = Gsb·1000."""
+
+TABLE1_R50_MM = (1.41, 1.54, 1.68)
+"""Median radii printed in the paper's Table 1 for 3N30, 3N50, 3N100 [mm]."""
+
+TABLE1_TAU_RP = (27.6, 26.3, 24.4)
+"""Balancing points printed in the paper's Table 1 for 3N30, 3N50, 3N100 [gyrations]."""
+
+TABLE1_PARABOLA = (-13.2275, 29.0212, 12.9778)
+"""Coefficients (highest power first, r50 in mm) of the only parabola through Table 1's
+three (r50, tau_rp) points; Fig. 10's equation is missing from the paper (MODEL §4)."""
+
+
+@dataclass(frozen=True)
+class RheologyConstants:
+    """Constants of the FAM rheology (Eqs. 5-6), after Trulsson et al. as quoted by the paper.
+
+    All are dimensionless fitting parameters except where a unit is given in the field's
+    metadata.
+    """
+
+    alpha: float = field(default=0.03, metadata={"unit": "-", "source": "Eq. 5a, paper §2.1"})
+    mu1: float = field(default=0.265, metadata={"unit": "-", "source": "Eq. 5b, paper §2.1"})
+    mu2: float = field(default=2.2, metadata={"unit": "-", "source": "Eq. 5b, paper §2.1"})
+    k0: float = field(default=0.5, metadata={"unit": "-", "source": "Eq. 5b, paper §2.1"})
+    phi_m: float = field(default=0.605, metadata={"unit": "-", "source": "Eq. 5c, paper §2.1"})
+    beta_k: float = field(default=0.8, metadata={"unit": "-", "source": "Eq. 5c, paper §2.1"})
+    exponent: float = field(default=-2.52, metadata={"unit": "-", "source": "Eq. 6a"})
+    divisor: float = field(default=26.0, metadata={"unit": "-", "source": "Eq. 6a"})
+
+
+RHEOLOGY = RheologyConstants()
+
+# Named choices for the string options; the first of each tuple is the default.
+CHOICES: dict[str, tuple[str, ...]] = {
+    "eta_s": ("eta_b", "eta_t"),
+    "vp_method": ("closed_form", "overdamped_ode", "second_order"),
+    "rp_length": ("radius", "diameter"),
+    "pan_lower": ("half_finest", "quarter_finest", "tenth_finest"),
+    "r50_definition": ("log_linear", "linear", "geometric_mean"),
+    "ode_solver": ("LSODA", "RK45", "DOP853", "Radau", "BDF"),
+}
+
+PAN_LOWER_FACTOR = {"half_finest": 0.5, "quarter_finest": 0.25, "tenth_finest": 0.1}
+"""Lower bound of the pan group as a fraction of the finest sieve (MODEL §2)."""
+
+
+def _opt(default, unit: str, source: str):
+    return field(default=default, metadata={"unit": unit, "source": source})
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """The readings and adjustable parameters of one model run. Frozen: derive variants with
+    :meth:`with_overrides` or :func:`parse_option_assignments`.
+
+    Each field's metadata carries its unit and its source (paper equation or MODEL.md
+    section); :data:`CHOICES` lists the valid names of the string options.
+    """
+
+    eta_s: str = _opt("eta_b", "-", "Eq. 6b suspending viscosity; MODEL §3 (eta_t decompacts)")
+    vp_method: str = _opt("closed_form", "-", "Eq. 4 solution; MODEL §3, §6, docs/model.md")
+    ode_solver: str = _opt("LSODA", "-", "scipy solve_ivp method for the ODE variants")
+    ode_rtol: float = _opt(1e-8, "-", "relative tolerance of the ODE variants")
+    rp_length: str = _opt("radius", "-", "Eq. 7 length scale of t*; MODEL §4")
+    pan_lower: str = _opt("half_finest", "-", "pan group lower bound; MODEL §2")
+    r50_definition: str = _opt("log_linear", "-", "median radius of the gradation; MODEL §2")
+    sigma_kpa: float = _opt(600.0, "kPa", "SGC vertical pressure; paper §1")
+    speed_rpm: float = _opt(30.0, "rpm", "SGC gyration speed; paper §1")
+    angle_deg: float = _opt(1.25, "deg", "SGC gyration angle; paper §1 (1.16 internal today)")
+    rp_a: float = _opt(0.052, "-", "Eq. 7 amplitude A")
+    rp_b: float = _opt(0.17, "-", "Eq. 7 rate B")
+    rp_tau: float = _opt(1.0, "-", "Eq. 7 dimensionless time tau; not in paper, docs/model.md")
+    tau_rp: float | None = _opt(None, "gyrations", "Eq. 9 balancing point; None = from curve")
+    tau_rp_poly: tuple[float, ...] = _opt(TABLE1_PARABOLA, "gyrations(mm)",
+                                          "tau_rp(r50) polynomial, highest power first; MODEL §4")
+    tau_rp_r50_range_mm: tuple[float, float] = _opt((1.41, 1.68), "mm",
+                                                    "r50 range the tau_rp curve was fitted on")
+    eta_scale: float = _opt(1.0, "-", "multiplier on eta_t (ageing, RAP); MODEL §5")
+
+    def __post_init__(self) -> None:
+        for name, valid in CHOICES.items():
+            value = getattr(self, name)
+            if value not in valid:
+                raise ValueError(
+                    f"option {name}={value!r} is not valid; choose one of {', '.join(valid)}")
+        positive = ("ode_rtol", "sigma_kpa", "speed_rpm", "angle_deg", "rp_tau", "eta_scale")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"option {name}={value!r} must be a finite number > 0")
+        for name in ("rp_a", "rp_b"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"option {name}={value!r} must be a finite number >= 0")
+        if self.tau_rp is not None and not (math.isfinite(self.tau_rp) and self.tau_rp > 0):
+            raise ValueError(f"option tau_rp={self.tau_rp!r} must be a finite number > 0")
+        if len(self.tau_rp_poly) == 0 or not all(math.isfinite(c) for c in self.tau_rp_poly):
+            raise ValueError(f"option tau_rp_poly={self.tau_rp_poly!r} needs finite coefficients")
+        lo, hi = self.tau_rp_r50_range_mm
+        if not lo <= hi:
+            raise ValueError(f"option tau_rp_r50_range_mm={self.tau_rp_r50_range_mm!r}: "
+                             "lower bound above upper bound")
+
+    @property
+    def sigma_pa(self) -> float:
+        """Vertical pressure [Pa]."""
+        return self.sigma_kpa * 1e3
+
+    @property
+    def speed_rev_s(self) -> float:
+        """Gyration speed n [rev/s]; time t = N/n."""
+        return self.speed_rpm / 60.0
+
+    @property
+    def shear_rate_1_s(self) -> float:
+        """Average shear rate gammadot = 2·pi·n·theta [1/s] (paper §1, about 0.0685)."""
+        return 2.0 * math.pi * self.speed_rev_s * math.radians(self.angle_deg)
+
+    def with_overrides(self, **changes) -> ModelOptions:
+        """A copy with some options changed; unknown names raise ValueError listing valid ones."""
+        unknown = sorted(set(changes) - set(option_names()))
+        if unknown:
+            raise ValueError(f"unknown model option {unknown[0]!r}; valid options: "
+                             + ", ".join(option_names()))
+        return dataclasses.replace(self, **changes)
+
+    def readings(self) -> dict:
+        """The options as a JSON-ready dict (tuples as lists)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+
+def option_names() -> list[str]:
+    """Names of every model option, in declaration order."""
+    return [f.name for f in fields(ModelOptions)]
+
+
+def _parse_value(name: str, text: str):
+    kind = {f.name: f for f in fields(ModelOptions)}[name]
+    default = kind.default
+    text = text.strip()
+    if name in CHOICES:
+        return text
+    if name == "tau_rp":
+        return None if text.lower() in ("none", "") else float(text)
+    if isinstance(default, tuple):
+        parts = [p for p in text.replace(";", ",").split(",") if p.strip()]
+        return tuple(float(p) for p in parts)
+    return float(text)
+
+
+def parse_option_assignments(assignments, base: ModelOptions | None = None) -> ModelOptions:
+    """Build options from ``NAME=VALUE`` strings (the CLI's ``--option``).
+
+    Tuples are comma-separated (``tau_rp_poly=-13.2275,29.0212,12.9778``); ``tau_rp=none``
+    restores the curve. A bad name or value raises ValueError that names the option and lists
+    the valid names or choices.
+    """
+    base = ModelOptions() if base is None else base
+    names = option_names()
+    changes = {}
+    for item in assignments:
+        if "=" not in item:
+            raise ValueError(f"model option {item!r} is not NAME=VALUE; valid options: "
+                             + ", ".join(names))
+        name, text = item.split("=", 1)
+        name = name.strip()
+        if name not in names:
+            raise ValueError(f"unknown model option {name!r}; valid options: "
+                             + ", ".join(names))
+        try:
+            changes[name] = _parse_value(name, text)
+        except ValueError:
+            raise ValueError(f"model option {name}: cannot read {text!r} as a number") from None
+    return base.with_overrides(**changes)

@@ -1,0 +1,329 @@
+"""Eq. 10 and the public API: mix inputs, the tau_rp-independent model terms, and a
+predicted compaction curve.
+
+phi(N) = phi_vp(N) + xi(N)·dphi_rp(N)                                   (Eq. 10)
+phi_vp(N) = phi0·g_vp(N),  g_vp = H0/(H0 - x(N))                       (MODEL §3)
+
+g_vp and dphi_rp do not depend on tau_rp or phi0, so a calibration computes them once with
+:func:`model_terms` and evaluates :func:`combine` for each trial (tau_rp, phi0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labtool.records import Mix
+
+from . import gradation as grad
+from . import rheology, viscoplastic
+from .gradation import ModelInputError, SizeGroups
+from .params import (COARSE_LIMIT_MM, DEFAULT_GB, DEFAULT_GSB, DEFAULT_PB_PCT,
+                     WATER_DENSITY_KG_M3, ModelOptions)
+from .rearrangement import rearrangement_total
+from .redistribution import balancing_point, xi
+
+CSV_COLUMNS = ("gyration", "phi_vp", "dphi_rp", "xi", "phi", "pct_gmm")
+"""Columns of :meth:`Prediction.csv_rows`."""
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """One model input as used: value, unit, and where it came from."""
+
+    value: object
+    unit: str
+    source: str
+
+    def as_dict(self) -> dict:
+        value = self.value
+        if isinstance(value, float) and not math.isfinite(value):
+            value = None
+        return {"value": value, "unit": self.unit, "source": self.source}
+
+
+@dataclass(frozen=True)
+class MixInputs:
+    """Everything the model derives from a mix before any gyration (SI inside ``cell``).
+
+    ``quantities`` maps a name (``d50c_mm``, ``r50_mm``, ``delta_c_mm``, ``eta_t_pa_s``...)
+    to a :class:`Quantity`; the attributes repeat the numbers the code needs.
+    """
+
+    mix_id: str
+    groups: SizeGroups
+    coarse_fraction: float
+    d50c_mm: float
+    d50f_mm: float
+    r50_mm: float
+    r50_source: str
+    delta_c_mm: float
+    vfam_over_vc: float
+    eta_b_pa_s: float
+    eta_t_pa_s: float
+    eta_n_pa_s: float
+    cell: viscoplastic.ContactCell
+    quantities: dict
+    warnings: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict:
+        """``{name: {"value", "unit", "source"}}``, JSON-ready."""
+        return {name: q.as_dict() for name, q in self.quantities.items()}
+
+
+def _positive(value, name: str, where: str) -> float:
+    if value is None or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ModelInputError(f"{where}: {name} = {value!r} must be a finite number > 0")
+    return float(value)
+
+
+def mix_inputs(mix: Mix, options: ModelOptions = ModelOptions()) -> MixInputs:
+    """Derive the model's inputs from a mix design (paper §2, MODEL §2-3).
+
+    Parameters
+    ----------
+    mix : labtool.records.Mix
+        Needs a gradation; binder content, Gsb, Gb and binder viscosity fall back to
+        documented defaults with a warning.
+    options : ModelOptions
+        Readings (r50 definition, pan bound, eta_s, loading, eta_scale).
+
+    Returns
+    -------
+    MixInputs
+
+    Raises
+    ------
+    ModelInputError
+        Naming the input at fault: no gradation, no coarse or no fine fraction, invalid
+        numbers, or the decompacting eta_s reading.
+    """
+    where = f"mix {mix.id}"
+    if mix.gradation is None:
+        raise ModelInputError(f"{where}: no gradation; the model needs the sieve analysis")
+    sieve, pct, warnings = grad.checked_gradation(mix.gradation.sieve_mm, mix.gradation.pct_passing, where)
+    q: dict[str, Quantity] = {}
+
+    def given_or_default(value, default, name, unit, what):
+        if value is None:
+            shown = f"{default:g}" if unit == "-" else f"{default:g} {unit}"
+            warnings.append(f"{where}: {what} not given; default {shown} used")
+            q[name] = Quantity(float(default), unit, "default")
+            return float(default)
+        q[name] = Quantity(_positive(value, name, where), unit, "mix")
+        return float(value)
+
+    gsb = given_or_default(mix.gsb, DEFAULT_GSB, "gsb", "-", "aggregate bulk specific gravity Gsb")
+    gb = given_or_default(mix.gb, DEFAULT_GB, "gb", "-", "binder specific gravity Gb")
+    pb = given_or_default(mix.pb_pct, DEFAULT_PB_PCT, "pb_pct", "%", "binder content Pb")
+    if not pb < 100:
+        raise ModelInputError(f"{where}: pb_pct = {pb} must be below 100")
+    eta_b = _positive(mix.binder_viscosity_pa_s, "binder_viscosity_pa_s", where)
+    if mix.binder_viscosity_defaulted:
+        warnings.append(f"{where}: binder viscosity not given; default {eta_b:g} Pa·s used")
+    q["eta_b_pa_s"] = Quantity(eta_b, "Pa·s", "default" if mix.binder_viscosity_defaulted else "mix")
+
+    pan = options.pan_lower
+    fine_share = grad.passing_fraction_at(COARSE_LIMIT_MM, sieve, pct, pan)
+    coarse_fraction = 1.0 - fine_share
+    if coarse_fraction <= 0:
+        raise ModelInputError(
+            f"{where}: gradation has no material coarser than {COARSE_LIMIT_MM} mm; "
+            "the visco-plastic part needs a coarse fraction")
+    if fine_share <= 0:
+        raise ModelInputError(
+            f"{where}: gradation has no material finer than {COARSE_LIMIT_MM} mm; "
+            "the FAM rheology (Eqs. 5-6) needs a fine fraction")
+    groups = grad.size_groups(sieve, pct, pan)
+    d50c = grad.coarse_median_mm(sieve, pct, pan)
+    d50f = grad.fine_median_mm(sieve, pct, pan)
+    if mix.r50_override_mm is not None:
+        r50 = _positive(mix.r50_override_mm, "r50_override_mm", where)
+        r50_source = "override"
+    else:
+        r50 = grad.median_radius_mm(sieve, pct, options.r50_definition, pan)
+        r50_source = options.r50_definition
+    ratio = grad.fam_to_coarse_volume_ratio(coarse_fraction, pb, gsb, gb)
+    delta_c = float(grad.coating_thickness_mm(d50c, ratio))
+
+    sigma = options.sigma_pa
+    rate = options.shear_rate_1_s
+    rho_p = gsb * WATER_DENSITY_KG_M3
+    k = float(rheology.rheology_number(rheology.viscous_number(eta_b, rate, sigma),
+                                       rheology.inertial_number(d50f * 1e-3, rate, sigma, rho_p)))
+    mu_eff = float(rheology.friction_coefficient(k))
+    phi_fam = float(rheology.fam_solid_fraction(k))
+    eta_t = options.eta_scale * float(rheology.tangential_viscosity(
+        eta_b, rate, d50f * 1e-3, rho_p, rheology.fam_jamming_gap(k)))
+    eta_n = float(rheology.normal_viscosity(eta_b if options.eta_s == "eta_b" else eta_t, mu_eff))
+    cell = viscoplastic.contact_cell(d50c * 1e-3, delta_c * 1e-3, eta_t, eta_n, sigma, rate, rho_p)
+    viscoplastic.check_compacts(cell, options.eta_s)
+
+    gsrc = f"gradation, {pan} pan"
+    q.update({
+        "coarse_fraction": Quantity(coarse_fraction, "-", f"gradation, share > {COARSE_LIMIT_MM} mm"),
+        "d50c_mm": Quantity(d50c, "mm", f"{gsrc}, log-linear median of the coarse fraction"),
+        "d50f_mm": Quantity(d50f, "mm", f"{gsrc}, log-linear median of the fine fraction"),
+        "r50_mm": Quantity(r50, "mm", r50_source),
+        "vfam_over_vc": Quantity(ratio, "-", "Pb, Gb, Gsb, coarse fraction (MODEL §3)"),
+        "delta_c_mm": Quantity(delta_c, "mm", "FAM shell on each coarse grain (MODEL §3)"),
+        "rho_p_kg_m3": Quantity(rho_p, "kg/m³", "Gsb·1000"),
+        "shear_rate_1_s": Quantity(rate, "1/s", "2·pi·n·theta (paper §1)"),
+        "rheology_k": Quantity(k, "-", "Eq. 5a"),
+        "mu_eff": Quantity(mu_eff, "-", "Eq. 5b"),
+        "phi_fam": Quantity(phi_fam, "-", "Eq. 5c"),
+        "eta_t_pa_s": Quantity(eta_t, "Pa·s", "Eq. 6a, phi_s = phi_FAM"
+                               + (f", times eta_scale {options.eta_scale:g}" if options.eta_scale != 1 else "")),
+        "eta_n_pa_s": Quantity(eta_n, "Pa·s", f"Eq. 6b, eta_s = {options.eta_s}"),
+        "time_scale_s": Quantity(cell.time_scale_s, "s", "T = 6·pi·eta_t·R_eff²/F0 (Eq. 4)"),
+        "normal_ratio": Quantity(cell.kappa, "-", "eta_n·gammadot·pi·R_eff²/F0 (Eq. 4a)"),
+    })
+    return MixInputs(
+        mix_id=mix.id, groups=groups, coarse_fraction=coarse_fraction, d50c_mm=d50c,
+        d50f_mm=d50f, r50_mm=r50, r50_source=r50_source, delta_c_mm=delta_c,
+        vfam_over_vc=ratio, eta_b_pa_s=eta_b, eta_t_pa_s=eta_t, eta_n_pa_s=eta_n, cell=cell,
+        quantities=q, warnings=tuple(warnings))
+
+
+def gyration_array(gyrations) -> np.ndarray:
+    """Gyrations requested: an int n means N = 1..n; otherwise the given numbers (>= 0)."""
+    if isinstance(gyrations, (int, np.integer)):
+        if gyrations < 1:
+            raise ModelInputError(f"gyrations = {gyrations} must be >= 1")
+        return np.arange(1, int(gyrations) + 1, dtype=float)
+    n = np.asarray(gyrations, dtype=float).ravel()
+    if n.size == 0 or not np.all(np.isfinite(n)) or np.any(n < 0):
+        raise ModelInputError("gyrations must be a non-empty list of finite numbers >= 0")
+    return n
+
+
+@dataclass(frozen=True)
+class ModelTerms:
+    """The tau_rp- and phi0-independent pieces of Eq. 10 at each requested gyration.
+
+    ``g_vp`` = H0/(H0 - x(N)) so that phi_vp = phi0·g_vp; ``dphi_rp`` is Eq. 8.
+    """
+
+    gyration: np.ndarray
+    time_s: np.ndarray
+    gap_m: np.ndarray
+    g_vp: np.ndarray
+    dphi_rp: np.ndarray
+    inputs: MixInputs
+    options: ModelOptions
+
+
+def model_terms(mix_or_inputs, gyrations, options: ModelOptions = ModelOptions()) -> ModelTerms:
+    """Compute g_vp (Eq. 4) and dphi_rp (Eqs. 7-8) at the requested gyrations only.
+
+    Parameters
+    ----------
+    mix_or_inputs : Mix or MixInputs
+        A mix (its inputs are derived with ``options``) or inputs already derived.
+    gyrations : int or array_like
+        An int n for N = 1..n, or gyration numbers >= 0 in any order.
+    options : ModelOptions
+    """
+    inputs = mix_or_inputs if isinstance(mix_or_inputs, MixInputs) else mix_inputs(mix_or_inputs, options)
+    n = gyration_array(gyrations)
+    t = n / options.speed_rev_s
+    d = viscoplastic.gap(t, inputs.cell, options.vp_method, options.ode_solver, options.ode_rtol)
+    g_vp = viscoplastic.compaction_ratio(d, inputs.cell)
+    dphi = rearrangement_total(t, inputs.groups, options.rp_length, options.rp_a,
+                               options.rp_b, options.rp_tau)
+    return ModelTerms(gyration=n, time_s=t, gap_m=d, g_vp=g_vp, dphi_rp=dphi,
+                      inputs=inputs, options=options)
+
+
+def combine(terms: ModelTerms, phi0, tau_rp):
+    """Eq. 10 from precomputed terms: phi = phi0·g_vp + xi(N, tau_rp)·dphi_rp [-].
+
+    ``phi0`` and ``tau_rp`` broadcast against the gyrations (pass shape (k, 1) arrays to
+    evaluate k trials at once). Never clipped.
+    """
+    phi0 = np.asarray(phi0, dtype=float)
+    return phi0 * terms.g_vp + xi(terms.gyration, tau_rp) * terms.dphi_rp
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """A predicted compaction curve with everything needed to report it."""
+
+    mix_id: str
+    gyration: np.ndarray
+    phi_vp: np.ndarray
+    dphi_rp: np.ndarray
+    xi: np.ndarray
+    phi: np.ndarray
+    pct_gmm: np.ndarray
+    inputs: dict
+    readings: dict
+    warnings: list = field(default_factory=list)
+
+    def to_json_dict(self) -> dict:
+        """JSON-ready dict: mix, inputs (value/unit/source), readings, warnings, curve."""
+        curve = {name: getattr(self, name).tolist() for name in CSV_COLUMNS}
+        curve["gyration"] = [_number(v) for v in self.gyration]
+        return {"mix_id": self.mix_id, "inputs": self.inputs, "readings": self.readings,
+                "warnings": list(self.warnings), "curve": curve}
+
+    def csv_rows(self, header: bool = True) -> list[list]:
+        """Rows for ``csv.writer``: the header :data:`CSV_COLUMNS` first, then one per N."""
+        rows = [list(CSV_COLUMNS)] if header else []
+        for k in range(self.gyration.size):
+            rows.append([_number(self.gyration[k])] + [float(getattr(self, c)[k]) for c in CSV_COLUMNS[1:]])
+        return rows
+
+
+def _number(v):
+    v = float(v)
+    return int(v) if v.is_integer() else v
+
+
+def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *,
+                  phi0: float, phi0_source: str) -> Prediction:
+    """Predict phi(N) for a mix design (Eq. 10).
+
+    Parameters
+    ----------
+    mix : labtool.records.Mix
+    gyrations : int or array_like
+        An int n for N = 1..n, or gyration numbers >= 0.
+    options : ModelOptions
+        Readings and parameters; defaults follow MODEL.md and docs/model.md.
+    phi0 : float
+        Mixture volume fraction before the first gyration, 0 < phi0 <= 1 [-].
+    phi0_source : str
+        Where phi0 came from (``"--phi0"``, ``"specimen S1 at N = 0"``, ``"DEFAULT_PHI0"``);
+        reported with the inputs.
+
+    Returns
+    -------
+    Prediction
+        Arrays gyration, phi_vp, dphi_rp, xi, phi, pct_gmm = 100·phi; phi is never clipped:
+        phi > 1 is returned with a "model failure: negative air voids" warning.
+    """
+    where = f"mix {mix.id}"
+    if not (isinstance(phi0, (int, float)) and math.isfinite(phi0) and 0 < phi0 <= 1):
+        raise ModelInputError(f"{where}: phi0 = {phi0!r} ({phi0_source}) must lie in (0, 1]")
+    inputs = mix_inputs(mix, options)
+    terms = model_terms(inputs, gyrations, options)
+    tau_rp, tau_source, tau_warnings = balancing_point(inputs.r50_mm, options, where)
+    xi_n = xi(terms.gyration, tau_rp)
+    phi_vp = phi0 * terms.g_vp
+    phi = phi_vp + xi_n * terms.dphi_rp
+    warnings = list(inputs.warnings) + tau_warnings
+    over = phi > 1.0
+    if np.any(over):
+        first = terms.gyration[over].min()
+        warnings.append(
+            f"{where}: model failure: negative air voids (phi > 1) from N = {_number(first)} "
+            f"(max phi {phi.max():.4f}); values are returned unclipped")
+    used = inputs.as_dict()
+    used["tau_rp"] = Quantity(tau_rp, "gyrations", tau_source).as_dict()
+    used["phi0"] = Quantity(float(phi0), "-", phi0_source).as_dict()
+    return Prediction(mix_id=mix.id, gyration=terms.gyration, phi_vp=phi_vp,
+                      dphi_rp=terms.dphi_rp, xi=xi_n, phi=phi, pct_gmm=100.0 * phi,
+                      inputs=used, readings=options.readings(), warnings=warnings)
