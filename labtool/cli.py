@@ -115,11 +115,18 @@ def import_cmd(obj, paths, dry_run, replace, as_json, gmm_d2s, gmb_d2s):
     from labtool.importers import limits
     from labtool.store.imports import import_files, replicate_warnings
 
+    from labtool.importers.tables import TEXT_EXTENSIONS, WORKBOOK_EXTENSIONS
+
     files: list[Path] = []
     for p in paths:
-        files.extend(sorted(q for q in p.rglob("*") if q.is_file() and not q.name.startswith((".", "~$"))) if p.is_dir() else [p])
+        if p.is_dir():
+            found = sorted(q for q in p.rglob("*") if q.is_file() and not q.name.startswith((".", "~$"))
+                           and q.suffix.lower() in (WORKBOOK_EXTENSIONS | TEXT_EXTENSIONS) - {""})
+            files.extend(found)
+        else:
+            files.append(p)
     outcomes = import_files(obj.conn, files, replace=replace, dry_run=dry_run)
-    touched = {m for o in outcomes for m in o.mixes}
+    touched = {m for o in outcomes if o.added or o.replaced for m in o.mixes}
     flags = [] if dry_run else replicate_warnings(obj.conn, sorted(touched), gmm_d2s or limits.GMM_D2S, gmb_d2s or limits.GMB_D2S)
     if as_json:
         echo_json({"files": [o.to_json() for o in outcomes], "warnings": flags})

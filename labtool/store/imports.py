@@ -61,12 +61,10 @@ def import_files(conn: sqlite3.Connection, paths: list[Path], *, replace: bool =
     if problems:
         raise ImportFailed(problems)
     command = command or " ".join(["labtool"] + sys.argv[1:])
-    outcomes: list[FileOutcome] = []
     conn.execute("BEGIN IMMEDIATE")
     try:
         _check_references(conn, parsed)
-        for f in parsed:
-            outcomes.append(_store_file(conn, f, replace=replace, command=command))
+        outcomes = _store_files(conn, parsed, replace=replace, command=command)
         if dry_run:
             conn.execute("ROLLBACK")
             for o in outcomes:
@@ -106,62 +104,75 @@ def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> Non
         raise ImportFailed(problems)
 
 
-def _store_file(conn: sqlite3.Connection, f: ParsedFile, *, replace: bool, command: str) -> FileOutcome:
-    touched = {m.id for m in f.mixes} | {s.mix_id for s in f.specimens} | {g.mix_id for g in f.gmm}
-    touched |= {r[0] for g in f.gmb for r in conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (g.specimen_id,))}
-    touched |= {s.mix_id for g in f.gmb for s in f.specimens if s.id == g.specimen_id}
-    outcome = FileOutcome(f.file, f.kind, f.sha256, "imported", warnings=[str(w) for w in f.warnings],
-                          mixes=sorted(touched))
-    earlier = conn.execute("SELECT id, imported_at FROM imports WHERE sha256 = ? ORDER BY id LIMIT 1", (f.sha256,)).fetchone()
-    if earlier is not None:
-        outcome.status = "already imported"
-        outcome.import_id = earlier["id"]
-        outcome.warnings.append(f"{f.file}: identical to import #{earlier['id']} of {earlier['imported_at']}; nothing written")
-        return outcome
-    cur = conn.execute(
-        "INSERT INTO imports (file_name, sha256, kind, imported_at, tool_version, os_user, command, row_counts) VALUES (?,?,?,?,?,?,?,?)",
-        (Path(f.file).name, f.sha256, f.kind, datetime.now(timezone.utc).isoformat(timespec="seconds"),
-         __version__, os_user(), command, json.dumps(f.row_counts())))
-    import_id = cur.lastrowid
-    outcome.import_id = import_id
+def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: bool, command: str) -> list[FileOutcome]:
+    """Write every new file's records, all mixes first, then specimens, then gravities, so
+    that a file may refer to a mix or specimen that a later file of the same command holds."""
+    outcomes: list[FileOutcome] = []
+    pending: list[tuple[ParsedFile, FileOutcome]] = []
+    for f in files:
+        touched = {m.id for m in f.mixes} | {s.mix_id for s in f.specimens} | {g.mix_id for g in f.gmm}
+        touched |= {r[0] for g in f.gmb for r in conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (g.specimen_id,))}
+        touched |= {s.mix_id for other in files for g in f.gmb for s in other.specimens if s.id == g.specimen_id}
+        outcome = FileOutcome(f.file, f.kind, f.sha256, "imported", warnings=[str(w) for w in f.warnings],
+                              mixes=sorted(touched))
+        outcomes.append(outcome)
+        earlier = conn.execute("SELECT id, imported_at FROM imports WHERE sha256 = ? ORDER BY id LIMIT 1", (f.sha256,)).fetchone()
+        if earlier is not None:
+            outcome.import_id = earlier["id"]
+            outcome.status = f"already imported (#{earlier['id']}, {earlier['imported_at']})"
+            continue
+        cur = conn.execute(
+            "INSERT INTO imports (file_name, sha256, kind, imported_at, tool_version, os_user, command, row_counts) VALUES (?,?,?,?,?,?,?,?)",
+            (Path(f.file).name, f.sha256, f.kind, datetime.now(timezone.utc).isoformat(timespec="seconds"),
+             __version__, os_user(), command, json.dumps(f.row_counts())))
+        outcome.import_id = cur.lastrowid
+        pending.append((f, outcome))
+
     conflicts: list[Problem] = []
 
-    def upsert(entity: str, key: str, table: str, where_sql: str, where_args: tuple, content: dict, insert) -> None:
+    def upsert(f: ParsedFile, outcome: FileOutcome, entity: str, key: str, table: str, where_sql: str,
+               where_args: tuple, content: dict, insert) -> None:
         sha = content_hash(content)
         row = conn.execute(f"SELECT * FROM {table} WHERE {where_sql}", where_args).fetchone()
         if row is None:
             insert(sha)
             outcome.added[entity] = outcome.added.get(entity, 0) + 1
             return
-        old_sha = row["content_sha256"] if "content_sha256" in row.keys() else content_hash(_stored_content(conn, entity, row))
+        old_sha = row["content_sha256"] if "content_sha256" in row.keys() else content_hash(_stored_content(entity, row))
         if old_sha == sha:
             outcome.unchanged[entity] = outcome.unchanged.get(entity, 0) + 1
             return
         if not replace:
-            conflicts.append((entity, key))
+            conflicts.append(Problem(f.file, f"{entity} '{key}' is already in the store with different values; expected new ids, or --replace to supersede the stored record (it stays retrievable)"))
             return
         snapshot = _snapshot(conn, entity, row)
         conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
-                     (entity, key, import_id, json.dumps(snapshot, default=str)))
+                     (entity, key, outcome.import_id, json.dumps(snapshot, default=str)))
         _delete(conn, entity, row)
         insert(sha)
         outcome.replaced[entity] = outcome.replaced.get(entity, 0) + 1
 
-    for m in f.mixes:
-        upsert("mix", m.id, "mixes", "id = ?", (m.id,), m.content(), lambda sha, m=m: _insert_mix(conn, m, import_id, sha))
-    for s in f.specimens:
-        upsert("specimen", s.id, "specimens", "id = ?", (s.id,), s.content(), lambda sha, s=s: _insert_specimen(conn, s, import_id, sha))
-    for g in f.gmm:
-        upsert("gmm", f"{g.mix_id} / {g.sample}", "gmm_results", "mix_id = ? AND sample = ?", (g.mix_id, g.sample),
-               g.content(), lambda sha, g=g: _insert_gmm(conn, g, import_id))
-    for g in f.gmb:
-        upsert("gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
-               lambda sha, g=g: _insert_gmb(conn, g, import_id))
+    for f, o in pending:
+        for m in f.mixes:
+            upsert(f, o, "mix", m.id, "mixes", "id = ?", (m.id,), m.content(),
+                   lambda sha, m=m, o=o: _insert_mix(conn, m, o.import_id, sha))
+    for f, o in pending:
+        for s in f.specimens:
+            upsert(f, o, "specimen", s.id, "specimens", "id = ?", (s.id,), s.content(),
+                   lambda sha, s=s, o=o: _insert_specimen(conn, s, o.import_id, sha))
+    for f, o in pending:
+        for g in f.gmm:
+            upsert(f, o, "gmm", f"{g.mix_id} / {g.sample}", "gmm_results", "mix_id = ? AND sample = ?",
+                   (g.mix_id, g.sample), g.content(), lambda sha, g=g, o=o: _insert_gmm(conn, g, o.import_id))
+        for g in f.gmb:
+            upsert(f, o, "gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
+                   lambda sha, g=g, o=o: _insert_gmb(conn, g, o.import_id))
     if conflicts:
-        raise ImportFailed([Problem(f.file, f"{entity} '{key}' is already in the store with different values; expected new ids, or --replace to supersede the stored record (it stays retrievable)") for entity, key in conflicts])
-    if not outcome.added and not outcome.replaced:
-        outcome.status = "unchanged"
-    return outcome
+        raise ImportFailed(conflicts)
+    for _, o in pending:
+        if not o.added and not o.replaced:
+            o.status = "unchanged"
+    return outcomes
 
 
 def _insert_mix(conn, m, import_id, sha) -> None:
@@ -216,7 +227,7 @@ _GMM_FIELDS = ("mix_id", "sample", "method", "gmm", "mass_dry_g", "mass_in_water
 _GMB_FIELDS = ("specimen_id", "method", "gmb", "mass_dry_g", "mass_ssd_g", "mass_in_water_g", "absorption_pct")
 
 
-def _stored_content(conn, entity: str, row: sqlite3.Row) -> dict:
+def _stored_content(entity: str, row: sqlite3.Row) -> dict:
     """The content dict of a stored gravity result, shaped like ParsedGmm/ParsedGmb.content()."""
     fields = _GMM_FIELDS if entity == "gmm" else _GMB_FIELDS
     return {k: row[k] for k in fields}

@@ -1,0 +1,14 @@
+# make demo: set up and run the main job on the sample data; make test: set up and run the tests.
+.PHONY: setup demo test bench
+
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	bash scripts/demo.sh
+
+test: setup
+	.venv/bin/python -m pytest -q
+
+bench: setup
+	for b in bench/*.py; do .venv/bin/python "$$b" || exit 1; done

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# The main job on the bundled sample data, in a fresh store: import -> (calibrate -> report).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mkdir -p out
+export LABTOOL_DB=out/demo.db
+rm -f out/demo.db out/demo.db-wal out/demo.db-shm
+L=.venv/bin/labtool
+
+echo "== import the sample data (paper 3N mixes, synthetic logs; FHWA PITC real curves)"
+$L import sample_data/paper-3N sample_data/fhwa-pitc/Data.xlsx
+echo
+echo "== %Gmm at Nini, Ndes and the final gyration"
+$L specimens

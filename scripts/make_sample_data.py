@@ -1,0 +1,184 @@
+"""Make the synthetic sample data for the paper's three validation mixes (3N30, 3N50, 3N100)
+and the import templates.
+
+What is real and what is synthetic:
+- REAL (T. Man's paper, Table 1): the gradations as printed, the binder (PG64-22, 250 cP =
+  0.25 Pa·s at 135 °C), and r50 = 1.41 / 1.54 / 1.68 mm (kept as the mixes' r50 override).
+- SYNTHETIC (the paper does not give them): Pb, Gb, Gsb, Gmm (Rice masses), the specimen
+  masses, heights per gyration and SSD masses. Curves are log-linear in (1 + N),
+  %Gmm(N) = p_0 + k·log10(1 + N), with finer mixes compacting more (as the paper observed),
+  plus per-specimen scatter in p_0 and k, and heights rounded to 0.1 mm as a compactor
+  records them. They are deliberately NOT made with the hybrid model, so that calibrating
+  the model on them is not circular. A surface-texture correction C ≈ 0.985 is built in.
+
+Run from the repository root: .venv/bin/python scripts/make_sample_data.py
+Output is deterministic (fixed seed); the files in sample_data/ are its output.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from openpyxl import Workbook
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "sample_data" / "paper-3N"
+TEMPLATES = ROOT / "templates" / "import"
+SYNTHETIC_NOTE = "SYNTHETIC values except the Table 1 gradation, binder and r50 (scripts/make_sample_data.py)"
+
+SIEVES_MM = [12.5, 9.5, 6.3, 4.75, 2.36, 1.18, 0.60, 0.30, 0.15, 0.075]
+TABLE1 = {  # paper Table 1, % passing
+    "3N30": [100, 94.1, 71.5, 60.5, 42.4, 29.2, 19.7, 11.5, 6.1, 4.6],
+    "3N50": [100, 94.7, 72.2, 61.3, 38.2, 24.9, 16.4, 9.9, 5.7, 4.3],
+    "3N100": [100, 95.3, 72.9, 62.0, 34.0, 20.4, 12.8, 7.6, 4.2, 3.0],
+}
+R50_MM = {"3N30": 1.41, "3N50": 1.54, "3N100": 1.68}
+PB_PCT = {"3N30": 5.6, "3N50": 5.3, "3N100": 5.0}       # synthetic
+GSB = {"3N30": 2.645, "3N50": 2.650, "3N100": 2.655}    # synthetic
+GSE = 2.700                                             # synthetic
+GB = 1.030
+NDES, NMAX = 100, 160
+# Curve parameters per mix (synthetic): %Gmm at N = 0 (p_0) and slope k per decade of (1 + N).
+CURVE = {"3N30": (80.0, 8.6), "3N50": (79.3, 8.3), "3N100": (78.6, 8.0)}
+CORRECTION = 0.985
+DIAMETER_MM = 150.0
+TARGET_HEIGHT_MM = 115.0
+
+
+def gmm_of(pb: float) -> float:
+    return 100.0 / ((100.0 - pb) / GSE + pb / GB)
+
+
+def pct_gmm(mix: str, n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    p0, k = CURVE[mix]
+    p0 += rng.normal(0, 0.2)
+    k *= math.exp(rng.normal(0, 0.02))
+    return p0 + k * np.log10(1.0 + n)
+
+
+def make_specimen(mix: str, spec_id: str, n_final: int, rng: np.random.Generator) -> dict:
+    n = np.arange(0, n_final + 1)
+    pct = pct_gmm(mix, n, rng)
+    gmm = gmm_of(PB_PCT[mix])
+    gmb_true = gmm * pct[-1] / 100.0
+    area_cm2 = math.pi * DIAMETER_MM**2 / 4.0 / 100.0
+    h_final = TARGET_HEIGHT_MM * (1 + rng.normal(0, 0.01))
+    mass = round(gmb_true / CORRECTION * area_cm2 * h_final / 10.0, 1)
+    heights = np.round(h_final * pct[-1] / pct, 1)
+    # SSD masses that give Gmb_true with ~0.4 % absorption, rounded to 0.1 g.
+    a = mass - round(rng.uniform(0.5, 2.0), 1)
+    vol = a / gmb_true
+    b = round(a + 0.004 * vol, 1)
+    c = round(b - vol, 1)
+    return {"id": spec_id, "mix": mix, "n": n, "height": heights, "mass": mass, "ssd": (a, b, c)}
+
+
+def mix_design_rows(mixes: list[str]) -> list[list]:
+    rows = [
+        ["Mix ID", *mixes],
+        ["NMAS (mm)", *[9.5] * len(mixes)],
+        ["Pb (%)", *[PB_PCT[m] for m in mixes]],
+        ["Gb", *[GB] * len(mixes)],
+        ["Gsb", *[GSB[m] for m in mixes]],
+        ["Binder grade", *["PG 64-22"] * len(mixes)],
+        ["Binder viscosity (Pa·s)", *[0.25] * len(mixes)],
+        ["Ndes", *[NDES] * len(mixes)],
+        ["Design traffic (M ESALs)", *[10] * len(mixes)],
+        ["r50 override (mm)", *[R50_MM[m] for m in mixes]],
+        ["Notes", *[SYNTHETIC_NOTE] * len(mixes)],
+        [],
+        ["Sieve (mm)", "% passing"],
+    ]
+    for i, size in enumerate(SIEVES_MM):
+        rows.append([size, *[TABLE1[m][i] for m in mixes]])
+    return rows
+
+
+def log_rows(spec: dict, date: str, extra_meta: list[list] | None = None) -> list[list]:
+    rows = [
+        ["Specimen ID", spec["id"]],
+        ["Mix ID", spec["mix"]],
+        ["Mass (g)", spec["mass"]],
+        ["Diameter (mm)", DIAMETER_MM],
+        ["Pressure (kPa)", 600],
+        ["Angle (deg)", 1.16],
+        ["Gyration target", int(spec["n"][-1])],
+        ["Date", date],
+        *(extra_meta or []),
+        [],
+        ["Gyration", "Height (mm)"],
+    ]
+    rows += [[int(n), float(h)] for n, h in zip(spec["n"], spec["height"])]
+    return rows
+
+
+def write_xlsx(path: Path, sheets: dict[str, list[list]]) -> None:
+    wb = Workbook()
+    wb.remove(wb.active)
+    for name, rows in sheets.items():
+        ws = wb.create_sheet(name)
+        for row in rows:
+            ws.append(row)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    wb.save(path)
+
+
+def main() -> None:
+    rng = np.random.default_rng(20190601)
+    mixes = list(TABLE1)
+    specimens = [make_specimen(m, f"{m}-{k}", NDES, rng) for m in mixes for k in (1, 2, 3)]
+    gravities = [["Test", "Mix", "Specimen", "Sample", "Method", "Value", "A dry mass (g)", "B SSD mass (g)", "C mass in water (g)"]]
+    for m in mixes:
+        for sample in (1, 2):
+            g = gmm_of(PB_PCT[m]) + rng.normal(0, 0.002)
+            a = round(rng.uniform(1800, 2200), 1)
+            c = round(a - a / g, 1)
+            gravities.append(["Gmm", m, None, str(sample), "bowl", None, a, None, c])
+    for s in specimens:
+        a, b, c = s["ssd"]
+        gravities.append(["Gmb", s["mix"], s["id"], None, "ssd", None, a, b, c])
+
+    sheets = {"Mix design": mix_design_rows(mixes), "Gravities": gravities}
+    for i, s in enumerate(specimens):
+        sheets[s["id"]] = log_rows(s, f"2019-05-{10 + i:02d}")
+    write_xlsx(OUT / "run.xlsx", sheets)
+
+    # An Nmax specimen of 3N50 as a plain-text printer dump, Gmb given in the header block.
+    nmax = make_specimen("3N50", "3N50-4", NMAX, rng)
+    gmb4 = nmax["ssd"][0] / (nmax["ssd"][1] - nmax["ssd"][2])
+    lines = ["SGC COMPACTION REPORT (synthetic sample)", "",
+             "Specimen ID: 3N50-4", "Mix ID: 3N50", f"Mass (g): {nmax['mass']:.1f}", "Diameter (mm): 150.0",
+             "Pressure (kPa): 600", "Angle (deg): 1.16", f"Gyration target: {NMAX}", "Date: 2019-05-30",
+             f"Gmb: {gmb4:.3f}", "", "Gyration    Height (mm)"]
+    lines += [f"{int(n):>8}    {h:>8.1f}" for n, h in zip(nmax["n"], nmax["height"])]
+    (OUT / "3N50-4_nmax.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+    # A 3N30 replicate as a European semicolon CSV with decimal commas, cp1252 encoded.
+    s5 = make_specimen("3N30", "3N30-4", NDES, rng)
+    gmb5 = s5["ssd"][0] / (s5["ssd"][1] - s5["ssd"][2])
+    rows = log_rows(s5, "30.05.2019", [["Gmb", round(gmb5, 3)]])
+    text = "\n".join(";".join(str(c).replace(".", ",") if isinstance(c, float) else str(c) for c in row) for row in rows)
+    text = text.replace("Angle (deg)", "Angle (°)")
+    (OUT / "3N30-4_semicolon.csv").write_bytes((text + "\n").encode("cp1252"))
+
+    # Templates: the same layout with a few example rows.
+    example = make_specimen("3N50", "EXAMPLE-1", 5, rng)
+    tmpl_log = log_rows(example, "2026-01-15", [["Gmb", 2.412], ["Gmm", 2.487]])
+    tmpl_log[1][1] = "EXAMPLE-MIX"
+    TEMPLATES.mkdir(parents=True, exist_ok=True)
+    (TEMPLATES / "sgc_log_template.csv").write_text("\n".join(",".join(str(c) for c in r) for r in tmpl_log) + "\n", encoding="utf-8")
+    write_xlsx(TEMPLATES / "sgc_log_template.xlsx", {"SGC log": tmpl_log})
+    design = mix_design_rows(["3N50"])
+    design[0][1] = "EXAMPLE-MIX"
+    design[10][1] = "Replace these example values with your mix design"
+    tmpl_grav = [gravities[0], ["Gmm", "EXAMPLE-MIX", None, "1", "bowl", None, 2000.0, None, 1195.8],
+                 ["Gmm", "EXAMPLE-MIX", None, "2", "value", 2.488, None, None, None],
+                 ["Gmb", "EXAMPLE-MIX", "EXAMPLE-1", None, "ssd", None, 4780.2, 4786.9, 2805.0]]
+    run_log = [row for row in tmpl_log if row[:1] not in (["Gmb"], ["Gmm"])]  # gravities sheet holds them
+    write_xlsx(TEMPLATES / "run_template.xlsx", {"Mix design": design, "Gravities": tmpl_grav, "EXAMPLE-1": run_log})
+
+
+if __name__ == "__main__":
+    main()
