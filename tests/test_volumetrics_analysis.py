@@ -56,7 +56,7 @@ def test_specimen_hand_worked():
     assert_allclose([r["gse"], r["pba"], r["pbe"], r["dp"]],
                     [2.703039, 0.762661, 4.275472, 1.052515], atol=1e-6)
     assert r["nmas_mm"] == 12.5 and r["nmas_source"].startswith("gradation")
-    # exact log curve: k = 9, C1 = 79.124448 over N = 1..75; N92 = 10^((92 - C1)/9) = 10^1.430617 = 26.96
+    # exact log curve: k = 9, C1 = 79.124448 over N = 1..75; N92 = 10^((92 - C1)/9) = 10^1.430617 = 26.95
     assert_allclose([r["k"], r["c1"]], [K, C1], atol=1e-9)
     assert (r["fit"]["n_from"], r["fit"]["n_to"]) == (1.0, 75.0)
     assert_allclose(r["n92"], 10 ** ((92 - C1) / K), rtol=1e-3)

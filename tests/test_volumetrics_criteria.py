@@ -55,7 +55,7 @@ def test_override_ndes_not_in_table_uses_formula(m323):
 
 def test_formula_reproduces_nini_and_approximates_nmax(m323):
     # log Nini = 0.45 log Ndes gives the table's Nini exactly; log Nmax = 1.10 log Ndes is
-    # within 3 % of the table's Nmax (50 -> 73.9 vs 75, 125 -> 202.6 vs 205): the table wins.
+    # within 3 % of the table's Nmax (50 -> 73.9 vs 75, 100 -> 158.5 vs 160, 125 -> 202.6 vs 205): the table wins.
     for row in m323.gyration_rows:
         assert round(row.ndes**0.45) == row.nini
         assert math.isclose(row.ndes**1.10, row.nmax, rel_tol=0.03)
