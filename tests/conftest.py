@@ -1,0 +1,55 @@
+"""Shared fixtures: a fresh store per test and a CLI runner against it."""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from labtool.cli import cli
+from labtool.store.db import connect
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "sample_data"
+PAPER_RUN = SAMPLE / "paper-3N" / "run.xlsx"
+FHWA = SAMPLE / "fhwa-pitc" / "Data.xlsx"
+
+
+@pytest.fixture
+def db_path(tmp_path) -> Path:
+    return tmp_path / "store.db"
+
+
+@pytest.fixture
+def store(db_path) -> sqlite3.Connection:
+    conn = connect(db_path)
+    yield conn
+    conn.close()
+
+
+class Runner:
+    def __init__(self, db: Path):
+        self.db = db
+        self.runner = CliRunner()
+
+    def __call__(self, *args: str, expect: int | None = 0):
+        result = self.runner.invoke(cli, ["--db", str(self.db), *map(str, args)], catch_exceptions=False)
+        if expect is not None:
+            assert result.exit_code == expect, f"exit {result.exit_code}\nstdout:\n{result.stdout}\nstderr:\n{result.stderr}"
+        return result
+
+
+@pytest.fixture
+def run(db_path) -> Runner:
+    return Runner(db_path)
+
+
+def dump_store(path: Path) -> dict:
+    """Every row of every table, for comparing a store before and after a command."""
+    conn = sqlite3.connect(path)
+    tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name")]
+    out = {t: sorted(map(repr, conn.execute(f"SELECT * FROM {t}").fetchall())) for t in tables}
+    conn.close()
+    return out
