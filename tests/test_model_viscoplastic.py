@@ -73,7 +73,8 @@ def test_gap_at_zero_is_exact_and_never_closes():
     t = np.array([0.0, 1.0, 200.0, 2e4, 1e8])
     d = vp.gap_closed_form(t, cell)
     assert d[0] == cell.h0_m
-    assert np.all(d >= 0) and np.all(np.diff(d) < 0) or d[-1] == 0.0
+    assert np.all(d[:4] > 0) and np.all(np.diff(d[:4]) < 0)  # decays, never closes...
+    assert d[-1] == 0.0                                       # ...until it underflows
     g = vp.compaction_ratio(d, cell)
     assert g[0] == 1.0
     assert np.all(g <= cell.cell_height_m / cell.d50c_m)
