@@ -136,6 +136,9 @@ class ModelOptions:
             raise ValueError(f"option tau_rp={self.tau_rp!r} must be a finite number > 0")
         if len(self.tau_rp_poly) == 0 or not all(math.isfinite(c) for c in self.tau_rp_poly):
             raise ValueError(f"option tau_rp_poly={self.tau_rp_poly!r} needs finite coefficients")
+        if len(self.tau_rp_r50_range_mm) != 2:
+            raise ValueError(f"option tau_rp_r50_range_mm={self.tau_rp_r50_range_mm!r} needs two "
+                             "numbers LO,HI [mm]")
         lo, hi = self.tau_rp_r50_range_mm
         if not lo <= hi:
             raise ValueError(f"option tau_rp_r50_range_mm={self.tau_rp_r50_range_mm!r}: "
