@@ -70,6 +70,9 @@ class LabtoolGroup(click.Group):
             ctx.exit(1)
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
+        except BrokenPipeError:  # output piped into head/less that closed early
+            sys.stderr.close()
+            ctx.exit(0)
         except Exception as exc:  # noqa: BLE001 - the user gets one line, not a traceback
             if os.environ.get("LABTOOL_DEBUG"):
                 traceback.print_exc()
@@ -170,11 +173,6 @@ def mixes_cmd(obj, as_json):
         click.echo("* binder viscosity defaulted to 0.28 Pa·s (Superpave compaction viscosity)")
 
 
-def nini_for(ndes: int) -> int:
-    """Nini from Ndes by log Nini = 0.45·log Ndes (reproduces the M 323 table)."""
-    return round(10 ** (0.45 * math.log10(ndes)))
-
-
 def _pct_at(curve, n: int | None) -> float | None:
     if n is None:
         return None
@@ -189,17 +187,20 @@ def _pct_at(curve, n: int | None) -> float | None:
 def specimens_cmd(obj, mix_id, as_json):
     """List specimens with %Gmm at Nini, Ndes and the final gyration."""
     from labtool.store.queries import load_curve, load_mix, specimen_rows
+    from labtool.volumetrics import load_criteria
 
     if mix_id is not None:
         load_mix(obj.conn, mix_id)  # clear error for an unknown mix
+    criteria = load_criteria(None)
     rows = []
-    ndes_of = {}
+    levels_of = {}
     for r in specimen_rows(obj.conn, mix_id):
         curve = load_curve(obj.conn, r["id"])
-        if r["mix_id"] not in ndes_of:
-            ndes_of[r["mix_id"]] = load_mix(obj.conn, r["mix_id"]).ndes
-        ndes = ndes_of[r["mix_id"]] or r["gyration_target"]
-        nini = nini_for(ndes) if ndes else None
+        if r["mix_id"] not in levels_of:
+            m = load_mix(obj.conn, r["mix_id"])
+            levels_of[r["mix_id"]] = criteria.levels(m.traffic_mesal, m.ndes, None if m.ndes or m.traffic_mesal else r["gyration_target"])
+        levels = levels_of[r["mix_id"]]
+        nini, ndes = (levels.nini, levels.ndes) if levels else (None, None)
         rows.append({"id": r["id"], "mix": r["mix_id"], "curve_kind": r["curve_kind"], "mass_g": r["mass_g"],
                      "diameter_mm": r["diameter_mm"], "gmb": r["gmb"], "gmm": curve.gmm, "correction": curve.correction,
                      "n_final": int(curve.gyration[-1]) if len(curve.gyration) else None,
@@ -215,6 +216,61 @@ def specimens_cmd(obj, mix_id, as_json):
         click.echo(f"{r['id']:<14} {r['mix']:<10} {r['nini'] or '-':>4} {_fmt(r['pct_gmm_nini']):>6} "
                    f"{r['ndes'] or '-':>4} {_fmt(r['pct_gmm_ndes']):>6} {r['n_final'] or '-':>4} "
                    f"{_fmt(r['pct_gmm_final']):>6}  {_fmt(r['correction'], 4)}")
+
+
+@cli.command("volumetrics")
+@click.argument("target")
+@click.option("--ndes", type=click.IntRange(min=1), default=None, help="Design gyrations instead of the mix's (Nini and Nmax follow from the criteria set).")
+@click.option("--criteria", "criteria_name", default=None, help="Criteria set name or TOML path (default: AASHTO M 323).")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def volumetrics_cmd(obj, target, ndes, criteria_name, as_json):
+    """Volumetrics, compaction indices and criteria checks of a specimen or a mix.
+
+    \b
+    Example:
+      labtool volumetrics 3N50 --json
+      labtool volumetrics 3N50-1 --ndes 75
+    """
+    from labtool.store.queries import load_curve, load_curves, load_mix
+    from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics, specimen_volumetrics
+
+    try:
+        criteria = load_criteria(criteria_name)
+    except CriteriaError as exc:
+        raise LabtoolError(str(exc)) from exc
+    is_mix = obj.conn.execute("SELECT 1 FROM mixes WHERE id = ?", (target,)).fetchone() is not None
+    if is_mix:
+        mix = load_mix(obj.conn, target)
+        curves = load_curves(obj.conn, target)
+        if not curves:
+            raise LabtoolError(f"mix '{target}' has no specimens; expected compacted specimens to compute volumetrics")
+        result = mix_volumetrics(mix, curves, criteria, ndes)
+    else:
+        exists = obj.conn.execute("SELECT 1 FROM specimens WHERE id = ?", (target,)).fetchone()
+        if exists is None:
+            raise LabtoolError(f"'{target}' is neither a mix nor a specimen in the store; expected an id from 'labtool mixes' or 'labtool specimens'")
+        curve = load_curve(obj.conn, target)
+        result = specimen_volumetrics(curve, load_mix(obj.conn, curve.mix_id), criteria, ndes)
+    if as_json:
+        echo_json(result)
+        return
+    click.echo(f"{'mix' if is_mix else 'specimen'} {target}: criteria {result['criteria']['name']} "
+               f"(Nini {result.get('nini')}, Ndes {result.get('ndes')}, Nmax {result.get('nmax')}; {result.get('levels_source')})")
+    for key, label, digits in (("pct_gmm_nini", "%Gmm at Nini", 2), ("pct_gmm_ndes", "%Gmm at Ndes", 2),
+                               ("pct_gmm_nmax", "%Gmm at Nmax", 2), ("va", "Va %", 2), ("vma", "VMA %", 2),
+                               ("vfa", "VFA %", 1), ("dp", "dust proportion", 2), ("n92", "N92", 1),
+                               ("n96", "N96", 1), ("k", "slope k (%Gmm/decade)", 3), ("c1", "C1 %Gmm", 2),
+                               ("cdi", "CDI", 1), ("tdi", "TDI", 1), ("locking_point", "locking point", 0)):
+        value = result.get(key)
+        note = result.get("not_available", {}).get(key)
+        click.echo(f"  {label:<24} {_fmt(value, digits) if value is not None else (note or '-')}")
+    click.echo("checks:")
+    for c in result.get("checks", []):
+        verdict = {True: "pass", False: "FAIL", None: "n/a"}[c["pass"]]
+        click.echo(f"  {c['name']:<16} {_fmt(c['value']):>8}  {c['limit']:<24} {verdict}")
+    for note in result.get("notes", []):
+        click.echo(f"note: {note}", err=True)
 
 
 @cli.command("curve")
