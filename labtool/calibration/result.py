@@ -1,0 +1,308 @@
+"""Calibration result objects: named parameters with uncertainty, per-specimen fits, and a
+:class:`Calibration` that can be stored, printed and compared (lmfit-style, STYLE.md).
+
+A calibration turns into model options (:meth:`Calibration.model_options`): the pooled
+Eq. 7 A, B, tau and the tau_rp(r50) polynomial with its r50 range. The phi0 relation
+(:meth:`Calibration.phi0_for`) gives the starting volume fraction of a mix with no
+specimen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labtool.model import ModelOptions
+
+Z95 = 1.959963984540054
+"""Two-sided 95 % normal quantile, for intervals from standard errors."""
+
+
+def _clean(value):
+    """JSON-ready: floats that are not finite become None, numpy scalars plain numbers."""
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_clean(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One fitted (or fixed) parameter: value, standard error, 95 % interval and status.
+
+    ``status`` is ``fitted``, ``fixed`` (not fitted, value given) or ``at_bound`` (the
+    optimum sits on a bound: the standard error is not meaningful and is None).
+    """
+
+    name: str
+    value: float
+    stderr: float | None = None
+    ci_low: float | None = None
+    ci_high: float | None = None
+    unit: str = "-"
+    status: str = "fitted"
+
+    @property
+    def relative_width(self) -> float | None:
+        """Half-width of the 95 % interval over |value| (inf when value is 0)."""
+        if self.ci_low is None or self.ci_high is None:
+            return None
+        if self.value == 0:
+            return math.inf
+        return 0.5 * (self.ci_high - self.ci_low) / abs(self.value)
+
+    def to_json_dict(self) -> dict:
+        return _clean({"value": self.value, "stderr": self.stderr, "ci_low": self.ci_low,
+                       "ci_high": self.ci_high, "unit": self.unit, "status": self.status})
+
+    @classmethod
+    def from_json_dict(cls, name: str, d: dict) -> Parameter:
+        return cls(name=name, value=d["value"], stderr=d.get("stderr"), ci_low=d.get("ci_low"),
+                   ci_high=d.get("ci_high"), unit=d.get("unit", "-"), status=d.get("status", "fitted"))
+
+    def line(self) -> str:
+        """``name = value ± stderr [lo, hi] unit (status)`` for text reports."""
+        se = "" if self.stderr is None else f" ± {self.stderr:.3g}"
+        ci = "" if self.ci_low is None else f" [{self.ci_low:.4g}, {self.ci_high:.4g}]"
+        unit = "" if self.unit == "-" else f" {self.unit}"
+        status = "" if self.status == "fitted" else f" ({self.status})"
+        return f"{self.name} = {self.value:.5g}{se}{ci}{unit}{status}"
+
+
+@dataclass(frozen=True)
+class SpecimenFit:
+    """One specimen's own fit, with the pooled Eq. 7 parameters held at their values."""
+
+    specimen_id: str
+    mix_id: str
+    import_sha256: str
+    content_sha256: str
+    r50_mm: float
+    n_points: int
+    n_first: int
+    n_last: int
+    parameters: dict  # name -> Parameter (tau_rp always, phi0, eta_scale)
+    phi0_source: str
+    rmse_pct_gmm: float
+    r2: float | None
+    bounds_hit: tuple[str, ...] = ()
+    used_in_curves: bool = True
+    notes: tuple[str, ...] = ()
+
+    def to_json_dict(self) -> dict:
+        return _clean({
+            "specimen": self.specimen_id, "mix": self.mix_id, "import_sha256": self.import_sha256,
+            "content_sha256": self.content_sha256, "r50_mm": self.r50_mm,
+            "n_points": self.n_points, "n_first": self.n_first, "n_last": self.n_last,
+            "parameters": {k: p.to_json_dict() for k, p in self.parameters.items()},
+            "phi0_source": self.phi0_source, "rmse_pct_gmm": self.rmse_pct_gmm, "r2": self.r2,
+            "bounds_hit": list(self.bounds_hit), "used_in_curves": self.used_in_curves,
+            "notes": list(self.notes)})
+
+
+@dataclass(frozen=True)
+class Relation:
+    """A polynomial y(x) fitted across specimens, highest power first, with its covariance.
+
+    Used for tau_rp(r50) and for phi0(r50 or FAM fraction). ``kind`` is what was fitted
+    (``parabola``, ``line``, ``constant``); ``requested`` what was asked for; ``note`` says
+    why they differ.
+    """
+
+    quantity: str
+    basis: str
+    kind: str
+    requested: str
+    coefficients: tuple[float, ...]
+    covariance: tuple[tuple[float, ...], ...]
+    x_range: tuple[float, float]
+    n_specimens: int
+    n_distinct_x: int
+    residual_sd: float | None = None
+    note: str | None = None
+
+    def value(self, x: float) -> tuple[float, float]:
+        """(y, standard error of the fitted mean at x)."""
+        degree = len(self.coefficients) - 1
+        v = np.array([x ** (degree - k) for k in range(degree + 1)], dtype=float)
+        y = float(v @ np.asarray(self.coefficients, dtype=float))
+        cov = np.asarray(self.covariance, dtype=float)
+        var = float(v @ cov @ v) if cov.size else 0.0
+        return y, math.sqrt(max(var, 0.0))
+
+    def inside(self, x: float, slack: float = 1e-9) -> bool:
+        return self.x_range[0] - slack <= x <= self.x_range[1] + slack
+
+    def to_json_dict(self) -> dict:
+        return _clean({
+            "quantity": self.quantity, "basis": self.basis, "kind": self.kind,
+            "requested": self.requested, "coefficients": list(self.coefficients),
+            "covariance": [list(r) for r in self.covariance], "x_range": list(self.x_range),
+            "n_specimens": self.n_specimens, "n_distinct_x": self.n_distinct_x,
+            "residual_sd": self.residual_sd, "note": self.note})
+
+    @classmethod
+    def from_json_dict(cls, d: dict) -> Relation:
+        return cls(quantity=d["quantity"], basis=d["basis"], kind=d["kind"],
+                   requested=d["requested"], coefficients=tuple(d["coefficients"]),
+                   covariance=tuple(tuple(float("nan") if v is None else v for v in r)
+                                    for r in d["covariance"]),
+                   x_range=tuple(d["x_range"]), n_specimens=d["n_specimens"],
+                   n_distinct_x=d["n_distinct_x"], residual_sd=d.get("residual_sd"),
+                   note=d.get("note"))
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """Something the user must know about a calibration: never dropped silently.
+
+    ``kind``: ``at_bound``, ``unidentifiable``, ``correlated``, ``outlier``,
+    ``outside_range``, ``cannot_represent``, ``poor_fit``, ``fallback``, ``excluded``.
+    """
+
+    kind: str
+    subject: str
+    message: str
+
+    def to_json_dict(self) -> dict:
+        return {"kind": self.kind, "subject": self.subject, "message": self.message}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """One calibration: pooled parameters, relations across specimens, per-specimen fits.
+
+    ``version`` is None for a result that was not stored (``--dry-run``, cross-validation).
+    """
+
+    version: int | None
+    created_at: str
+    inputs_sha256: str
+    settings: dict
+    options: dict
+    parameters: dict  # name -> Parameter (rp_a, rp_b, rp_tau)
+    correlations: dict  # {"names": [...], "matrix": [[...]]}
+    tau_rp_curve: Relation
+    phi0_relation: Relation
+    specimens: tuple[SpecimenFit, ...]
+    diagnostics: tuple[Diagnostic, ...]
+    libraries: dict
+    summary: dict = field(default_factory=dict)
+    tool_version: str = ""
+    command: str = ""
+    active: bool = False
+
+    @property
+    def label(self) -> str:
+        return "uncommitted" if self.version is None else f"v{self.version}"
+
+    def model_options(self, base: ModelOptions | None = None) -> ModelOptions:
+        """The stored model readings with the calibrated Eq. 7 parameters and tau_rp(r50)."""
+        if base is None:
+            known = {k: v for k, v in self.options.items()}
+            for k, v in list(known.items()):
+                if isinstance(v, list):
+                    known[k] = tuple(v)
+            base = ModelOptions(**known)
+        lo, hi = self.tau_rp_curve.x_range
+        return base.with_overrides(
+            rp_a=self.parameters["rp_a"].value, rp_b=self.parameters["rp_b"].value,
+            rp_tau=self.parameters["rp_tau"].value,
+            tau_rp_poly=tuple(float(c) for c in self.tau_rp_curve.coefficients),
+            tau_rp_r50_range_mm=(float(lo), float(hi)))
+
+    def tau_rp_for(self, r50_mm: float) -> tuple[float, float]:
+        """tau_rp from the calibrated curve at r50, with the standard error of the curve."""
+        return self.tau_rp_curve.value(r50_mm)
+
+    def phi0_for(self, inputs) -> tuple[float, float, str]:
+        """(phi0, standard error, source) for a mix's :class:`labtool.model.MixInputs`."""
+        x = basis_value(inputs, self.phi0_relation.basis)
+        y, se = self.phi0_relation.value(x)
+        source = (f"calibrated phi0 relation {self.label} (vs {self.phi0_relation.basis}, "
+                  f"{self.phi0_relation.kind})")
+        return y, se, source
+
+    def to_json_dict(self) -> dict:
+        return _clean({
+            "version": self.version, "active": self.active, "created_at": self.created_at,
+            "inputs_sha256": self.inputs_sha256, "tool_version": self.tool_version,
+            "command": self.command, "libraries": self.libraries, "settings": self.settings,
+            "options": self.options,
+            "parameters": {k: p.to_json_dict() for k, p in self.parameters.items()},
+            "correlations": self.correlations, "tau_rp_curve": self.tau_rp_curve.to_json_dict(),
+            "phi0_relation": self.phi0_relation.to_json_dict(), "summary": self.summary,
+            "specimens": [s.to_json_dict() for s in self.specimens],
+            "diagnostics": [d.to_json_dict() for d in self.diagnostics]})
+
+    def same_parameters(self, other: Calibration) -> bool:
+        """True when the fitted numbers are identical (for reruns on unchanged data)."""
+        def numbers(c: Calibration) -> dict:
+            d = c.to_json_dict()
+            return {k: d[k] for k in ("parameters", "tau_rp_curve", "phi0_relation", "correlations")} | {
+                "specimens": [s["parameters"] for s in d["specimens"]]}
+        return numbers(self) == numbers(other)
+
+    def report(self) -> str:
+        """A printable report: parameters, relations, specimens, diagnostics."""
+        lines = [f"calibration {self.label}" + (" (active)" if self.active else "")
+                 + (f", {self.created_at}" if self.created_at else "")]
+        s = self.summary
+        if s:
+            lines.append(f"  {s.get('n_specimens')} specimens of {s.get('n_mixes')} mixes, "
+                         f"fit over {s.get('fit_range')}; overall RMSE "
+                         f"{s.get('rmse_pct_gmm', float('nan')):.3f} %Gmm")
+        lines.append("pooled Eq. 7 parameters:")
+        lines += ["  " + p.line() for p in self.parameters.values()]
+        names = self.correlations.get("names", [])
+        matrix = self.correlations.get("matrix", [])
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                r = matrix[i][j]
+                if r is not None:
+                    lines.append(f"  corr({names[i]}, {names[j]}) = {r:+.3f}")
+        for rel in (self.tau_rp_curve, self.phi0_relation):
+            coef = ", ".join(f"{c:.6g}" for c in rel.coefficients)
+            lines.append(f"{rel.quantity}({rel.basis}): {rel.kind} [{coef}] (highest power first), "
+                         f"fitted on {rel.n_specimens} specimens, {rel.basis} "
+                         f"{rel.x_range[0]:.3f}-{rel.x_range[1]:.3f}"
+                         + (f"; {rel.note}" if rel.note else ""))
+        lines.append(f"{'specimen':<14} {'mix':<10} {'r50 mm':>6} {'tau_rp':>18} {'phi0':>7} "
+                     f"{'RMSE':>6} {'R2':>6}  notes")
+        for f in self.specimens:
+            tau = f.parameters["tau_rp"]
+            tau_txt = f"{tau.value:.3g}" + (f" ± {tau.stderr:.2g}" if tau.stderr is not None else "")
+            notes = ", ".join(list(f.bounds_hit and [f"at bound: {', '.join(f.bounds_hit)}"] or [])
+                              + ([] if f.used_in_curves else ["not in curves"]))
+            r2 = "-" if f.r2 is None else f"{f.r2:.3f}"
+            lines.append(f"{f.specimen_id:<14} {f.mix_id:<10} {f.r50_mm:>6.3f} {tau_txt:>18} "
+                         f"{f.parameters['phi0'].value:>7.4f} {f.rmse_pct_gmm:>6.3f} {r2:>6}  {notes}")
+        if self.diagnostics:
+            lines.append("diagnostics:")
+            lines += [f"  {d.kind}: {d.message}" for d in self.diagnostics]
+        else:
+            lines.append("diagnostics: none")
+        return "\n".join(lines)
+
+
+PHI0_BASES = {
+    "r50_mm": "median radius r50 of the gradation [mm]",
+    "fam_fraction": "FAM share of the aggregate mass (finer than 2.36 mm) [-]",
+}
+
+
+def basis_value(inputs, basis: str) -> float:
+    """The x of a relation for a mix: r50 [mm] or the FAM (fine) fraction [-]."""
+    if basis == "r50_mm":
+        return float(inputs.r50_mm)
+    if basis == "fam_fraction":
+        return float(1.0 - inputs.coarse_fraction)
+    raise ValueError(f"unknown relation basis {basis!r}; choose one of {', '.join(PHI0_BASES)}")
