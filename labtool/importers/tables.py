@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import re
+import stat
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,8 @@ MAX_ROWS = 200_000
 """Refuse sheets with more rows than this (10,000 gyrations is already far beyond any test)."""
 MAX_UNZIPPED_BYTES = 500 * 1024 * 1024
 """Refuse workbooks whose parts would unpack to more than this (zip bombs)."""
+MAX_CELL_CHARS = 100_000
+"""Refuse a text file with a field longer than this (a file with no line breaks at all)."""
 
 WORKBOOK_EXTENSIONS = {".xlsx", ".xlsm", ".xls", ".ods"}
 TEXT_EXTENSIONS = {".csv", ".tsv", ".txt", ".dat", ".prn", ""}
@@ -54,16 +57,13 @@ def read_table_file(path: Path, display_name: str | None = None) -> Table:
     """Read ``path`` into sheets. Problems (wrong format, empty file, uncached formulas) are
     returned in ``Table.problems`` rather than raised, so the caller reports them all."""
     name = display_name or path.name
-    problems: list[Problem] = []
+    problem = size_problem(path, name)
+    if problem is not None:
+        return Table(name, "unknown", [], [problem])
     try:
-        size = path.stat().st_size
+        data = path.read_bytes()
     except OSError as exc:
         return Table(name, "unknown", [], [Problem(name, f"cannot read file ({exc.strerror}); expected a readable file")])
-    if size == 0:
-        return Table(name, "unknown", [], [Problem(name, "file is empty; expected an SGC log, gravities, mix design or run workbook")])
-    if size > MAX_FILE_BYTES:
-        return Table(name, "unknown", [], [Problem(name, f"file is {size / 1e6:.0f} MB; expected at most {MAX_FILE_BYTES / 1e6:.0f} MB")])
-    data = path.read_bytes()
     ext = path.suffix.lower()
     is_zip = data[:4] == b"PK\x03\x04"
     is_ole = data[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1"
@@ -78,6 +78,22 @@ def read_table_file(path: Path, display_name: str | None = None) -> Table:
     return _read_text(name, data)
 
 
+def size_problem(path: Path, name: str) -> Problem | None:
+    """Refuse without reading: missing, unreadable, not a regular file, empty or too large."""
+    try:
+        st = path.stat()
+    except OSError as exc:
+        return Problem(name, f"cannot read file ({exc.strerror}); expected a readable file")
+    if not stat.S_ISREG(st.st_mode):
+        return Problem(name, "is not a regular file (a device, pipe or socket); expected a file saved by the compactor or a spreadsheet")
+    if st.st_size == 0:
+        return Problem(name, "file is empty; expected an SGC log, gravities, mix design or run workbook")
+    if st.st_size > MAX_FILE_BYTES:
+        return Problem(name, f"file is {st.st_size / 1e6:,.0f} MB; expected at most {MAX_FILE_BYTES / 1e6:.0f} MB "
+                             "(an SGC log is a few kB, a run workbook under 1 MB)")
+    return None
+
+
 def _read_workbook(path: Path, name: str, data: bytes, is_zip: bool) -> Table:
     problems: list[Problem] = []
     if is_zip:
@@ -85,17 +101,25 @@ def _read_workbook(path: Path, name: str, data: bytes, is_zip: bool) -> Table:
             with zipfile.ZipFile(io.BytesIO(data)) as zf:
                 unpacked = sum(info.file_size for info in zf.infolist())
                 if unpacked > MAX_UNZIPPED_BYTES:
-                    return Table(name, "workbook", [], [Problem(name, f"workbook would unpack to {unpacked / 1e6:.0f} MB; expected at most {MAX_UNZIPPED_BYTES / 1e6:.0f} MB")])
+                    return Table(name, "workbook", [], [Problem(name, f"workbook would unpack to {unpacked / 1e6:,.0f} MB; expected at most {MAX_UNZIPPED_BYTES / 1e6:.0f} MB")])
                 problems.extend(_uncached_formulas(zf, name))
-        except zipfile.BadZipFile:
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, OSError, ValueError,
+                RuntimeError, UnicodeDecodeError):
+            # a damaged entry, a size that lies (zipfile stops at the declared size and fails the CRC),
+            # an unsupported compression, an encrypted part
             return Table(name, "workbook", [], [Problem(name, "is a damaged zip package; expected a workbook saved by Excel or LibreOffice")])
     try:
         wb = CalamineWorkbook.from_path(str(path))
         sheets = []
         for sheet_name in wb.sheet_names:
-            rows = wb.get_sheet_by_name(sheet_name).to_python(skip_empty_area=False)
+            sheet = wb.get_sheet_by_name(sheet_name)
+            height = max(sheet.height, sheet.total_height)  # before the cells are turned into Python objects
+            if height > MAX_ROWS:
+                problems.append(Problem(name, f"has {height:,} rows; expected at most {MAX_ROWS:,}", sheet=sheet_name))
+                continue
+            rows = sheet.to_python(skip_empty_area=False)
             if len(rows) > MAX_ROWS:
-                problems.append(Problem(name, f"has {len(rows)} rows; expected at most {MAX_ROWS}", sheet=sheet_name))
+                problems.append(Problem(name, f"has {len(rows):,} rows; expected at most {MAX_ROWS:,}", sheet=sheet_name))
                 continue
             sheets.append(Sheet(sheet_name, [[_clean_cell(c) for c in row] for row in rows]))
     except Exception as exc:  # calamine raises its own error types for damaged files
@@ -170,14 +194,21 @@ def _read_text(name: str, data: bytes) -> Table:
     text = decode_text(data)
     lines = text.splitlines()
     if len(lines) > MAX_ROWS:
-        return Table(name, "text", [], [Problem(name, f"has {len(lines)} lines; expected at most {MAX_ROWS}")])
+        return Table(name, "text", [], [Problem(name, f"has {len(lines):,} lines; expected at most {MAX_ROWS:,} (10,000 gyrations at the most)")])
     if not any(line.strip() for line in lines):
         return Table(name, "text", [], [Problem(name, "holds only blank lines; expected an SGC log, gravities or mix design")])
-    delimiter = sniff_delimiter(lines)
-    if delimiter is None:
-        rows = [_split_whitespace(line) for line in lines]
-    else:
-        rows = [[c.strip() or None for c in r] for r in csv.reader(lines, delimiter=delimiter)]
+    longest = max(len(line) for line in lines)
+    if longest > MAX_CELL_CHARS:
+        row = next(i for i, line in enumerate(lines) if len(line) == longest) + 1
+        return Table(name, "text", [], [Problem(name, f"line is {longest:,} characters long; expected lines of at most {MAX_CELL_CHARS:,} (a text log, not binary data)", row=row)])
+    try:
+        delimiter = sniff_delimiter(lines)
+        if delimiter is None:
+            rows = [_split_whitespace(line) for line in lines]
+        else:
+            rows = [[c.strip() or None for c in r] for r in csv.reader(lines, delimiter=delimiter)]
+    except csv.Error as exc:  # e.g. a NUL byte past the first 4 kB
+        return Table(name, "text", [], [Problem(name, f"cannot be read as text ({exc}); expected a text height log (CSV/TSV/TXT)")])
     return Table(name, "text", [Sheet(None, rows)], [])
 
 

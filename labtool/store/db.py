@@ -9,8 +9,10 @@ connection runs in autocommit mode so that nothing commits behind our back.
 from __future__ import annotations
 
 import os
+import random
 import re
 import sqlite3
+import time
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -20,6 +22,9 @@ from labtool.errors import LabtoolError
 SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
 DEFAULT_DB_PATH = "labtool.db"
 BUSY_TIMEOUT_MS = 30_000
+BUSY_RETRY_SECONDS = 120.0
+"""How long ``begin_immediate`` keeps retrying a busy store (on top of each attempt's busy
+timeout) before telling the user which store is busy."""
 
 
 def schema_files() -> list[tuple[int, Path]]:
@@ -54,23 +59,135 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True) -
         raise LabtoolError(f"{path}: folder {path.parent} does not exist; expected a writable folder for the store")
     try:
         conn = sqlite3.connect(path, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000)
+    except sqlite3.Error as exc:
+        raise store_error(path, exc, "cannot open the store") from exc
+    try:
         conn.row_factory = sqlite3.Row
         conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
         conn.execute("PRAGMA foreign_keys = ON")
-        mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-        if mode.lower() != "wal" and str(path) != ":memory:":
-            conn.execute("PRAGMA synchronous = FULL")
+        _retry_busy(lambda: conn.execute("PRAGMA journal_mode = WAL").fetchone())
+        # FULL: a commit is on disk before the command reports it (a power cut, not only a
+        # killed process, keeps every committed import).
+        conn.execute("PRAGMA synchronous = FULL")
     except sqlite3.DatabaseError as exc:
+        conn.close()
+        if _kind(exc) in ("readonly", "full", "cantopen", "ioerr"):
+            raise store_error(path, exc, "cannot open the store") from exc
         raise LabtoolError(f"{path}: cannot open as a labtool store ({exc}); expected an SQLite file made by labtool") from exc
     if migrate:
-        migrate_schema(conn, path)
+        try:
+            migrate_schema(conn, path)
+        except BaseException:
+            conn.close()
+            raise
     return conn
 
 
+def db_file(conn: sqlite3.Connection) -> str:
+    """The file of the connection's main database ('' for an in-memory store)."""
+    try:
+        for row in conn.execute("PRAGMA database_list"):
+            if row[1] == "main":
+                return row[2] or ":memory:"
+    except sqlite3.Error:
+        pass
+    return "store"
+
+
+def _kind(exc: BaseException) -> str | None:
+    """Classify an SQLite failure the user can act on (None: anything else)."""
+    name = getattr(exc, "sqlite_errorname", "") or ""
+    text = str(exc).lower()
+    if name.startswith("SQLITE_BUSY") or name.startswith("SQLITE_LOCKED") or "database is locked" in text or "database is busy" in text:
+        return "busy"
+    if name.startswith("SQLITE_READONLY") or "readonly database" in text or "read-only" in text:
+        return "readonly"
+    if name.startswith("SQLITE_FULL") or "disk is full" in text:
+        return "full"
+    if name.startswith("SQLITE_CANTOPEN") or "unable to open database" in text:
+        return "cantopen"
+    if name.startswith("SQLITE_IOERR") or "disk i/o error" in text:
+        return "ioerr"
+    if name.startswith("SQLITE_CORRUPT") or name.startswith("SQLITE_NOTADB") or "malformed" in text or "not a database" in text:
+        return "corrupt"
+    return None
+
+
+def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write to the store") -> LabtoolError:
+    """A LabtoolError naming the store file and what the user can do about ``exc``."""
+    kind = _kind(exc)
+    folder = Path(str(path)).parent if str(path) not in ("", ":memory:") else Path(".")
+    hint = {
+        "readonly": f"the store or its folder {folder} is read-only; expected write permission on both "
+                    "(SQLite keeps -wal and -shm files next to the store)",
+        "full": f"the disk holding {folder} is full; expected free space (nothing of this command was written)",
+        "cantopen": f"the file cannot be opened; expected a readable and writable store in an existing folder {folder}",
+        "ioerr": f"the disk reported an I/O error; expected a working disk (nothing of this command was written; "
+                 "run 'labtool check')",
+        "busy": f"another labtool process kept the store busy for too long; expected it to finish (retry the command)",
+        "corrupt": "the store file is damaged; expected an intact SQLite file (restore the last 'labtool backup')",
+    }.get(kind, "expected a working labtool store")
+    return LabtoolError(f"{path}: {doing} ({exc}); {hint}")
+
+
+@contextmanager
+def store_errors(conn_or_path, doing: str = "cannot write to the store") -> Iterator[None]:
+    """Turn SQLite failures the user can act on (read-only, disk full, busy, damaged) into a
+    LabtoolError naming the store; other SQLite errors pass through unchanged."""
+    try:
+        yield
+    except sqlite3.Error as exc:
+        if _kind(exc) is None:
+            raise
+        path = db_file(conn_or_path) if isinstance(conn_or_path, sqlite3.Connection) else conn_or_path
+        raise store_error(path, exc, doing) from exc
+
+
+def _retry_busy(fn, budget_s: float = BUSY_RETRY_SECONDS):
+    """Call ``fn`` and retry while SQLite says busy/locked (SQLite returns SQLITE_BUSY without
+    waiting in a few cases, e.g. while another connection recovers or changes the journal
+    mode). Jittered backoff, so that waiting processes do not retry in step."""
+    deadline = time.monotonic() + budget_s
+    delay = 0.005
+    while True:
+        try:
+            return fn()
+        except sqlite3.OperationalError as exc:
+            if _kind(exc) != "busy" or time.monotonic() >= deadline:
+                raise
+        time.sleep(delay * (0.5 + random.random()))
+        delay = min(delay * 2, 0.5)
+
+
+def begin_immediate(conn: sqlite3.Connection) -> None:
+    """Start a write transaction, waiting (busy timeout, then retries) for other writers.
+    Raises a LabtoolError naming the store if it stays busy or cannot be written."""
+    with store_errors(conn, "cannot start a write transaction"):
+        _retry_busy(lambda: conn.execute("BEGIN IMMEDIATE"))
+
+
+def rollback_quietly(conn: sqlite3.Connection) -> None:
+    """Roll back if a transaction is open (SQLite may already have rolled back on an I/O or
+    disk-full error)."""
+    if conn.in_transaction:
+        try:
+            conn.execute("ROLLBACK")
+        except sqlite3.Error:
+            pass
+
+
 def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store") -> int:
-    """Apply the migrations the store lacks, each in its own transaction. Returns the version."""
-    current = conn.execute("PRAGMA user_version").fetchone()[0]
+    """Apply the migrations the store lacks, each in its own transaction. Returns the version.
+
+    The version is read again inside each write transaction: several processes opening a new
+    store at once apply every migration exactly once."""
     files = schema_files()
+
+    def version_now() -> int:
+        return conn.execute("PRAGMA user_version").fetchone()[0]
+
+    with store_errors(path, "cannot read the store's schema version"):
+        current = version_now()
     if current > len(files):
         raise LabtoolError(
             f"{path}: store schema version {current} is newer than this labtool knows ({len(files)}); "
@@ -79,33 +196,65 @@ def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store") -> int:
     for version, sql_path in files[current:]:
         sql = sql_path.read_text(encoding="utf-8")
         try:
-            conn.execute("BEGIN IMMEDIATE")
+            begin_immediate(conn)
+            before = version_now()
+            if before >= version:  # another process applied it meanwhile
+                conn.execute("COMMIT")
+                continue
             # executescript would commit first; run statement by statement inside our transaction.
             for statement in split_sql(sql):
                 conn.execute(statement)
             conn.execute(f"PRAGMA user_version = {version}")
+            if _has_table(conn, "audit_log"):
+                from labtool.store import audit
+                audit.record(conn, "migrate", "store", "schema", details={"from_version": before, "to_version": version,
+                                                                          "file": sql_path.name})
             conn.execute("COMMIT")
-        except sqlite3.OperationalError as exc:
-            if conn.in_transaction:
-                conn.execute("ROLLBACK")
+        except sqlite3.Error as exc:
+            rollback_quietly(conn)
             raise LabtoolError(f"{path}: cannot apply schema {sql_path.name} ({exc}); expected a writable store") from exc
+        except BaseException:
+            rollback_quietly(conn)
+            raise
     return len(files)
 
 
+def _has_table(conn: sqlite3.Connection, name: str) -> bool:
+    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
+
+
 def split_sql(script: str) -> list[str]:
-    """Split a schema file into statements (the files hold no semicolons inside literals)."""
-    without_comments = "\n".join(line.split("--", 1)[0] for line in script.splitlines())
-    return [s.strip() for s in without_comments.split(";") if s.strip()]
+    """Split a schema file into complete statements.
+
+    Pieces between semicolons are joined until SQLite calls them a complete statement, so a
+    trigger body (``BEGIN ... ; ... END``), a semicolon in a literal or in a comment is kept
+    whole. Pieces holding only comments are dropped."""
+    statements, buffer = [], ""
+    for piece in script.split(";"):
+        buffer += piece + ";"
+        if sqlite3.complete_statement(buffer):
+            if _strip_comments(buffer).strip(" \t\r\n;"):
+                statements.append(buffer.strip())
+            buffer = ""
+    if _strip_comments(buffer).strip(" \t\r\n;"):
+        raise RuntimeError(f"incomplete SQL statement at the end of a schema file: {buffer.strip()[:80]!r}")
+    return statements
+
+
+def _strip_comments(sql: str) -> str:
+    """The SQL without ``--`` line comments (only to tell empty pieces; not for execution)."""
+    return "\n".join(line.split("--", 1)[0] for line in sql.splitlines())
 
 
 @contextmanager
 def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
-    """One write transaction: everything inside commits together or not at all."""
-    conn.execute("BEGIN IMMEDIATE")
+    """One write transaction: everything inside commits together or not at all. Busy stores
+    are waited for; read-only, full or failing disks become a LabtoolError naming the store."""
+    begin_immediate(conn)
     try:
-        yield conn
+        with store_errors(conn):
+            yield conn
+            conn.execute("COMMIT")
     except BaseException:
-        conn.execute("ROLLBACK")
+        rollback_quietly(conn)
         raise
-    else:
-        conn.execute("COMMIT")

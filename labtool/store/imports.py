@@ -11,10 +11,8 @@ Rules (README, docs/store.md):
 
 from __future__ import annotations
 
-import getpass
 import json
 import sqlite3
-import sys
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -23,8 +21,11 @@ from labtool import __version__
 from labtool.errors import ImportFailed, Problem
 from labtool.importers import read_file
 from labtool.importers.parsed import ParsedFile, content_hash
+from labtool.importers.tables import size_problem
 from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S
-from labtool.store.db import transaction
+from labtool.store import audit
+from labtool.store.audit import os_user  # noqa: F401 - kept importable from here
+from labtool.store.db import begin_immediate, rollback_quietly, store_errors
 
 
 @dataclass
@@ -45,36 +46,36 @@ class FileOutcome:
         return self.__dict__.copy()
 
 
-def os_user() -> str:
-    try:
-        return getpass.getuser()
-    except Exception:  # no user name in a container without passwd entry
-        return "unknown"
-
-
 def import_files(conn: sqlite3.Connection, paths: list[Path], *, replace: bool = False,
                  dry_run: bool = False, command: str | None = None) -> list[FileOutcome]:
     """Read, check and store ``paths`` in one transaction. Raises ImportFailed listing every
-    problem of every file, having written nothing."""
-    parsed = [read_file(Path(p)) for p in paths]
+    problem of every file, having written nothing.
+
+    Every file, record added and record replaced gets an audit row (``labtool.store.audit``)
+    in the same transaction. Files are parsed before the write transaction starts, so the
+    store is locked only for the short time the rows take to write."""
+    parsed = []
+    for p in paths:
+        too_big = size_problem(Path(p), str(p))  # before anything reads (and hashes) the whole file
+        parsed.append(ParsedFile(str(p), "unknown", "0" * 64, problems=[too_big]) if too_big else read_file(Path(p)))
     problems = [p for f in parsed for p in f.problems]
     if problems:
         raise ImportFailed(problems)
-    command = command or " ".join(["labtool"] + sys.argv[1:])
-    conn.execute("BEGIN IMMEDIATE")
+    command = command or audit.current_command()
+    begin_immediate(conn)
     try:
-        _check_references(conn, parsed)
-        outcomes = _store_files(conn, parsed, replace=replace, command=command)
-        if dry_run:
-            conn.execute("ROLLBACK")
-            for o in outcomes:
-                if o.status == "imported":
-                    o.status, o.import_id = "would import", None
-        else:
-            conn.execute("COMMIT")
+        with store_errors(conn, "cannot write the import"):
+            _check_references(conn, parsed)
+            outcomes = _store_files(conn, parsed, replace=replace, command=command)
+            if dry_run:
+                conn.execute("ROLLBACK")
+                for o in outcomes:
+                    if o.status == "imported":
+                        o.status, o.import_id = "would import", None
+            else:
+                conn.execute("COMMIT")
     except BaseException:
-        if conn.in_transaction:
-            conn.execute("ROLLBACK")
+        rollback_quietly(conn)
         raise
     return outcomes
 
@@ -129,6 +130,8 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         pending.append((f, outcome))
 
     conflicts: list[Problem] = []
+    events: dict[int, list[tuple]] = {}
+    """Audit rows per import id, written once it is known which files changed anything."""
 
     def upsert(f: ParsedFile, outcome: FileOutcome, entity: str, key: str, table: str, where_sql: str,
                where_args: tuple, content: dict, insert) -> None:
@@ -136,6 +139,7 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         row = conn.execute(f"SELECT * FROM {table} WHERE {where_sql}", where_args).fetchone()
         if row is None:
             insert(sha)
+            events.setdefault(outcome.import_id, []).append(("import", entity, key, None))
             outcome.added[entity] = outcome.added.get(entity, 0) + 1
             return
         old_sha = row["content_sha256"] if "content_sha256" in row.keys() else content_hash(_stored_content(entity, row))
@@ -146,10 +150,12 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
             conflicts.append(Problem(f.file, f"{entity} '{key}' is already in the store with different values; expected new ids, or --replace to supersede the stored record (it stays retrievable)"))
             return
         snapshot = _snapshot(conn, entity, row)
-        conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
-                     (entity, key, outcome.import_id, json.dumps(snapshot, default=str)))
+        sup = conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
+                           (entity, key, outcome.import_id, json.dumps(snapshot, default=str)))
         _delete(conn, entity, row)
         insert(sha)
+        events.setdefault(outcome.import_id, []).append(
+            ("replace", entity, key, {"superseded_id": sup.lastrowid, "import_id": row["import_id"], "content_sha256": old_sha}))
         outcome.replaced[entity] = outcome.replaced.get(entity, 0) + 1
 
     for f, o in pending:
@@ -169,9 +175,15 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
                    lambda sha, g=g, o=o: _insert_gmb(conn, g, o.import_id))
     if conflicts:
         raise ImportFailed(conflicts)
-    for _, o in pending:
+    for f, o in pending:
         if not o.added and not o.replaced:
-            o.status = "unchanged"
+            o.status = "unchanged"  # the imports row records the file; the records did not change
+            continue
+        audit.record(conn, "import", "file", Path(f.file).name, file_sha256=f.sha256, import_id=o.import_id,
+                     command=command, details={"kind": f.kind, "path": f.file, "added": o.added, "replaced": o.replaced})
+        for action, entity, key, replaced in events.get(o.import_id, []):
+            audit.record(conn, action, entity, key, file_sha256=f.sha256, import_id=o.import_id, command=command,
+                         replaced=replaced)
     return outcomes
 
 
@@ -211,7 +223,11 @@ def _insert_specimen(conn, s, import_id, sha) -> None:
 def _insert_gmm(conn, g, import_id) -> None:
     conn.execute(
         """INSERT INTO gmm_results (mix_id, sample, import_id, method, gmm, mass_dry_g, mass_in_water_g,
-           mass_flask_water_g, mass_flask_sample_water_g) VALUES (?,?,?,?,?,?,?,?,?)""",
+           mass_flask_water_g, mass_flask_sample_water_g) VALUES (?,?,?,?,?,?,?,?,?)
+           ON CONFLICT (mix_id, sample) DO UPDATE SET import_id = excluded.import_id, method = excluded.method,
+           gmm = excluded.gmm, mass_dry_g = excluded.mass_dry_g, mass_in_water_g = excluded.mass_in_water_g,
+           mass_flask_water_g = excluded.mass_flask_water_g,
+           mass_flask_sample_water_g = excluded.mass_flask_sample_water_g""",
         (g.mix_id, g.sample, import_id, g.method, g.gmm, g.mass_dry_g, g.mass_in_water_g,
          g.mass_flask_water_g, g.mass_flask_sample_water_g))
 
@@ -219,7 +235,10 @@ def _insert_gmm(conn, g, import_id) -> None:
 def _insert_gmb(conn, g, import_id) -> None:
     conn.execute(
         """INSERT INTO gmb_results (specimen_id, import_id, method, gmb, mass_dry_g, mass_ssd_g, mass_in_water_g,
-           absorption_pct) VALUES (?,?,?,?,?,?,?,?)""",
+           absorption_pct) VALUES (?,?,?,?,?,?,?,?)
+           ON CONFLICT (specimen_id) DO UPDATE SET import_id = excluded.import_id, method = excluded.method,
+           gmb = excluded.gmb, mass_dry_g = excluded.mass_dry_g, mass_ssd_g = excluded.mass_ssd_g,
+           mass_in_water_g = excluded.mass_in_water_g, absorption_pct = excluded.absorption_pct""",
         (g.specimen_id, import_id, g.method, g.gmb, g.mass_dry_g, g.mass_ssd_g, g.mass_in_water_g, g.absorption_pct))
 
 
@@ -243,17 +262,14 @@ def _snapshot(conn, entity: str, row: sqlite3.Row) -> dict:
 
 
 def _delete(conn, entity: str, row: sqlite3.Row) -> None:
-    """Remove what the replacing record rewrites. Mixes and specimens are updated in place
-    (their gravities and specimens refer to them and must survive), so only their child rows
-    (gradation, gyrations) go."""
+    """Remove what the replacing record rewrites. Every record is updated in place (mixes
+    and specimens have gravities and specimens referring to them; no record is ever
+    DELETEd, which the audit trail would count as a deletion), so only the child rows
+    (gradation, gyrations) go; the snapshot in ``superseded`` holds them."""
     if entity == "mix":
         conn.execute("DELETE FROM gradations WHERE mix_id = ?", (row["id"],))
     elif entity == "specimen":
         conn.execute("DELETE FROM gyrations WHERE specimen_id = ?", (row["id"],))
-    elif entity == "gmm":
-        conn.execute("DELETE FROM gmm_results WHERE mix_id = ? AND sample = ?", (row["mix_id"], row["sample"]))
-    else:
-        conn.execute("DELETE FROM gmb_results WHERE specimen_id = ?", (row["specimen_id"],))
 
 
 def replicate_warnings(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: float, gmb_d2s: float) -> list[str]:

@@ -1,0 +1,161 @@
+"""The audit trail: who changed what in the store, when, with which command and file.
+
+Every change to the store writes one row per affected entity with :func:`record`, *inside
+the transaction that makes the change*, so that the change and its record commit together
+or not at all. The table (``audit_log``, schemas/003_audit.sql) is append-only: SQL
+triggers refuse UPDATE and DELETE on it.
+
+Actions in use (an action is free text; keep to these words so that ``history`` reads well):
+
+- ``import``: a file's import (entity ``file``) and each record it added (``mix``,
+  ``specimen``, ``gmm``, ``gmb``).
+- ``replace``: a record superseded by ``import --replace``; ``replaced`` names the
+  ``superseded`` row that keeps the old record.
+- ``calibrate``: a calibration version written (entity ``calibration``, id = version).
+- ``activate``: a calibration version made the active one (``replaced``: the previous one).
+- ``delete``: a record removed (call :func:`record` *before* the DELETE; a DELETE that was
+  not announced is recorded by a trigger with user ``unknown``).
+- ``migrate``: a schema migration (entity ``store``).
+"""
+
+from __future__ import annotations
+
+import getpass
+import json
+import os
+import sqlite3
+import sys
+from datetime import datetime, timezone
+
+from labtool import __version__
+from labtool.errors import LabtoolError
+
+ACTIONS = ("import", "replace", "calibrate", "activate", "delete", "migrate")
+ENTITIES = ("file", "mix", "specimen", "gmm", "gmb", "calibration", "store")
+
+
+def os_user() -> str:
+    """The operating-system user running labtool ('unknown' without a passwd entry)."""
+    try:
+        return getpass.getuser()
+    except Exception:  # a container without a passwd entry for the uid
+        return os.environ.get("USER") or os.environ.get("USERNAME") or "unknown"
+
+
+def current_command() -> str:
+    return " ".join(["labtool"] + sys.argv[1:])
+
+
+def utc_now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def record(conn: sqlite3.Connection, action: str, entity: str, entity_id: str | int, *,
+           file_sha256: str | None = None, replaced: dict | None = None, details: dict | None = None,
+           mix_id: str | None = None, import_id: int | None = None, command: str | None = None) -> int:
+    """Append one audit row; returns its id. Must be called inside the caller's open write
+    transaction (``BEGIN IMMEDIATE``): the row commits or rolls back with the change.
+
+    ``replaced`` says what the change replaced (e.g. ``{"superseded_id": 7}`` or
+    ``{"version": 3}``); ``details`` anything else worth keeping (JSON-serialisable).
+    ``mix_id`` is looked up for specimens, Gmm and Gmb results when not given."""
+    if not conn.in_transaction:
+        raise RuntimeError("audit.record must be called inside the write transaction that makes the change")
+    if action not in ACTIONS:
+        raise ValueError(f"unknown audit action {action!r}; expected one of {', '.join(ACTIONS)}")
+    if entity not in ENTITIES:
+        raise ValueError(f"unknown audit entity {entity!r}; expected one of {', '.join(ENTITIES)}")
+    entity_id = str(entity_id)
+    if mix_id is None:
+        mix_id = _mix_of(conn, entity, entity_id)
+    cur = conn.execute(
+        """INSERT INTO audit_log (at, os_user, command, tool_version, action, entity, entity_id, mix_id, import_id,
+           file_sha256, replaced, details) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)""",
+        (utc_now(), os_user(), command or current_command(), __version__, action, entity, entity_id, mix_id,
+         import_id, file_sha256, None if replaced is None else json.dumps(replaced, default=str, sort_keys=True),
+         json.dumps(details or {}, default=str, sort_keys=True)))
+    return cur.lastrowid
+
+
+def _mix_of(conn: sqlite3.Connection, entity: str, entity_id: str) -> str | None:
+    if entity == "mix":
+        return entity_id
+    if entity == "specimen":
+        row = conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (entity_id,)).fetchone()
+        return row[0] if row else None
+    if entity == "gmb":
+        row = conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (entity_id,)).fetchone()
+        return row[0] if row else None
+    if entity == "gmm" and " / " in entity_id:
+        return entity_id.split(" / ", 1)[0]
+    return None
+
+
+def history(conn: sqlite3.Connection, target: str | None = None) -> list[dict]:
+    """Audit rows, oldest first: all of them, or those of one specimen or mix.
+
+    A specimen's history holds the specimen and its Gmb; a mix's holds the mix, its Gmm
+    results, and its specimens with their Gmb. A ``replace`` row carries the superseded
+    record (``superseded``: the old row and its child rows as stored before the replace)."""
+    if not _has_audit(conn):
+        raise LabtoolError(f"{_db_name(conn)}: store has no audit trail yet (schema older than 3); expected a store "
+                           "opened by this labtool once (it migrates)")
+    sql = "SELECT * FROM audit_log"
+    args: tuple = ()
+    if target is not None:
+        sql += " WHERE entity_id = ? OR mix_id = ? OR (entity = 'gmm' AND entity_id LIKE ? ESCAPE '\\')"
+        like = target.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + " / %"
+        args = (target, target, like)
+    rows = conn.execute(sql + " ORDER BY id", args).fetchall()
+    if target is not None and not rows:
+        known = conn.execute("SELECT 1 FROM mixes WHERE id = ? UNION SELECT 1 FROM specimens WHERE id = ?", (target, target)).fetchone()
+        if known is None:
+            raise LabtoolError(f"'{target}' has no history in the store; expected a specimen or mix id "
+                               "from 'labtool specimens' or 'labtool mixes'")
+    out = []
+    for r in rows:
+        entry = {k: r[k] for k in r.keys()}
+        entry["replaced"] = json.loads(r["replaced"]) if r["replaced"] else None
+        entry["details"] = json.loads(r["details"])
+        sup_id = (entry["replaced"] or {}).get("superseded_id") if isinstance(entry["replaced"], dict) else None
+        if sup_id is not None:
+            snap = conn.execute("SELECT snapshot FROM superseded WHERE id = ?", (sup_id,)).fetchone()
+            entry["superseded"] = json.loads(snap[0]) if snap else None
+        out.append(entry)
+    return out
+
+
+def _has_audit(conn: sqlite3.Connection) -> bool:
+    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'audit_log'").fetchone() is not None
+
+
+def _db_name(conn: sqlite3.Connection) -> str:
+    from labtool.store.db import db_file
+    return db_file(conn)
+
+
+def describe(entry: dict) -> str:
+    """One line for a history entry."""
+    what = f"{entry['action']} {entry['entity']} {entry['entity_id']}"
+    bits = []
+    if entry.get("file_sha256"):
+        bits.append(f"file sha256 {entry['file_sha256'][:12]}")
+    if entry.get("import_id") is not None:
+        bits.append(f"import #{entry['import_id']}")
+    replaced = entry.get("replaced")
+    if replaced:
+        if "superseded_id" in replaced:
+            old = (entry.get("superseded") or {}).get("row", {})
+            was = f", was import #{old['import_id']}" if old.get("import_id") is not None else ""
+            bits.append(f"replaced: superseded #{replaced['superseded_id']}{was} (kept; see --json)")
+        elif "row" in replaced:
+            bits.append("deleted row kept in the record (see --json)")
+        else:
+            bits.append("replaced: " + ", ".join(f"{k} {v}" for k, v in replaced.items()))
+    details = entry.get("details") or {}
+    if "from_version" in details:
+        bits.append(f"schema {details['from_version']} -> {details['to_version']}")
+    if details.get("backfilled"):
+        bits.append("recorded from the import log when the audit trail was added")
+    tail = f" ({'; '.join(bits)})" if bits else ""
+    return f"{entry['at']}  {entry['os_user']:<10} {what}{tail}  [{entry['command']}]"
