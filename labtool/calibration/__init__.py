@@ -11,12 +11,15 @@ Public API (stable; ``labtool predict`` and the report build on it):
 docs/calibration.md describes what is fitted, the versions and the diagnostics.
 """
 
+from .calibrate import CalibrationRun, Settings, calibrate, fit_calibration
+from .crossval import cross_validate
 from .predict import DEFAULT_GYRATIONS, MixPrediction, predict_mix, resolve_calibration
 from .result import Calibration, Diagnostic, Parameter, Relation, SpecimenFit
 from .store import activate, active_calibration, list_calibrations, load_calibration
 
 __all__ = [
-    "DEFAULT_GYRATIONS", "Calibration", "Diagnostic", "MixPrediction", "Parameter", "Relation",
+    "DEFAULT_GYRATIONS", "Calibration", "CalibrationRun", "Settings", "calibrate",
+    "cross_validate", "fit_calibration", "Diagnostic", "MixPrediction", "Parameter", "Relation",
     "SpecimenFit", "activate", "active_calibration", "list_calibrations", "load_calibration",
     "predict_mix", "resolve_calibration",
 ]

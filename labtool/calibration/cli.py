@@ -131,3 +131,108 @@ def calibrations_activate(obj, version):
 
     activate(obj.conn, version)
     click.echo(f"calibration v{version} is now active")
+
+
+@click.command("calibrate")
+@click.option("--mix", "mix_ids", multiple=True, metavar="ID", help="Only these mixes (repeatable).")
+@click.option("--free", "free", default=None, metavar="LIST",
+              help="Per-specimen parameters to fit: tau_rp (always), phi0 (default only when a "
+                   "specimen has no N = 0 reading), eta_scale. Comma-separated.")
+@click.option("--curve", type=click.Choice(["parabola", "line"]), default="parabola", show_default=True,
+              help="Form of tau_rp(r50) across specimens.")
+@click.option("--pool", "pool", default="rp_a,rp_b,rp_tau", show_default=True, metavar="LIST",
+              help="Eq. 7 parameters fitted across all specimens ('none' keeps the model's).")
+@click.option("--phi0-basis", type=click.Choice(["r50_mm", "fam_fraction"]), default="r50_mm",
+              show_default=True, help="x of the phi0 relation used for unmeasured mixes.")
+@click.option("--option", "options", multiple=True, metavar="NAME=VALUE", help="Model reading (repeatable).")
+@click.option("--include-plateau", is_flag=True,
+              help="Keep curves the model cannot represent (plateau near 100 %Gmm) in the pooled fit.")
+@click.option("--cross-validate", "cross", is_flag=True,
+              help="Leave-one-mix-out skill against the log-linear baseline (stores nothing).")
+@click.option("--dry-run", is_flag=True, help="Fit and report; store nothing.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def calibrate_cmd(obj, mix_ids, free, curve, pool, phi0_basis, options, include_plateau, cross,
+                  dry_run, quiet, as_json):
+    """Calibrate the model on the measured specimens and store a new version.
+
+    Per specimen tau_rp (and optional free parameters); across specimens tau_rp(r50), the
+    pooled Eq. 7 A, B, tau and the phi0 relation. The new version becomes active; a rerun
+    on unchanged data stores nothing new.
+
+    \b
+    Example:
+      labtool calibrate
+      labtool calibrate --mix 3N30 --mix 3N50 --curve line --dry-run
+      labtool calibrate --cross-validate --json
+    """
+    from .calibrate import FREE_CHOICES, POOL_CHOICES, Settings, calibrate, parse_list, prepare
+    from .crossval import cross_validate
+
+    free_list = parse_list(free, FREE_CHOICES, "--free parameter")
+    pooled = parse_list(pool, POOL_CHOICES, "--pool parameter")
+    show = _progress_wanted(quiet, as_json)
+    if cross:
+        opts, specimens, _ = prepare(obj.conn, mix_ids, options)
+        settings = Settings(free=tuple(p for p in free_list if p != "tau_rp"), curve=curve,
+                            pooled=pooled, phi0_basis=phi0_basis, mixes=tuple(sorted(mix_ids)),
+                            include_plateau=include_plateau)
+        n_mixes = len({s.mix_id for s in specimens})
+        with click.progressbar(length=n_mixes, label="leave-one-mix-out", file=sys.stderr) if show \
+                else _NoBar() as bar:
+            table = cross_validate(specimens, opts, settings, progress=lambda k: bar.update(1))
+        if as_json:
+            _echo_json(table)
+        else:
+            click.echo(format_cv_table(table))
+        return
+    with click.progressbar(length=1000, label="calibrating", file=sys.stderr) if show else _NoBar() as bar:
+        run = calibrate(obj.conn, mix_ids=mix_ids, free=free_list, curve=curve, pooled=pooled,
+                        phi0_basis=phi0_basis, overrides=options, include_plateau=include_plateau,
+                        dry_run=dry_run, progress=lambda k: bar.update(1) if k < 1000 else None)
+    if as_json:
+        _echo_json(run.to_json_dict())
+        return
+    cal = run.calibration
+    if dry_run:
+        click.echo("dry run: nothing stored")
+    elif run.unchanged_from is not None:
+        click.echo(f"unchanged: same specimens, settings and parameters as v{run.unchanged_from} "
+                   "(nothing new stored; it is active)")
+    else:
+        click.echo(f"stored calibration v{cal.version} (active)")
+    click.echo(cal.report())
+
+
+class _NoBar:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, n):
+        pass
+
+
+def format_cv_table(table: dict) -> str:
+    """The cross-validation table as text (RMSE and errors in %Gmm)."""
+    lines = [f"{'left-out mix':<12} {'specimens':>9} {'r50 mm':>6} {'RMSE hybrid':>11} "
+             f"{'RMSE log-lin':>12} {'err Nini h/l':>13} {'err Ndes h/l':>13}  notes"]
+
+    def pair(a, b):
+        return "-" if a is None else f"{a:+.2f}/{b:+.2f}"
+
+    for r in table["mixes"]:
+        notes = "; ".join(r["notes"]) + ("" if r["inside_calibrated_r50_range"] else
+                                          ("; " if r["notes"] else "") + "r50 outside the training range")
+        lines.append(f"{r['mix']:<12} {r['n_specimens']:>9} {r['r50_mm']:>6.3f} {r['rmse_hybrid']:>11.2f} "
+                     f"{r['rmse_loglinear']:>12.2f} {pair(r['error_nini_hybrid'], r['error_nini_loglinear']):>13} "
+                     f"{pair(r['error_ndes_hybrid'], r['error_ndes_loglinear']):>13}  {notes}")
+    o = table["overall"]
+    if o["rmse_hybrid"] is not None:
+        lines.append(f"{'overall':<12} {o['n_specimens']:>9} {'':>6} {o['rmse_hybrid']:>11.2f} "
+                     f"{o['rmse_loglinear']:>12.2f}")
+    lines += table.get("notes", [])
+    return "\n".join(lines)

@@ -1,0 +1,278 @@
+"""The calibration fit (MODEL.md §5): per-specimen tau_rp (+ optional phi0, eta_scale) and
+Eq. 7's A, B, tau pooled over all specimens, as ONE sparse least-squares problem; then the
+tau_rp(r50) curve and the phi0 relation across specimens.
+
+Residuals are in %Gmm over N = 1..Ndes. Positive parameters are fitted in log space
+(tau_rp, eta_scale, B, tau); standard errors come from the Jacobian at the optimum
+(s²·(JᵀJ)⁻¹, delta method back to the natural unit), 95 % intervals from the fitted space
+(so they stay positive). The pooled parameters' covariance accounts for the per-specimen
+parameters (Schur complement of the block-sparse JᵀJ); a specimen's own standard errors
+are conditional on the pooled values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from labtool.model import ModelOptions, xi
+from labtool.model import viscoplastic
+from labtool.model.rearrangement import rearrangement_group
+
+from .data import SpecimenData
+from .result import Z95, Parameter
+
+# name: (unit, fitted in log space, lower, upper) in the natural unit
+LOCAL_PARAMS = {
+    "tau_rp": ("gyrations", True, 0.5, 2000.0),
+    "phi0": ("-", False, 0.5, 0.99),
+    "eta_scale": ("-", True, 0.01, 100.0),
+}
+GLOBAL_PARAMS = {
+    "rp_a": ("-", False, 0.0, 0.2),
+    "rp_b": ("-", True, 1e-3, 10.0),
+    "rp_tau": ("-", True, 1e-3, 1e4),
+}
+GLOBAL_OPTION = {"rp_a": "rp_a", "rp_b": "rp_b", "rp_tau": "rp_tau"}
+TAU_RP_GRID = np.geomspace(1.0, 1000.0, 61)
+"""Deterministic starting grid for tau_rp (no random starts)."""
+
+
+def _to_fit(name: str, value: float, table: dict) -> float:
+    return math.log(value) if table[name][1] else value
+
+
+def _from_fit(name: str, value, table: dict):
+    return np.exp(value) if table[name][1] else value
+
+
+def _bounds(names, table):
+    lo = [math.log(table[n][2]) if table[n][1] else table[n][2] for n in names]
+    hi = [math.log(table[n][3]) if table[n][1] else table[n][3] for n in names]
+    return lo, hi
+
+
+@dataclass
+class FitOutcome:
+    """Raw result of the joint fit, for :mod:`labtool.calibration.calibrate` to report."""
+
+    globals_: dict  # name -> Parameter
+    global_corr: np.ndarray | None
+    global_names: list
+    locals_: list  # per specimen: dict name -> Parameter
+    local_corr: list  # per specimen: correlation matrix (or None)
+    phi0_source: list
+    model_pct: list  # per specimen: model %Gmm at its n
+    rmse: list
+    r2: list
+    bounds_hit: list
+    cost_evaluations: int
+    success: bool
+    message: str
+
+
+def dphi_rp_pooled(s: SpecimenData, a: float, b: float, tau: float) -> np.ndarray:
+    """Eq. 8 with trial A, B, tau from the precomputed Eq. 7 time scales (closed form)."""
+    return rearrangement_group(s.t_star, a, b, tau) @ s.psi
+
+
+def g_vp_scaled(s: SpecimenData, eta_scale: float, options: ModelOptions) -> np.ndarray:
+    """g_vp with eta_t multiplied by eta_scale: Eq. 4 depends on t/T and T ∝ eta_t, so this
+    is g_vp at times t/eta_scale (exact for the overdamped readings; the second-order form's
+    inertia changes it by < 1e-6)."""
+    if eta_scale == 1.0:
+        return s.g_vp
+    t = s.n / options.speed_rev_s / eta_scale
+    d = viscoplastic.gap(t, s.inputs.cell, options.vp_method, options.ode_solver, options.ode_rtol)
+    return viscoplastic.compaction_ratio(d, s.inputs.cell)
+
+
+def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set,
+              pooled: tuple, fixed_globals: dict | None = None, progress=None) -> FitOutcome:
+    """Fit every specimen's local parameters and the pooled Eq. 7 parameters at once.
+
+    ``free`` holds the optional local parameters (``phi0``, ``eta_scale``); phi0 is free for
+    a specimen without an N = 0 reading whatever ``free`` says. ``pooled`` lists the Eq. 7
+    parameters fitted across specimens (others stay at ``fixed_globals`` or the options).
+    """
+    gvals = {k: getattr(options, GLOBAL_OPTION[k]) for k in GLOBAL_PARAMS}
+    gvals.update(fixed_globals or {})
+    gnames = [k for k in GLOBAL_PARAMS if k in pooled]
+    ng = len(gnames)
+    local_names, phi0_fixed, phi0_source = [], [], []
+    for s in specimens:
+        names = ["tau_rp"]
+        if "phi0" in free or s.phi0_measured is None:
+            names.append("phi0")
+            phi0_fixed.append(None)
+            phi0_source.append("fitted" + ("" if s.phi0_measured is not None else " (no N = 0 reading)"))
+        else:
+            phi0_fixed.append(s.phi0_measured)
+            phi0_source.append("measured at N = 0")
+        if "eta_scale" in free:
+            names.append("eta_scale")
+        local_names.append(names)
+    offsets = np.cumsum([ng] + [len(n) for n in local_names])
+    rows = np.cumsum([0] + [s.n.size for s in specimens])
+
+    # Deterministic starts: the best tau_rp of a grid per specimen, phi0 at its reading.
+    x0 = [_to_fit(k, gvals[k], GLOBAL_PARAMS) for k in gnames]
+    for s, names, p0 in zip(specimens, local_names, phi0_fixed):
+        phi0_start = p0 if p0 is not None else s.phi0_first - 0.02
+        trial = phi0_start * s.g_vp + xi(s.n, TAU_RP_GRID[:, None]) * s.dphi_rp
+        best = TAU_RP_GRID[int(np.argmin(((trial - s.phi) ** 2).sum(axis=1)))]
+        start = {"tau_rp": best, "phi0": min(max(phi0_start, 0.51), 0.98), "eta_scale": 1.0}
+        x0 += [_to_fit(k, start[k], LOCAL_PARAMS) for k in names]
+    x0 = np.array(x0, dtype=float)
+    lo, hi = _bounds(gnames, GLOBAL_PARAMS)
+    for names in local_names:
+        llo, lhi = _bounds(names, LOCAL_PARAMS)
+        lo += llo
+        hi += lhi
+    lo, hi = np.array(lo), np.array(hi)
+    x0 = np.clip(x0, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+
+    def unpack(x):
+        g = dict(gvals)
+        for i, k in enumerate(gnames):
+            g[k] = float(_from_fit(k, x[i], GLOBAL_PARAMS))
+        return g
+
+    def model_phi(j, s, g, x):
+        loc = dict(zip(local_names[j], _local_values(local_names[j], x[offsets[j]:offsets[j + 1]])))
+        phi0 = loc.get("phi0", phi0_fixed[j])
+        g_vp = g_vp_scaled(s, loc["eta_scale"], options) if "eta_scale" in loc else s.g_vp
+        dphi = dphi_rp_pooled(s, g["rp_a"], g["rp_b"], g["rp_tau"]) if ng else _dphi_fixed(s, g, options)
+        return phi0 * g_vp + xi(s.n, loc["tau_rp"]) * dphi
+
+    evaluations = [0]
+
+    def residuals(x):
+        g = unpack(x)
+        out = np.empty(rows[-1])
+        for j, s in enumerate(specimens):
+            out[rows[j]:rows[j + 1]] = 100.0 * (model_phi(j, s, g, x) - s.phi)
+        evaluations[0] += 1
+        if progress is not None:
+            progress(evaluations[0])
+        return out
+
+    sparsity = lil_matrix((rows[-1], x0.size), dtype=int)
+    for j in range(len(specimens)):
+        sparsity[rows[j]:rows[j + 1], :ng] = 1
+        sparsity[rows[j]:rows[j + 1], offsets[j]:offsets[j + 1]] = 1
+    res = least_squares(residuals, x0, bounds=(lo, hi), jac_sparsity=sparsity.tocsr(),
+                        method="trf", tr_solver="lsmr",
+                        x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200 * (1 + ng))
+    x = res.x
+    jac = res.jac.tocsc() if hasattr(res.jac, "tocsc") else np.asarray(res.jac)
+    # trf keeps iterates strictly inside the bounds, so "at a bound" also means within a
+    # hair of one (in the fitted space).
+    at_bound = (res.active_mask != 0) | (np.minimum(x - lo, hi - x) <= 1e-4 * (hi - lo))
+    g = unpack(x)
+
+    # Per specimen: statistics and conditional covariance from the local Jacobian block.
+    locals_, local_corr, model_pct, rmse, r2, hits = [], [], [], [], [], []
+    schur = np.zeros((ng, ng))
+    gtg = np.zeros((ng, ng))
+    for j, s in enumerate(specimens):
+        r = res.fun[rows[j]:rows[j + 1]]
+        m = r.size
+        p = len(local_names[j])
+        sl = slice(offsets[j], offsets[j + 1])
+        jl = _dense(jac[rows[j]:rows[j + 1], sl])
+        jg = _dense(jac[rows[j]:rows[j + 1], :ng])
+        s2 = float(r @ r) / max(m - p, 1)
+        cov, corr = _covariance(jl, s2)
+        params, hit = {}, []
+        for i, name in enumerate(local_names[j]):
+            k = offsets[j] + i
+            params[name] = _parameter(name, x[k], cov, i, at_bound[k], LOCAL_PARAMS)
+            if at_bound[k]:
+                hit.append(name)
+        if phi0_fixed[j] is not None:
+            params["phi0"] = Parameter("phi0", phi0_fixed[j], unit="-", status="fixed")
+        params = {k: params[k] for k in ("tau_rp", "phi0", "eta_scale") if k in params}
+        locals_.append(params)
+        local_corr.append(corr)
+        pct = 100.0 * s.phi + r
+        model_pct.append(pct)
+        rmse.append(float(np.sqrt(np.mean(r ** 2))))
+        ss_tot = float(((100.0 * s.phi - 100.0 * s.phi.mean()) ** 2).sum())
+        r2.append(1.0 - float(r @ r) / ss_tot if ss_tot > 0 else None)
+        hits.append(tuple(hit))
+        if ng:
+            gtg += jg.T @ jg
+            try:
+                schur += jg.T @ jl @ np.linalg.solve(jl.T @ jl, jl.T @ jg)
+            except np.linalg.LinAlgError:
+                schur += jg.T @ jl @ np.linalg.pinv(jl.T @ jl) @ jl.T @ jg
+
+    globals_ = {}
+    gcorr = None
+    if ng:
+        dof = max(rows[-1] - x.size, 1)
+        s2 = float(res.fun @ res.fun) / dof
+        info = gtg - schur
+        cov, gcorr = _covariance_from_info(info, s2)
+        for i, name in enumerate(gnames):
+            globals_[name] = _parameter(name, x[i], cov, i, at_bound[i], GLOBAL_PARAMS)
+    for name in GLOBAL_PARAMS:
+        if name not in globals_:
+            globals_[name] = Parameter(name, float(gvals[name]), unit="-", status="fixed")
+    return FitOutcome(globals_=globals_, global_corr=gcorr, global_names=gnames, locals_=locals_,
+                      local_corr=local_corr, phi0_source=phi0_source, model_pct=model_pct,
+                      rmse=rmse, r2=r2, bounds_hit=hits, cost_evaluations=evaluations[0],
+                      success=bool(res.success), message=str(res.message))
+
+
+def _local_values(names, values):
+    return [float(_from_fit(n, v, LOCAL_PARAMS)) for n, v in zip(names, values)]
+
+
+def _dphi_fixed(s: SpecimenData, g: dict, options: ModelOptions):
+    same = (g["rp_a"], g["rp_b"], g["rp_tau"]) == (options.rp_a, options.rp_b, options.rp_tau)
+    return s.dphi_rp if same else dphi_rp_pooled(s, g["rp_a"], g["rp_b"], g["rp_tau"])
+
+
+def _dense(block) -> np.ndarray:
+    return block.toarray() if hasattr(block, "toarray") else np.asarray(block)
+
+
+def _covariance(j: np.ndarray, s2: float):
+    return _covariance_from_info(j.T @ j, s2)
+
+
+def _covariance_from_info(info: np.ndarray, s2: float):
+    """Covariance s²·info⁻¹ and the correlation matrix; None entries when singular."""
+    try:
+        if np.linalg.cond(info) > 1e14:
+            raise np.linalg.LinAlgError
+        cov = s2 * np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return None, None
+    d = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(d, d)
+    return cov, corr
+
+
+def _parameter(name, x_fit, cov, i, at_bound, table) -> Parameter:
+    unit, logged, _, _ = table[name]
+    value = float(_from_fit(name, x_fit, table))
+    if at_bound:
+        return Parameter(name, value, unit=unit, status="at_bound")
+    if cov is None or not np.isfinite(cov[i, i]) or cov[i, i] < 0:
+        return Parameter(name, value, unit=unit, status="fitted")
+    se_fit = math.sqrt(cov[i, i])
+    if logged:
+        se = value * se_fit
+        spread = min(Z95 * se_fit, 700.0)  # beyond that the interval is [0, inf) anyway
+        lo, hi = value * math.exp(-spread), value * math.exp(spread)
+    else:
+        se, lo, hi = se_fit, value - Z95 * se_fit, value + Z95 * se_fit
+    return Parameter(name, value, stderr=se, ci_low=lo, ci_high=hi, unit=unit)
