@@ -1,0 +1,187 @@
+"""``labtool report`` and ``labtool export``: the mix-design sheet as PDF/HTML, and its
+numbers as a workbook. Registered on the main group by labtool/cli.py.
+
+Only click and the standard library are imported at module level: WeasyPrint, matplotlib
+and openpyxl load inside the commands, so ``labtool --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import sys
+from pathlib import Path
+
+import click
+
+from labtool.errors import LabtoolError
+
+LAB_ENV = "LABTOOL_LAB_NAME"
+DEFAULT_ALL_DIR = "reports"
+
+
+def today() -> str:
+    """The date printed on a sheet: SOURCE_DATE_EPOCH (reproducible builds) if set, else today."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch:
+        return dt.datetime.fromtimestamp(int(epoch), tz=dt.timezone.utc).date().isoformat()
+    return dt.date.today().isoformat()
+
+
+def _date(value: str | None) -> str:
+    if value is None:
+        return today()
+    try:
+        return dt.date.fromisoformat(value).isoformat()
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not a date; expected YYYY-MM-DD", param_hint="--date") from None
+
+
+def _target(output: Path | None, stem: str, suffix: str) -> Path:
+    """Where one sheet goes: ``-o`` as given, inside ``-o`` if it is a folder, else
+    ``./<safe id><suffix>``. Names derived from ids never leave the chosen folder."""
+    from labtool.report.render import path_inside, safe_name
+
+    name = safe_name(stem) + suffix
+    if output is None:
+        return path_inside(Path("."), name)
+    if output.is_dir() or str(output).endswith(("/", os.sep)):
+        output.mkdir(parents=True, exist_ok=True)
+        return path_inside(output, name)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    return output
+
+
+def _write(sheet, path: Path, fmt: str, linear: bool, page_size: str) -> int | None:
+    from labtool.report.render import render_html, render_pdf
+
+    if fmt == "html":
+        path.write_text(render_html(sheet, linear=linear, page_size=page_size), encoding="utf-8")
+        return None
+    _, pages = render_pdf(sheet, path, linear=linear, page_size=page_size)
+    return pages
+
+
+def _say(done: list[dict], as_json: bool) -> None:
+    if as_json:
+        click.echo(json.dumps(done, indent=2))
+        return
+    for r in done:
+        what = f"{r['pages']} page{'s' if r['pages'] != 1 else ''}" if r["pages"] is not None else r["format"]
+        click.echo(f"{r['path']}: {r['kind']} sheet {r['id']} ({what})")
+
+
+@click.command("report")
+@click.argument("mix_id", required=False)
+@click.option("-o", "--output", type=click.Path(path_type=Path),
+              help="Output file (or folder); with --all a folder (default ./reports).")
+@click.option("--specimen", "specimen_id", default=None, help="A one-specimen sheet instead of a mix sheet.")
+@click.option("--all", "all_mixes", is_flag=True, help="One sheet per mix in the store.")
+@click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
+@click.option("--ndes", type=int, default=None, help="Design gyrations to use instead of the mix's.")
+@click.option("--format", "fmt", type=click.Choice(["pdf", "html"]), default="pdf", show_default=True)
+@click.option("--lab", default=None, envvar=LAB_ENV, help=f"Laboratory name for the header (or ${LAB_ENV}).")
+@click.option("--linear", is_flag=True, help="Linear gyration axis on the compaction plot (default log).")
+@click.option("--date", "date_text", default=None, help="Date printed on the sheet, YYYY-MM-DD (default today).")
+@click.option("--page-size", type=click.Choice(["letter", "a4"], case_sensitive=False), default="letter",
+              show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@click.pass_obj
+def report_cmd(obj, mix_id, output, specimen_id, all_mixes, criteria, ndes, fmt, lab, linear, date_text,
+               page_size, as_json):
+    """Write the mix-design sheet of MIX: design, gradation, specimens, measured and
+    predicted compaction curves, volumetrics with criteria checks, model inputs, warnings.
+
+    \b
+    Example:
+      labtool report 3N50                      # ./3N50.pdf
+      labtool report 20RAP -o sheets/ --lab "County Lab"
+      labtool report --specimen 3N50-1 --format html
+      labtool report --all -o reports/
+    """
+    from labtool.report.sheet import mix_sheet, specimen_sheet
+
+    if [mix_id is not None, specimen_id is not None, all_mixes].count(True) != 1:
+        raise click.UsageError("give exactly one of MIX, --specimen ID or --all")
+    date = _date(date_text)
+    suffix = "." + fmt
+    common = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
+    conn = obj.conn
+    done: list[dict] = []
+    if not all_mixes:
+        if specimen_id is not None:
+            sheet, kind, ident = specimen_sheet(conn, specimen_id, **common), "specimen", specimen_id
+        else:
+            sheet, kind, ident = mix_sheet(conn, mix_id, **common), "mix", mix_id
+        path = _target(output, ident, suffix)
+        pages = _write(sheet, path, fmt, linear, page_size)
+        done.append({"kind": kind, "id": ident, "path": str(path), "format": fmt, "pages": pages})
+        _say(done, as_json)
+        return
+
+    from labtool.report.render import path_inside, safe_name
+    from labtool.store.queries import mix_ids
+
+    folder = output if output is not None else Path(DEFAULT_ALL_DIR)
+    if folder.exists() and not folder.is_dir():
+        raise LabtoolError(f"{folder}: not a folder; --all writes one file per mix into a folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    ids = mix_ids(conn)
+    failed: list[str] = []
+    show = sys.stderr.isatty()
+    with click.progressbar(ids, label="sheets", file=sys.stderr, show_pos=True,
+                           item_show_func=lambda i: i or "") if show else _plain(ids) as items:
+        for ident in items:
+            try:
+                sheet = mix_sheet(conn, ident, **common)
+                path = path_inside(folder, safe_name(ident) + suffix)
+                pages = _write(sheet, path, fmt, linear, page_size)
+            except LabtoolError as exc:
+                failed.extend(f"mix {ident}: {line}" for line in exc.lines())
+                continue
+            done.append({"kind": "mix", "id": ident, "path": str(path), "format": fmt, "pages": pages})
+    _say(done, as_json)
+    if failed:
+        raise LabtoolError(failed)
+
+
+class _plain:
+    """The progress bar's stand-in when stderr is not a terminal: no output at all."""
+
+    def __init__(self, items):
+        self.items = items
+
+    def __enter__(self):
+        return iter(self.items)
+
+    def __exit__(self, *exc):
+        return False
+
+
+@click.command("export")
+@click.argument("mix_id")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Workbook to write (.xlsx).")
+@click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
+@click.option("--ndes", type=int, default=None, help="Design gyrations to use instead of the mix's.")
+@click.option("--lab", default=None, envvar=LAB_ENV, help=f"Laboratory name (or ${LAB_ENV}).")
+@click.option("--date", "date_text", default=None, help="Date recorded in the workbook, YYYY-MM-DD.")
+@click.pass_obj
+def export_cmd(obj, mix_id, output, criteria, ndes, lab, date_text):
+    """Write the numbers of MIX's sheet to an Excel workbook, one worksheet per section
+    (unrounded values; curves gyration by gyration).
+
+    \b
+    Example:
+      labtool export 3N50 -o 3N50.xlsx
+    """
+    from labtool.report.export import write_workbook
+    from labtool.report.sheet import mix_sheet
+
+    if output.suffix.lower() != ".xlsx":
+        raise click.BadParameter(f"{output}: expected a .xlsx file name", param_hint="-o")
+    sheet = mix_sheet(obj.conn, mix_id, criteria=criteria, lab=lab, date=_date(date_text), ndes=ndes)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    write_workbook(sheet, output)
+    click.echo(f"{output}: workbook of mix {mix_id}")

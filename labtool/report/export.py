@@ -1,0 +1,162 @@
+"""The numbers of a mix sheet as an Excel workbook (openpyxl), one worksheet per section.
+
+Cells hold the unrounded values the sheet prints rounded; a number format shows them at
+the sheet's precision. Text a user typed is always written as text (an id starting with
+``=`` is never a formula).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from labtool.report.sheet import Sheet
+
+
+def _put(ws, row: int, col: int, value, number_format: str | None = None):
+    cell = ws.cell(row=row, column=col)
+    if isinstance(value, (np.floating, np.integer)):
+        value = value.item()
+    if isinstance(value, (list, tuple)):
+        value = "; ".join(str(v) for v in value)
+    if isinstance(value, dict):
+        value = str(value)
+    cell.value = value
+    if isinstance(value, str):
+        cell.data_type = "s"  # never a formula, whatever the text starts with
+    elif number_format and isinstance(value, (int, float)) and not isinstance(value, bool):
+        cell.number_format = number_format
+    return cell
+
+
+def _table(ws, header: list[str], rows: list[list], formats: list[str | None] | None = None, start: int = 1):
+    from openpyxl.styles import Font
+
+    for j, h in enumerate(header, 1):
+        _put(ws, start, j, h).font = Font(bold=True)
+    for i, values in enumerate(rows, start + 1):
+        for j, value in enumerate(values, 1):
+            _put(ws, i, j, value, formats[j - 1] if formats else None)
+    for j, h in enumerate(header, 1):
+        width = max([len(str(h))] + [len(str(r[j - 1])) for r in rows if r[j - 1] is not None][:200])
+        ws.column_dimensions[ws.cell(row=1, column=j).column_letter].width = min(max(8, width + 2), 70)
+    return start + len(rows) + 1
+
+
+def _decimals(d: int) -> str:
+    return "0" if d == 0 else "0." + "0" * d
+
+
+def write_workbook(sheet: Sheet, path: Path) -> None:
+    """Write the sheet's numbers to ``path`` (.xlsx)."""
+    from openpyxl import Workbook
+
+    d = sheet.data
+    h, m, g, v = d["header"], d["mix"], d["gradation"], d["volumetrics"]
+    wb = Workbook()
+    ws = wb.active
+    ws.title = "Sheet"
+    crit = h["criteria"]
+    _table(ws, ["item", "value"], [
+        ["laboratory", h["lab"]], ["mix", h["id"]], ["date", h["date"]],
+        ["labtool version", h["tool_version"]], ["calibration", h["calibration_label"]],
+        ["criteria set", f"{crit['name']} v{crit['version']}"], ["criteria source", crit["source"]]])
+
+    ws = wb.create_sheet("Mix design")
+    _table(ws, ["quantity", "value", "unit", "note"], [
+        ["binder", m["binder_grade"], "", ""],
+        ["binder viscosity", m["binder_viscosity_pa_s"], "Pa·s",
+         "default (not given)" if m["binder_viscosity_defaulted"] else "given"],
+        ["Pb", m["pb_pct"], "% of mix", ""], ["Gb", m["gb"], "-", ""], ["Gsb", m["gsb"], "-", ""],
+        ["Gse", m["gse"], "-", m["gse_source"]], ["Gmm", m["gmm"], "-", "mean of Rice results"],
+        ["NMAS", m["nmas_mm"], "mm", m["nmas_source"]], ["traffic", m["traffic_mesal"], "M ESALs", ""],
+        ["Nini", v.get("nini"), "gyrations", v.get("levels_source")], ["Ndes", v.get("ndes"), "gyrations", ""],
+        ["Nmax", v.get("nmax"), "gyrations", ""], ["notes", m["notes"], "", ""]])
+
+    ws = wb.create_sheet("Gradation")
+    if g["rows"]:
+        _table(ws, ["sieve mm", "% passing", "JMF target %", "control min %", "control max %", "within control"],
+               [[r["sieve_mm"], r["pct_passing"], r["target_pct"], r["control_min"], r["control_max"],
+                 r["within_control"]] for r in g["rows"]], [None, "0.0", "0.0", None, None, None])
+    else:
+        _put(ws, 1, 1, g["missing"])
+
+    ws = wb.create_sheet("Specimens")
+    _table(ws, ["specimen", "mass g", "height at Ndes mm", "N final", "Gmb", "absorption %", "Gmm",
+                "correction C", "%Gmm at Ndes", "flags"],
+           [[s["id"], s["mass_g"], s["height_ndes_mm"], s["n_final"], s["gmb"], s["absorption_pct"], s["gmm"],
+             s["correction"], s["pct_gmm_ndes"], s["flags"]] for s in d["specimens"]],
+           [None, "0.0", "0.0", "0", "0.000", "0.00", "0.000", "0.0000", "0.00", None])
+
+    ws = wb.create_sheet("Volumetrics")
+    end = _quantity_table(ws, d["volumetric_rows"], checks=True)
+    _table(ws, ["specimen", "%Gmm Nini", "%Gmm Ndes", "%Gmm Nmax", "Va %", "VMA %", "VFA %", "Gmb Ndes"],
+           [[s["specimen_id"], s["pct_gmm_nini"], s["pct_gmm_ndes"], s["pct_gmm_nmax"], s["va"], s["vma"],
+             s["vfa"], s["gmb_ndes"]] for s in d["specimen_volumetrics"]],
+           [None] + ["0.00"] * 6 + ["0.000"], start=end + 2)
+
+    ws = wb.create_sheet("Indices")
+    _quantity_table(ws, d["index_rows"], checks=False)
+
+    ws = wb.create_sheet("Residuals")
+    _table(ws, ["specimen", "records", "N from", "N to", "RMSE %Gmm", "mean %Gmm", "max |r| %Gmm"],
+           [[r["specimen_id"], r["points"], r["n_from"], r["n_to"], r["rmse"], r["mean"], r["max_abs"]]
+            for r in d["residuals"]], [None, "0", "0", "0", "0.00", "0.00", "0.00"])
+
+    ws = wb.create_sheet("Model inputs")
+    model = d["model"]
+    if model["available"]:
+        _table(ws, ["input", "value", "unit", "source"],
+               [[k, q["value"], q["unit"], q["source"]] for k, q in model["all_inputs"].items()])
+    else:
+        _put(ws, 1, 1, f"model not run: {model['reason']}")
+
+    ws = wb.create_sheet("Curves")
+    _curves(ws, sheet)
+
+    ws = wb.create_sheet("Warnings")
+    _table(ws, ["kind", "warning"], [[w["kind"], w["text"]] for w in d["warnings"]])
+    wb.save(path)
+
+
+def _quantity_table(ws, rows: list[dict], checks: bool) -> int:
+    header = ["quantity", "value", "unit", "n", "min", "max", "sd", "not available because"]
+    if checks:
+        header += ["limit", "verdict"]
+    body, formats = [], []
+    for r in rows:
+        line = [r["label"], r["value"], r["unit"], r["n"], r["min"], r["max"], r["sd"], r["missing"]]
+        if checks:
+            c = r["check"]
+            line += [c["limit"] if c else None,
+                     None if c is None else {True: "PASS", False: "FAIL"}.get(c["pass"], "not checked")]
+        body.append(line)
+    end = _table(ws, header, body)
+    for i, r in enumerate(rows, 2):
+        for col in (2, 5, 6, 7):
+            if isinstance(ws.cell(row=i, column=col).value, float):
+                ws.cell(row=i, column=col).number_format = _decimals(r["digits"])
+    return end
+
+
+def _curves(ws, sheet: Sheet) -> None:
+    """One row per gyration: predicted %Gmm, its band, and each specimen's measured %Gmm."""
+    p = sheet.predicted
+    ns = set()
+    if p is not None:
+        ns |= {int(n) for n in p["gyration"]}
+    measured = []
+    for c in sheet.curves:
+        values = {int(n): float(y) for n, y in zip(c.gyration, c.pct_gmm) if np.isfinite(y)}
+        measured.append(values)
+        ns |= set(values)
+    header = ["N", "predicted %Gmm", "band low %Gmm", "band high %Gmm"] + [f"{c.id} %Gmm" for c in sheet.curves]
+    pred = {}
+    if p is not None:
+        for k, n in enumerate(p["gyration"]):
+            lo = None if p["band_low"] is None else float(p["band_low"][k])
+            hi = None if p["band_high"] is None else float(p["band_high"][k])
+            pred[int(n)] = (float(p["pct_gmm"][k]), lo, hi)
+    rows = [[n, *pred.get(n, (None, None, None)), *[mv.get(n) for mv in measured]] for n in sorted(ns)]
+    _table(ws, header, rows, ["0"] + ["0.000"] * (len(header) - 1))

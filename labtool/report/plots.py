@@ -1,0 +1,209 @@
+"""The sheet's two charts as SVG text: the 0.45-power gradation chart and the compaction
+plot (measured replicates as markers, predicted curve as a line with its band).
+
+Deterministic output: matplotlib lays the text out with its own bundled DejaVu Sans, and the
+SVG keeps the text as text under the family name the report's ``@font-face`` gives those
+same files (``font_family``), so WeasyPrint draws it with them and no system font is looked
+up; the SVG id salt is fixed and no date is written. (Text as text is also three times
+faster to render than glyph paths, and the plot labels can be searched in the PDF.)
+matplotlib is imported here only, so the CLI starts without it.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+
+from labtool.records import SpecimenCurve
+
+POWER = 0.45
+"""Exponent of the gradation chart's x axis and of the maximum density line."""
+
+MARKER_POINTS = 40
+"""Markers per measured curve on the plot (log-spaced gyrations, plus Ndes and the last
+record); residuals use every record."""
+
+# Okabe-Ito colours (distinguishable with colour-vision deficiency) and distinct shapes, so
+# replicates are told apart in greyscale print too.
+COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+
+MPL_FAMILY = "DejaVu Sans"
+"""The family matplotlib measures text with (its bundled files, see the font test)."""
+
+RC = {
+    "svg.fonttype": "none",
+    "svg.hashsalt": "labtool-report",
+    "font.family": MPL_FAMILY,
+    "font.size": 8.0,
+    "axes.titlesize": 8.5,
+    "axes.labelsize": 8.0,
+    "legend.fontsize": 7.0,
+    "xtick.labelsize": 7.0,
+    "ytick.labelsize": 7.0,
+    "axes.linewidth": 0.6,
+    "grid.linewidth": 0.4,
+    "grid.color": "#d0d0d0",
+    "lines.linewidth": 1.2,
+    "text.parse_math": False,  # ids such as "$x$" are printed as typed, never as math
+    "text.usetex": False,
+    "axes.unicode_minus": True,
+}
+
+
+def _svg(fig, font_family: str | None) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
+    svg = buf.getvalue()
+    if font_family is not None:
+        svg = svg.replace(f"font-family: '{MPL_FAMILY}'", f"font-family: '{font_family}'")
+    return svg
+
+
+def _figure(width_in: float, height_in: float, left_in=0.5, right_in=0.12, bottom_in=0.45, top_in=0.1):
+    """A figure with fixed margins in inches (a layout engine would cost a second draw)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(width_in, height_in))
+    fig.subplots_adjust(left=left_in / width_in, right=1 - right_in / width_in,
+                        bottom=bottom_in / height_in, top=1 - top_in / height_in)
+    return fig
+
+
+def _sieve_label(s: float) -> str:
+    return f"{s:g}"
+
+
+def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, height_in=3.0,
+                    font_family: str | None = None) -> str:
+    """0.45-power chart: the mix gradation, the JMF target if any, the control points and
+    the maximum density line from 0 to the maximum size. ``gradation`` is the sheet's
+    gradation section."""
+    import matplotlib
+
+    with matplotlib.rc_context(RC):
+        fig = _figure(width_in, height_in, bottom_in=0.62)
+        ax = fig.add_subplot()
+        max_size = gradation["max_size_mm"]
+        x_top = max_size ** POWER * 1.04
+        shown = [s for s in mix_sieves if s ** POWER <= x_top]
+        ax.plot([0.0, max_size ** POWER], [0.0, 100.0], color="#777777", lw=0.9, ls="--",
+                label=f"maximum density line (D = {max_size:g} mm)")
+        target = [(r["sieve_mm"], r["target_pct"]) for r in gradation["rows"]
+                  if r["target_pct"] is not None and r["sieve_mm"] ** POWER <= x_top]
+        if target:
+            ax.plot([t[0] ** POWER for t in target], [t[1] for t in target], color="#009E73", lw=1.0,
+                    ls=":", marker="s", ms=3, mfc="none", label=gradation["target_label"])
+        pairs = [(s, p) for s, p in zip(mix_sieves, mix_passing) if s ** POWER <= x_top]
+        ax.plot([s ** POWER for s, _ in pairs], [p for _, p in pairs], color="#0072B2", marker="o",
+                ms=3.5, label="mix gradation")
+        control = gradation.get("control")
+        if control:
+            first = True
+            for pt in control["points"]:
+                x = pt["sieve_mm"] ** POWER
+                lo, hi = pt["min_pct"], pt["max_pct"]
+                kw = {"color": "#D55E00", "label": "control points" if first else None}
+                if lo is not None and hi is not None:
+                    ax.plot([x, x], [lo, hi], lw=2.2, solid_capstyle="butt", **kw)
+                    ax.plot([x - 0.05, x + 0.05, None, x - 0.05, x + 0.05], [lo, lo, None, hi, hi],
+                            lw=0.9, color="#D55E00")
+                else:
+                    ax.plot([x], [hi if lo is None else lo], ls="none", marker="v" if lo is None else "^",
+                            ms=5, **kw)
+                first = False
+        ticks = sorted(set(shown) | ({max_size} if max_size ** POWER <= x_top else set()))
+        ax.set_xticks([s ** POWER for s in ticks], [_sieve_label(s) for s in ticks], rotation=90)
+        ax.set_xlim(0.0, x_top)
+        ax.set_ylim(0.0, 102.0)
+        ax.set_yticks(range(0, 101, 10))
+        ax.grid(True)
+        ax.set_xlabel("sieve size, mm (scale: size^0.45)")
+        ax.set_ylabel("% passing")
+        ax.legend(loc="upper left", frameon=False)
+        return _svg(fig, font_family)
+
+
+def _marker_positions(n: np.ndarray, ndes: int | None, points: int = MARKER_POINTS) -> np.ndarray:
+    """Indices of the records to mark: log-spaced gyrations, Ndes and the last record."""
+    pos = n >= 1
+    if not pos.any():
+        return np.arange(n.size)
+    wanted = np.unique(np.round(np.logspace(0, math.log10(max(n[pos].max(), 1)), points)))
+    if ndes is not None:
+        wanted = np.append(wanted, ndes)
+    idx = np.flatnonzero(np.isin(n, wanted))
+    return np.unique(np.append(idx, n.size - 1))
+
+
+def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels: dict,
+                    *, linear: bool = False, width_in=7.1, height_in=3.0,
+                    font_family: str | None = None) -> str:
+    """%Gmm against gyrations: each replicate as markers, the prediction as a line with its
+    band, and vertical lines at Nini, Ndes and Nmax. ``levels`` has nini, ndes, nmax."""
+    import matplotlib
+
+    with matplotlib.rc_context(RC):
+        fig = _figure(width_in, height_in, left_in=0.55, right_in=0.3, top_in=0.2)
+        ax = fig.add_subplot()
+        ys = []
+        n_hi = 1
+        if predicted is not None:
+            n, y = predicted["gyration"], predicted["pct_gmm"]
+            keep = n >= (0 if linear else 1)
+            lo, hi = predicted["band_low"], predicted["band_high"]
+            if lo is not None and hi is not None:
+                ax.fill_between(n[keep], lo[keep], hi[keep], color="#bbbbbb", alpha=0.6, lw=0,
+                                label="prediction band (calibration)")
+                ys += [lo[keep], hi[keep]]
+            ax.plot(n[keep], y[keep], color="black", lw=1.4, label="predicted (model)", zorder=3)
+            ys.append(y[keep])
+            n_hi = max(n_hi, float(n.max()))
+        for i, c in enumerate(curves):
+            ok = np.isfinite(c.pct_gmm) & (c.gyration >= (0 if linear else 1))
+            n, y = c.gyration[ok], c.pct_gmm[ok]
+            if n.size == 0:
+                continue
+            idx = _marker_positions(n, levels.get("ndes"))
+            ax.plot(n[idx], y[idx], ls="none", marker=MARKERS[i % len(MARKERS)], ms=3.6, mew=0.8,
+                    mfc="none", color=COLOURS[i % len(COLOURS)], label=f"measured {c.id}", zorder=4)
+            ys.append(y)
+            n_hi = max(n_hi, float(n.max()))
+        if not ys:
+            ax.text(0.5, 0.5, "no measured or predicted curve", ha="center", va="center",
+                    transform=ax.transAxes)
+        y_all = np.concatenate(ys) if ys else np.array([80.0, 100.0])
+        y_lo = math.floor(float(np.nanmin(y_all)) - 0.5)
+        y_hi = math.ceil(max(float(np.nanmax(y_all)), 98.0) + 0.5)
+        ax.set_ylim(y_lo, y_hi)
+        from matplotlib.ticker import FormatStrFormatter, MultipleLocator
+        ax.yaxis.set_major_locator(MultipleLocator(2 if y_hi - y_lo <= 24 else 5))
+        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+        if linear:
+            ax.set_xlim(0, n_hi * 1.02)
+        else:
+            from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
+            ax.set_xscale("log")
+            ax.set_xlim(1, n_hi * 1.08)
+            major = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= n_hi * 1.08]
+            ax.xaxis.set_major_locator(FixedLocator(major))
+            ax.xaxis.set_major_formatter(ScalarFormatter())
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        for key, name in (("nini", "Nini"), ("ndes", "Ndes"), ("nmax", "Nmax")):
+            at = levels.get(key)
+            if at:
+                # labels above the frame, where no data can be hidden under them
+                ax.axvline(at, color="#888888", lw=0.7, ls=":", zorder=1)
+                ax.text(at, 1.01, f"{name} {at}", transform=ax.get_xaxis_transform(), va="bottom",
+                        ha="center", fontsize=6.5, color="#444444")
+        if y_hi > 100:
+            ax.axhline(100.0, color="#D55E00", lw=0.7, ls="--", zorder=1)
+            ax.text(ax.get_xlim()[0], 100.0, " 100 %Gmm (no air voids)", va="bottom", ha="left",
+                    fontsize=6.5, color="#D55E00")
+        ax.grid(True, which="major")
+        ax.set_xlabel("gyrations N" + ("" if linear else " (log scale)"))
+        ax.set_ylabel("%Gmm (corrected)")
+        ax.legend(loc="lower right", frameon=True, framealpha=0.9, edgecolor="#cccccc",
+                  ncols=2 if len(curves) > 4 else 1)
+        return _svg(fig, font_family)

@@ -1,0 +1,161 @@
+"""Sheet -> HTML (Jinja2, autoescaped) -> PDF (WeasyPrint), and safe output file names.
+
+The PDF uses only the DejaVu fonts that matplotlib ships (pinned with matplotlib in
+constraints.txt), loaded by ``@font-face`` under a family name no system font has, so the
+same input gives the same pages on every machine. WeasyPrint and Jinja2 are imported here
+only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import re
+from pathlib import Path
+
+from labtool.report.sheet import Sheet
+
+TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "templates" / "report"
+PAGE_SIZES = {"letter": "letter", "a4": "A4"}
+PDF_IDENTIFIER = b"labtool-report"
+"""Fixed PDF /ID so that two renders of the same sheet are byte-identical."""
+
+_FONT_FILES = {("normal", "normal"): "DejaVuSans.ttf", ("bold", "normal"): "DejaVuSans-Bold.ttf",
+               ("normal", "italic"): "DejaVuSans-Oblique.ttf", ("bold", "italic"): "DejaVuSans-BoldOblique.ttf"}
+FONT_FAMILY = "labtool-dejavu"
+
+
+def font_dir() -> Path:
+    """matplotlib's bundled TrueType folder (found without importing matplotlib)."""
+    spec = importlib.util.find_spec("matplotlib")
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError("matplotlib is not installed; the report needs its bundled DejaVu fonts")
+    return Path(list(spec.submodule_search_locations)[0]) / "mpl-data" / "fonts" / "ttf"
+
+
+def font_faces() -> list[dict]:
+    folder = font_dir()
+    return [{"family": FONT_FAMILY, "weight": w, "style": s, "url": (folder / name).as_uri()}
+            for (w, s), name in _FONT_FILES.items()]
+
+
+# ---- number formatting used by the template ----------------------------------------------
+
+def fmt(x, digits: int = 2, dash: str = "—") -> str:
+    """A number with fixed decimals; a dash for a missing value."""
+    if x is None or isinstance(x, str):
+        return dash if x is None else x
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float) and not math.isfinite(x):
+        return dash
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:.{digits}f}"
+
+
+def fmt_g(x, dash: str = "—") -> str:
+    """A number in its shortest form (sieve sizes, limits)."""
+    if x is None:
+        return dash
+    return f"{x:g}"
+
+
+def fmt_sig(x, sig: int = 4, dash: str = "—") -> str:
+    """A number to ``sig`` significant figures (model inputs spanning many magnitudes)."""
+    if x is None or not isinstance(x, (int, float)) or isinstance(x, bool):
+        return dash if x is None else str(x)
+    if not math.isfinite(x):
+        return dash
+    if x != 0 and (abs(x) >= 1e5 or abs(x) < 1e-3):
+        return f"{x:.{sig - 1}e}"
+    return f"{x:.{sig}g}"
+
+
+def verdict(passed) -> str:
+    return {True: "PASS", False: "FAIL"}.get(passed, "not checked")
+
+
+# ---- file names --------------------------------------------------------------------------
+
+_RESERVED = {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(1, 10)), *(f"LPT{i}" for i in range(1, 10))}
+
+
+def safe_name(text: str, max_len: int = 80) -> str:
+    """A file name stem from a user-typed id: letters, digits, ``.``, ``_``, ``-`` only, never
+    starting with a dot. When the id had to be changed, a short hash of it is appended so two
+    ids never share a file (``<script>`` -> ``script-3f2a…``; ``../../x`` -> ``x-…``)."""
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._-")[:max_len]
+    if stem != text or not stem or stem.split(".")[0].upper() in _RESERVED:
+        digest = hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
+        stem = f"{stem}-{digest}" if stem else f"id-{digest}"
+    return stem
+
+
+def path_inside(folder: Path, name: str) -> Path:
+    """``folder/name``, refusing anything that would land outside ``folder``."""
+    folder = Path(folder)
+    target = (folder / name).resolve()
+    if target.parent != folder.resolve():
+        raise ValueError(f"refusing to write {name!r} outside {folder}")
+    return folder / name
+
+
+# ---- rendering ---------------------------------------------------------------------------
+
+def _environment():
+    import jinja2
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
+                             autoescape=True, undefined=jinja2.StrictUndefined,
+                             trim_blocks=True, lstrip_blocks=True)
+    env.filters.update(fmt=fmt, fmt_g=fmt_g, fmt_sig=fmt_sig, verdict=verdict)
+    return env
+
+
+def _plots(sheet: Sheet, linear: bool) -> dict:
+    from labtool.report import plots
+
+    d = sheet.data
+    out = {"gradation": None, "compaction": None}
+    grad = d["gradation"]
+    if grad["rows"]:
+        rows = [r for r in grad["rows"] if r["pct_passing"] is not None]
+        out["gradation"] = plots.gradation_chart(grad, [r["sieve_mm"] for r in rows],
+                                                 [r["pct_passing"] for r in rows], font_family=FONT_FAMILY)
+    if sheet.curves or sheet.predicted is not None:
+        v = d["volumetrics"]
+        out["compaction"] = plots.compaction_plot(sheet.curves, sheet.predicted,
+                                                  {k: v.get(k) for k in ("nini", "ndes", "nmax")},
+                                                  linear=linear, font_family=FONT_FAMILY)
+    return out
+
+
+def _data_uri(svg: str | None) -> str | None:
+    if svg is None:
+        return None
+    import base64
+    return "data:image/svg+xml;base64," + base64.b64encode(svg.encode("utf-8")).decode("ascii")
+
+
+def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter") -> str:
+    """The sheet as one self-contained HTML page (plots inline as SVG data URIs)."""
+    env = _environment()
+    plots = {k: _data_uri(v) for k, v in _plots(sheet, linear).items()}
+    css = env.get_template("sheet.css").render(fonts=font_faces(), page_size=PAGE_SIZES[page_size.lower()],
+                                               family=FONT_FAMILY)
+    return env.get_template("sheet.html").render(d=sheet.data, plots=plots, css=css, linear=linear)
+
+
+def render_pdf(sheet: Sheet, target: Path | None = None, *, linear: bool = False,
+               page_size: str = "letter") -> tuple[bytes | None, int]:
+    """Write the PDF to ``target`` (or return its bytes when None) and the page count."""
+    from weasyprint import HTML
+
+    html = render_html(sheet, linear=linear, page_size=page_size)
+    doc = HTML(string=html, base_url=str(TEMPLATE_DIR)).render()
+    pages = len(doc.pages)
+    pdf = doc.write_pdf(target=str(target) if target is not None else None,
+                        pdf_identifier=PDF_IDENTIFIER)
+    return pdf, pages

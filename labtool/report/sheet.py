@@ -1,0 +1,333 @@
+"""Everything a mix or specimen sheet shows, gathered once as JSON-ready numbers.
+
+The PDF/HTML template and the Excel export both read this one structure, so the sheet and
+the workbook cannot disagree. Nothing here formats numbers for display or draws anything;
+a value that cannot be computed is ``None`` with a sentence saying what is missing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labtool import __version__
+from labtool.errors import LabtoolError
+from labtool.records import Mix, SpecimenCurve
+
+REPRESENT_RMSE_PCT = 1.0
+"""A specimen whose measured curve is further than this (RMSE, %Gmm) from the prediction is
+listed as a curve the model does not represent."""
+
+MAIN_MODEL_INPUTS = ("d50c_mm", "r50_mm", "delta_c_mm", "tau_rp", "phi0")
+"""The model inputs the sheet lists first (issue 6); the mix-level inputs that may be
+defaulted follow."""
+DEFAULTABLE_MODEL_INPUTS = ("eta_b_pa_s", "pb_pct", "gsb", "gb")
+
+INPUT_LABELS = {
+    "d50c_mm": "d50c, median size of the coarse fraction",
+    "r50_mm": "r50, median radius of the gradation",
+    "delta_c_mm": "δc, FAM coating thickness",
+    "tau_rp": "τrp, balancing point",
+    "phi0": "φ0, volume fraction before gyration 1",
+    "eta_b_pa_s": "ηb, binder viscosity",
+    "pb_pct": "Pb, binder content",
+    "gsb": "Gsb, aggregate bulk gravity",
+    "gb": "Gb, binder gravity",
+}
+
+
+VOLUMETRIC_ROWS = (
+    ("pct_gmm_nini", "%Gmm at Nini", "%", 2),
+    ("pct_gmm_ndes", "%Gmm at Ndes", "%", 2),
+    ("pct_gmm_nmax", "%Gmm at Nmax", "%", 2),
+    ("va", "Va, air voids at Ndes", "%", 2),
+    ("vma", "VMA at Ndes", "%", 2),
+    ("vfa", "VFA at Ndes", "%", 2),
+    ("gmb_ndes", "Gmb at Ndes", "-", 3),
+    ("gse", "Gse", "-", 3),
+    ("pba", "Pba, absorbed binder", "% agg.", 2),
+    ("pbe", "Pbe, effective binder", "% mix", 2),
+    ("p0075", "P0.075, passing 0.075", "%", 1),
+    ("dp", "DP, dust proportion", "-", 2),
+)
+"""(key, label, unit, decimals) of the volumetrics table, in print order."""
+
+INDEX_ROWS = (
+    ("n89", "N89, gyrations to 89 %Gmm", "gyr.", 1),
+    ("n92", "N92", "gyr.", 1),
+    ("n96", "N96", "gyr.", 1),
+    ("n98", "N98", "gyr.", 1),
+    ("k", "k, slope per log10 N", "%Gmm", 2),
+    ("c1", "C1, intercept at N = 1", "%Gmm", 2),
+    ("cdi", "CDI, 8 gyr. to 92 %Gmm", "%Gmm·gyr.", 1),
+    ("tdi", "TDI, 92 to 98 %Gmm", "%Gmm·gyr.", 1),
+    ("locking_point", "Locking point", "gyr.", 1),
+)
+"""(key, label, unit, decimals) of the compaction-indices table."""
+
+
+@dataclass
+class Sheet:
+    """``data`` is the JSON-ready content; ``curves`` and ``predicted`` feed the plots."""
+
+    data: dict
+    curves: list[SpecimenCurve] = field(default_factory=list)
+    predicted: dict | None = None
+    """``{"gyration", "pct_gmm", "band_low", "band_high"}`` arrays, or None."""
+
+
+def _finite(x):
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _at(curve: SpecimenCurve, values, n: int | None):
+    """The value of an array at gyration n, if the log has that gyration."""
+    if values is None or n is None:
+        return None
+    hit = np.flatnonzero(curve.gyration == n)
+    return _finite(values[hit[0]]) if hit.size else None
+
+
+def _predict(conn, mix: Mix, n_max: int):
+    """(MixPrediction, None), or (None, why) when the model refuses the mix."""
+    from labtool.calibration import predict_mix
+
+    try:
+        return predict_mix(conn, mix.id, n_max), None
+    except LabtoolError as exc:
+        return None, str(exc).removeprefix(f"predict {mix.id}: ")
+
+
+def _residuals(curve: SpecimenCurve, n_pred: np.ndarray, pct_pred: np.ndarray) -> dict:
+    keep = (curve.gyration >= 1) & (curve.gyration <= n_pred[-1]) & np.isfinite(curve.pct_gmm)
+    out = {"specimen_id": curve.id, "points": int(keep.sum()), "rmse": None, "mean": None,
+           "max_abs": None, "n_from": None, "n_to": None}
+    if not keep.any():
+        return out
+    n = curve.gyration[keep].astype(float)
+    r = curve.pct_gmm[keep] - np.interp(n, n_pred, pct_pred)
+    out.update(rmse=float(np.sqrt(np.mean(r * r))), mean=float(np.mean(r)),
+               max_abs=float(np.max(np.abs(r))), n_from=int(n[0]), n_to=int(n[-1]))
+    return out
+
+
+def _gradation(mix: Mix, vol: dict, criteria) -> dict:
+    from labtool.report.control_points import control_points
+
+    if mix.gradation is None:
+        return {"rows": [], "missing": "no gradation: the mix has no sieve analysis",
+                "control": None, "max_size_mm": None, "target_label": None}
+    nmas = vol.get("nmas_mm")
+    cp = control_points(nmas, criteria)
+    target = {float(s): float(p) for s, p in mix.extra.get("target_gradation", [])}
+    sieves = sorted(set(mix.gradation.sieve_mm) | set(target) | ({p.sieve_mm for p in cp.points} if cp else set()),
+                    reverse=True)
+    passing = dict(zip(mix.gradation.sieve_mm, mix.gradation.pct_passing))
+    rows = []
+    for s in sieves:
+        point = cp.at(s) if cp else None
+        p = passing.get(s)
+        rows.append({"sieve_mm": s, "pct_passing": p, "target_pct": target.get(s),
+                     "control_min": point.min_pct if point else None,
+                     "control_max": point.max_pct if point else None,
+                     "control_label": point.label() if point else None,
+                     "within_control": (point.contains(p) if point and p is not None else None)})
+    # Maximum size (Superpave): the control row at 100 % passing, one sieve above the NMAS.
+    max_size = next((p.sieve_mm for p in cp.points if p.min_pct == 100.0), None) if cp else None
+    if max_size is None:
+        full = [s for s, p in zip(mix.gradation.sieve_mm, mix.gradation.pct_passing) if p >= 100.0]
+        max_size = min(full) if full else mix.gradation.sieve_mm[0]
+    return {"rows": rows, "missing": None, "max_size_mm": max_size,
+            "control": None if cp is None else {
+                "nmas_mm": cp.nmas_mm, "source": cp.source, "confirmed": cp.confirmed,
+                "points": [{"sieve_mm": p.sieve_mm, "min_pct": p.min_pct, "max_pct": p.max_pct} for p in cp.points]},
+            "control_missing": None if cp is not None else (
+                "no control points: NMAS not known" if nmas is None else f"no control points for NMAS {nmas:g} mm"),
+            "target_label": "JMF target" if target else None}
+
+
+def quantity_rows(vol: dict, spec: tuple) -> list[dict]:
+    """One row per quantity: mean value, replicate range and sd, what is missing, and the
+    criteria check of that quantity (if the set has one)."""
+    checks = {c["name"]: c for c in vol.get("checks", [])}
+    spread = vol.get("spread") or {}
+    rows = []
+    for key, label, unit, digits in spec:
+        sp = spread.get(key) or {}
+        c = checks.get(key)
+        rows.append({"key": key, "label": label, "unit": unit, "digits": digits, "value": vol.get(key),
+                     "n": sp.get("n"), "min": sp.get("min"), "max": sp.get("max"), "sd": sp.get("sd"),
+                     "missing": vol.get("not_available", {}).get(key),
+                     "check": None if c is None else {"limit": c["limit"], "pass": c["pass"],
+                                                      "reason": c.get("reason")}})
+    return rows
+
+
+def _specimen_row(curve: SpecimenCurve, row, ndes: int | None) -> dict:
+    return {"id": curve.id, "mass_g": _finite(curve.mass_g), "diameter_mm": _finite(curve.diameter_mm),
+            "height_ndes_mm": _at(curve, curve.height_mm, ndes),
+            "n_final": int(curve.gyration[-1]) if len(curve.gyration) else None,
+            "gmb": _finite(curve.gmb), "gmb_method": row["gmb_method"] if row is not None else None,
+            "absorption_pct": _finite(row["absorption_pct"]) if row is not None else None,
+            "gmm": _finite(curve.gmm), "correction": _finite(curve.correction),
+            "pct_gmm_ndes": _at(curve, curve.pct_gmm, ndes),
+            "curve_kind": "pct_gmm" if curve.height_mm is None else "heights",
+            "flags": list(curve.flags)}
+
+
+def _model_inputs(inputs: dict) -> list[dict]:
+    rows = []
+    for key in MAIN_MODEL_INPUTS + DEFAULTABLE_MODEL_INPUTS:
+        q = inputs.get(key)
+        if q is not None:
+            rows.append({"key": key, "label": INPUT_LABELS[key], "value": q["value"], "unit": q["unit"],
+                         "source": q["source"], "main": key in MAIN_MODEL_INPUTS})
+    return rows
+
+
+def _mix_design(mix: Mix, vol: dict) -> dict:
+    return {"id": mix.id, "binder_grade": mix.binder_grade, "binder_viscosity_pa_s": mix.binder_viscosity_pa_s,
+            "binder_viscosity_defaulted": mix.binder_viscosity_defaulted, "pb_pct": mix.pb_pct,
+            "gsb": mix.gsb, "gb": mix.gb, "gse": vol.get("gse"), "gse_source": vol.get("gse_source"),
+            "gmm": mix.gmm, "nmas_mm": vol.get("nmas_mm"), "nmas_source": vol.get("nmas_source"),
+            "nmas_stated_mm": mix.nmas_mm, "ndes": mix.ndes, "traffic_mesal": mix.traffic_mesal,
+            "r50_override_mm": mix.r50_override_mm, "notes": mix.notes}
+
+
+def _header(kind: str, title_id: str, lab: str | None, date: str, calibration_version, criteria) -> dict:
+    return {"kind": kind, "id": title_id, "lab": lab, "date": date, "tool_version": __version__,
+            "calibration_version": calibration_version,
+            "calibration_label": ("no calibration" if calibration_version is None
+                                  else f"calibration {calibration_version}"),
+            "criteria": criteria.describe()}
+
+
+def _prediction_block(mp, reason: str | None, curves: list[SpecimenCurve]) -> tuple[dict, dict | None, list]:
+    """(prediction section, arrays for the plot, residual rows)."""
+    if mp is None:
+        return ({"available": False, "reason": reason, "inputs": [], "warnings": [], "phi0_source": None,
+                 "band": False}, None, [])
+    p = mp.prediction
+    lo = None if mp.band_low_pct_gmm is None else np.asarray(mp.band_low_pct_gmm, dtype=float)
+    hi = None if mp.band_high_pct_gmm is None else np.asarray(mp.band_high_pct_gmm, dtype=float)
+    arrays = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
+              "band_low": lo, "band_high": hi}
+    residuals = [_residuals(c, arrays["gyration"], arrays["pct_gmm"]) for c in curves]
+    section = {"available": True, "reason": None, "inputs": _model_inputs(p.inputs),
+               "all_inputs": p.inputs, "warnings": list(mp.warnings),
+               "phi0_stderr": mp.phi0_stderr, "tau_rp_stderr": mp.tau_rp_stderr,
+               "phi0_source": p.inputs.get("phi0", {}).get("source"), "band": lo is not None and hi is not None,
+               "n_to": int(arrays["gyration"][-1])}
+    return section, arrays, residuals
+
+
+def _warnings(mix: Mix, vol: dict, specimens: list[dict], model: dict, residuals: list[dict],
+              replicate: list[str]) -> list[dict]:
+    """Every warning the sheet prints, each with its kind."""
+    out = []
+    seen = set()
+
+    def add(kind, text):
+        if text not in seen:
+            seen.add(text)
+            out.append({"kind": kind, "text": text})
+
+    for s in specimens:
+        for flag in s["flags"]:
+            add("absorption" if "absorption" in flag else "specimen", f"specimen {s['id']}: {flag}")
+    for text in replicate:
+        add("replicate spread", text)
+    if mix.binder_viscosity_defaulted:
+        add("defaulted input", f"mix {mix.id}: binder viscosity not given; "
+                               f"default {mix.binder_viscosity_pa_s:g} Pa·s used")
+    for text in model.get("warnings", []):
+        kind = ("model failure" if "model failure" in text else
+                "r50 range" if "r50" in text and "range" in text else
+                "defaulted input" if "default" in text else "model")
+        add(kind, text)
+    if not model["available"]:
+        add("model", f"no predicted curve: {model['reason']}")
+    for r in residuals:
+        if r["rmse"] is not None and r["rmse"] > REPRESENT_RMSE_PCT:
+            add("model fit", f"specimen {r['specimen_id']}: the model does not represent this curve "
+                             f"(RMSE {r['rmse']:.2f} %Gmm > {REPRESENT_RMSE_PCT:g})")
+    if vol.get("tdi_extrapolated"):
+        add("extrapolated", "TDI uses an extrapolation past the end of the log (see the indices)")
+    for text in vol.get("notes", []):
+        add("note", text)
+    return out
+
+
+def mix_sheet(conn, mix_id: str, *, criteria=None, lab: str | None = None, date: str,
+              ndes: int | None = None) -> Sheet:
+    """All the content of a mix sheet. ``criteria`` is a name, a path or None (the default
+    set); ``date`` is printed as given (the CLI passes today's date)."""
+    from labtool.importers import limits
+    from labtool.store.imports import replicate_warnings
+    from labtool.store.queries import load_curves, load_mix, specimen_rows
+    from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics
+
+    mix = load_mix(conn, mix_id)
+    try:
+        crit = load_criteria(criteria)
+    except CriteriaError as exc:
+        raise LabtoolError(str(exc)) from None
+    curves = load_curves(conn, mix_id)
+    rows = {r["id"]: r for r in specimen_rows(conn, mix_id)}
+    vol = mix_volumetrics(mix, curves, crit, ndes)
+    n_levels = [vol[k] for k in ("nmax", "ndes") if vol.get(k)]
+    n_logs = [int(c.gyration[-1]) for c in curves if len(c.gyration)]
+    n_max = max(n_levels + n_logs + [mix.ndes or 0, 1])
+    mp, reason = _predict(conn, mix, n_max)
+    model, predicted, residuals = _prediction_block(mp, reason, curves)
+    if mp is not None:
+        calibration_version = mp.calibration_version
+    else:
+        from labtool.calibration import active_calibration
+        active = active_calibration(conn)
+        calibration_version = None if active is None else active.version
+    specimens = [_specimen_row(c, rows.get(c.id), vol.get("ndes")) for c in curves]
+    data = {
+        "header": _header("mix", mix.id, lab, date, calibration_version, crit),
+        "mix": _mix_design(mix, vol),
+        "gradation": _gradation(mix, vol, crit),
+        "specimens": specimens,
+        "specimens_missing": None if curves else "no specimens: nothing compacted for this mix yet",
+        "volumetrics": {k: v for k, v in vol.items() if k != "specimens"},
+        "volumetric_rows": quantity_rows(vol, VOLUMETRIC_ROWS),
+        "index_rows": quantity_rows(vol, INDEX_ROWS),
+        "specimen_volumetrics": vol["specimens"],
+        "model": model,
+        "residuals": residuals,
+    }
+    data["warnings"] = _warnings(mix, vol, specimens, model, residuals,
+                                 replicate_warnings(conn, [mix.id], limits.GMM_D2S, limits.GMB_D2S))
+    return Sheet(data=data, curves=curves, predicted=predicted)
+
+
+def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: str | None = None, date: str,
+                   ndes: int | None = None) -> Sheet:
+    """A one-specimen sheet: the specimen's curve against its mix's prediction, and its
+    own volumetrics and checks."""
+    from labtool.store.queries import load_curve, specimen_rows
+
+    curve = load_curve(conn, specimen_id)
+    full = mix_sheet(conn, curve.mix_id, criteria=criteria, lab=lab, date=date, ndes=ndes)
+    d = full.data
+    vol = next(v for v in d["specimen_volumetrics"] if v["specimen_id"] == specimen_id)
+    row = next(r for r in specimen_rows(conn, curve.mix_id) if r["id"] == specimen_id)
+    spec = _specimen_row(curve, row, vol.get("ndes"))
+    residuals = [r for r in d["residuals"] if r["specimen_id"] == specimen_id]
+    mix = d["mix"]
+    warnings = [w for w in d["warnings"]
+                if not w["text"].startswith("specimen ") or w["text"].startswith(f"specimen {specimen_id}:")]
+    data = dict(d, header=dict(d["header"], kind="specimen", id=specimen_id, mix_id=mix["id"]),
+                specimens=[spec], volumetrics=vol, specimen_volumetrics=[vol], residuals=residuals,
+                volumetric_rows=quantity_rows(vol, VOLUMETRIC_ROWS), index_rows=quantity_rows(vol, INDEX_ROWS),
+                warnings=warnings)
+    return Sheet(data=data, curves=[curve], predicted=full.predicted)
