@@ -176,12 +176,15 @@ def rollback_quietly(conn: sqlite3.Connection) -> None:
             pass
 
 
-def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store") -> int:
+def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store", *, upto: int | None = None) -> int:
     """Apply the migrations the store lacks, each in its own transaction. Returns the version.
 
     The version is read again inside each write transaction: several processes opening a new
-    store at once apply every migration exactly once."""
+    store at once apply every migration exactly once. ``upto`` stops at that version (tests
+    build stores of earlier versions with it)."""
     files = schema_files()
+    if upto is not None:
+        files = files[:upto]
 
     def version_now() -> int:
         return conn.execute("PRAGMA user_version").fetchone()[0]

@@ -1,0 +1,107 @@
+"""Store commands: ``history``, ``backup``, ``check``.
+
+Registered on the main group by ``labtool.cli`` (``cli.add_command(history)`` etc., or
+``register(cli)``). They use the group's context object (``obj.conn``, ``obj.db``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from labtool.errors import LabtoolError, Problem
+
+
+def _echo_json(data) -> None:
+    click.echo(json.dumps(data, indent=2, default=str))
+
+
+@click.command("history")
+@click.argument("target", required=False)
+@click.option("--json", "as_json", is_flag=True, help="Print the entries as JSON (with superseded and deleted records).")
+@click.pass_obj
+def history(obj, target, as_json):
+    """Who changed what: the audit trail of the store, or of one specimen or mix.
+
+    Every import, replace, calibration, activation, deletion and schema migration, oldest
+    first, with the time (UTC), the OS user, the command and the file's sha256. A replaced
+    record stays retrievable: --json shows it in full.
+
+    \b
+    Example:
+      labtool history 3N50-1
+      labtool history 3N50 --json
+    """
+    from labtool.store.audit import describe, history as load_history
+
+    entries = load_history(obj.conn, target)
+    if as_json:
+        _echo_json(entries)
+        return
+    for e in entries:
+        click.echo(describe(e))
+
+
+@click.command("backup")
+@click.argument("path", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--force", is_flag=True, help="Overwrite PATH if it exists.")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def backup(obj, path, force, as_json):
+    """Copy the store to PATH, consistently, even while others import.
+
+    The copy is one SQLite file, checked before it gets its name; an existing PATH is kept
+    unless --force.
+
+    \b
+    Example:
+      labtool backup backups/labtool-2026-05-01.db
+    """
+    from labtool.store.maintenance import backup as do_backup
+
+    summary = do_backup(obj.conn, path, force=force)
+    if as_json:
+        _echo_json(summary)
+        return
+    rows = summary["rows"]
+    click.echo(f"{path}: backup of {summary['source']} (schema {summary['schema_version']}; "
+               f"{rows.get('mixes', 0)} mixes, {rows.get('specimens', 0)} specimens, {rows.get('gyrations', 0)} gyrations, "
+               f"{rows.get('audit_log', 0)} audit rows)")
+
+
+@click.command("check")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def check(obj, as_json):
+    """Check the store: integrity, foreign keys, derived values, orphans, audit trail.
+
+    Gmm, Gmb and water absorption are recomputed from the stored masses, and every mix and
+    specimen's content hash from its stored rows. Exit 1 listing each problem.
+    """
+    from labtool.store.maintenance import check as do_check
+
+    report = do_check(obj.conn)
+    if as_json:
+        _echo_json(report.to_json())
+        if not report.ok:
+            raise click.exceptions.Exit(1)
+        return
+    if not report.ok:
+        raise LabtoolError(report.problems + [Problem(report.store, f"{len(report.problems)} problems found; expected none")])
+    c = report.checked
+    click.echo(f"{report.store}: ok (integrity, foreign keys, schema and append-only triggers; "
+               f"{c.get('gmm_recomputed', 0)} Gmm and {c.get('gmb_recomputed', 0)} Gmb recomputed from masses; "
+               f"{c.get('mix_hash', 0)} mix and {c.get('specimen_hash', 0)} specimen hashes; no orphans; "
+               f"{c.get('audit_rows', 0)} records with their audit rows)")
+
+
+COMMANDS = (history, backup, check)
+
+
+def register(group: click.Group) -> None:
+    """Add the store commands to ``group`` (the main ``labtool`` group)."""
+    for command in COMMANDS:
+        if command.name not in group.commands:
+            group.add_command(command)

@@ -1,0 +1,301 @@
+"""Backups and consistency checks of the store.
+
+- :func:`backup`: SQLite's online backup API copies a consistent snapshot while other
+  processes keep importing (WAL readers do not block writers). The copy is written to a
+  temporary file next to the target, checked, synced and only then given its name, so a
+  crash or a full disk never leaves a half-written backup under the name asked for.
+- :func:`check`: SQLite's own integrity and foreign-key checks, then labtool's: schema
+  version, append-only triggers present, derived values (Gmm, Gmb, water absorption)
+  recomputed from the stored masses with ``labtool.volumetrics.density``, each record's
+  content hash recomputed from its stored rows (a record changed outside labtool shows up),
+  orphans, and an audit row for every imported record.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from labtool.errors import LabtoolError, Problem
+from labtool.importers.parsed import content_hash
+from labtool.store.db import latest_schema_version, store_errors
+from labtool.volumetrics.density import gmb_ssd, gmm_bowl, gmm_flask, ssd_absorption_pct
+
+GRAVITY_TOLERANCE = 5e-4
+"""A stored Gmm/Gmb may differ from the one recomputed from its masses by this much (a value
+typed with three decimals next to its masses)."""
+ABSORPTION_TOLERANCE_PCT = 0.01
+
+APPEND_ONLY_TRIGGERS = ("audit_log_no_update", "audit_log_no_delete", "superseded_no_update", "superseded_no_delete",
+                        "imports_no_update", "imports_no_delete")
+
+
+# --------------------------------------------------------------------------------- backup
+
+def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> dict:
+    """Copy the store to ``target`` (a single self-contained SQLite file). Refuses an existing
+    ``target`` unless ``force``. Returns what was copied (schema version, row counts)."""
+    target = Path(target)
+    source = _main_file(conn)
+    if target.exists() and target.is_dir():
+        raise LabtoolError(f"{target}: is a folder; expected a file name for the backup")
+    if not target.parent.exists():
+        raise LabtoolError(f"{target}: folder {target.parent} does not exist; expected an existing folder for the backup")
+    if source and target.exists() and os.path.samefile(source, target):
+        raise LabtoolError(f"{target}: is the store itself; expected another file for the backup")
+    if target.exists() and not force:
+        raise LabtoolError(f"{target}: already exists; expected a new file name (or --force to overwrite it)")
+    tmp = target.with_name(f".{target.name}.partial-{os.getpid()}")
+    try:
+        with store_errors(tmp, "cannot write the backup"):
+            dest = sqlite3.connect(tmp, isolation_level=None)
+            try:
+                conn.backup(dest)  # one step: a single consistent snapshot of the source
+                dest.execute("PRAGMA journal_mode = DELETE")  # one file, no -wal beside it
+                ok = dest.execute("PRAGMA integrity_check").fetchall()
+                if [r[0] for r in ok] != ["ok"]:
+                    raise LabtoolError(f"{target}: the copy failed its integrity check ({ok[0][0]}); expected an intact copy "
+                                       "(run 'labtool check' on the store)")
+                summary = {"backup": str(target), "source": source, "schema_version": dest.execute("PRAGMA user_version").fetchone()[0],
+                           "rows": _row_counts(dest)}
+            finally:
+                dest.close()
+        _fsync(tmp)
+        if force:
+            os.replace(tmp, target)
+        else:
+            try:
+                os.link(tmp, target)  # fails if the name appeared meanwhile: never overwrite without --force
+            except FileExistsError:
+                raise LabtoolError(f"{target}: already exists; expected a new file name (or --force to overwrite it)") from None
+            except OSError:  # a file system without hard links
+                if target.exists():
+                    raise LabtoolError(f"{target}: already exists; expected a new file name (or --force to overwrite it)") from None
+                os.replace(tmp, target)
+        _fsync_dir(target.parent)
+    except OSError as exc:
+        raise LabtoolError(f"{target}: cannot write the backup ({exc.strerror or exc}); expected a writable folder with free space") from exc
+    finally:
+        for leftover in (tmp, tmp.with_name(tmp.name + "-journal")):
+            try:
+                leftover.unlink()
+            except OSError:
+                pass
+    return summary
+
+
+def _main_file(conn: sqlite3.Connection) -> str:
+    for row in conn.execute("PRAGMA database_list"):
+        if row[1] == "main":
+            return row[2] or ""
+    return ""
+
+
+def _row_counts(conn: sqlite3.Connection) -> dict[str, int]:
+    tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name")]
+    return {t: conn.execute(f'SELECT count(*) FROM "{t}"').fetchone()[0] for t in tables}
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------------------- check
+
+@dataclass
+class CheckReport:
+    store: str
+    problems: list[Problem] = field(default_factory=list)
+    checked: dict[str, int] = field(default_factory=dict)
+
+    def add(self, message: str) -> None:
+        self.problems.append(Problem(self.store, message))
+
+    def count(self, what: str, n: int = 1) -> None:
+        self.checked[what] = self.checked.get(what, 0) + n
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def to_json(self) -> dict:
+        return {"store": self.store, "ok": self.ok, "checked": self.checked, "problems": [str(p) for p in self.problems]}
+
+
+def check(conn: sqlite3.Connection) -> CheckReport:
+    """Every check; problems are collected, not raised."""
+    report = CheckReport(_main_file(conn) or "store")
+    row_factory, conn.row_factory = conn.row_factory, sqlite3.Row
+    try:
+        with store_errors(conn, "cannot read the store"):
+            conn.execute("BEGIN")  # one read snapshot: an import committing meanwhile is not half seen
+            try:
+                if _check_sqlite(conn, report):  # a damaged file makes the other checks meaningless
+                    _check_schema(conn, report)
+                    _check_gravities(conn, report)
+                    _check_records(conn, report)
+                    _check_orphans(conn, report)
+                    _check_audit(conn, report)
+            finally:
+                conn.execute("ROLLBACK")
+    finally:
+        conn.row_factory = row_factory
+    return report
+
+
+def _check_sqlite(conn, report: CheckReport) -> bool:
+    """SQLite's checks; False when the file is damaged (the other checks are skipped)."""
+    rows = [r[0] for r in conn.execute("PRAGMA integrity_check")]
+    report.count("integrity_check")
+    if rows != ["ok"]:
+        for r in rows[:20]:
+            report.add(f"integrity check: {r}; expected an intact file (restore the last 'labtool backup')")
+        return False
+    for table, rowid, parent, _ in conn.execute("PRAGMA foreign_key_check"):
+        row = f"row {rowid}" if rowid is not None else "a row"
+        report.add(f"foreign key: {table} {row} refers to a {parent} row that is not in the store")
+    report.count("foreign_key_check")
+    return True
+
+
+def _check_schema(conn, report: CheckReport) -> None:
+    version = conn.execute("PRAGMA user_version").fetchone()[0]
+    if version != latest_schema_version():
+        report.add(f"schema version {version}; expected {latest_schema_version()} (open the store with this labtool to migrate)")
+    present = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'")}
+    for name in APPEND_ONLY_TRIGGERS:
+        if version >= 3 and name not in present:
+            report.add(f"trigger {name} is missing; expected the append-only triggers of schema 003 (the audit trail can be altered)")
+    report.count("schema")
+
+
+def _differs(a: float | None, b: float | None, tol: float) -> bool:
+    return a is None or b is None or not math.isfinite(a) or not math.isfinite(b) or abs(a - b) > tol
+
+
+def _check_gravities(conn, report: CheckReport) -> None:
+    for r in conn.execute("SELECT * FROM gmm_results ORDER BY mix_id, sample"):
+        label = f"Gmm of mix {r['mix_id']} sample {r['sample']}"
+        recomputed = None
+        try:
+            if r["method"] == "bowl":
+                recomputed = gmm_bowl(r["mass_dry_g"], r["mass_in_water_g"])
+            elif r["method"] == "flask":
+                recomputed = gmm_flask(r["mass_dry_g"], r["mass_flask_water_g"], r["mass_flask_sample_water_g"])
+            else:
+                continue
+        except (TypeError, ZeroDivisionError):
+            report.add(f"{label}: method {r['method']} but its masses are missing or zero; expected the masses it was computed from")
+            continue
+        report.count("gmm_recomputed")
+        if _differs(recomputed, r["gmm"], GRAVITY_TOLERANCE):
+            report.add(f"{label}: stored {r['gmm']:.4f} but its masses give {recomputed:.4f}; expected equal within {GRAVITY_TOLERANCE}")
+    for r in conn.execute("SELECT * FROM gmb_results ORDER BY specimen_id"):
+        if r["method"] != "ssd":
+            continue
+        label = f"Gmb of specimen {r['specimen_id']}"
+        try:
+            recomputed = gmb_ssd(r["mass_dry_g"], r["mass_ssd_g"], r["mass_in_water_g"])
+            absorption = ssd_absorption_pct(r["mass_dry_g"], r["mass_ssd_g"], r["mass_in_water_g"])
+        except (TypeError, ZeroDivisionError):
+            report.add(f"{label}: method ssd but its masses are missing or inconsistent; expected masses A, B, C")
+            continue
+        report.count("gmb_recomputed")
+        if _differs(recomputed, r["gmb"], GRAVITY_TOLERANCE):
+            report.add(f"{label}: stored {r['gmb']:.4f} but masses A, B, C give {recomputed:.4f}; expected equal within {GRAVITY_TOLERANCE}")
+        if r["absorption_pct"] is not None and _differs(absorption, r["absorption_pct"], ABSORPTION_TOLERANCE_PCT):
+            report.add(f"{label}: stored water absorption {r['absorption_pct']:.3f} % but the masses give {absorption:.3f} %")
+
+
+def specimen_content(conn, row: sqlite3.Row) -> dict:
+    """A stored specimen as the content dict its importer hashed (ParsedSpecimen.content())."""
+    gyrations = [{"n": g["n"], "height_mm": g["height_mm"], "pct_gmm_reported": g["pct_gmm_reported"],
+                  "extra": json.loads(g["extra"]) if g["extra"] else None}
+                 for g in conn.execute("SELECT * FROM gyrations WHERE specimen_id = ? ORDER BY n", (row["id"],))]
+    return {"id": row["id"], "mix_id": row["mix_id"], "curve_kind": row["curve_kind"], "gyrations": gyrations,
+            "mass_g": row["mass_g"], "diameter_mm": row["diameter_mm"], "pressure_kpa": row["pressure_kpa"],
+            "angle_deg": row["angle_deg"], "compacted_on": row["compacted_on"], "gyration_target": row["gyration_target"],
+            "extra_columns": json.loads(row["extra_columns"])}
+
+
+def mix_content(conn, row: sqlite3.Row) -> dict:
+    """A stored mix as the content dict its importer hashed (ParsedMix.content())."""
+    sieves = [[s[0], s[1]] for s in conn.execute("SELECT sieve_mm, pct_passing FROM gradations WHERE mix_id = ? ORDER BY sieve_mm DESC", (row["id"],))]
+    keys = ("id", "nmas_mm", "pb_pct", "gb", "gsb", "gse", "binder_grade", "traffic_mesal", "ndes", "r50_override_mm", "notes")
+    content = {k: row[k] for k in keys}
+    content["sieves"] = sieves
+    content["binder_viscosity_pa_s"] = None if row["binder_viscosity_defaulted"] else row["binder_viscosity_pa_s"]
+    content["extra"] = json.loads(row["extra"])
+    return content
+
+
+def _check_records(conn, report: CheckReport) -> None:
+    for row in conn.execute("SELECT * FROM specimens ORDER BY id"):
+        report.count("specimen_hash")
+        if content_hash(specimen_content(conn, row)) != row["content_sha256"]:
+            report.add(f"specimen {row['id']}: its stored rows (gyrations, masses) differ from what was imported "
+                       "(content hash mismatch); expected changes only through 'labtool import --replace'")
+        if row["curve_kind"] == "heights":
+            bad = conn.execute("SELECT count(*) FROM gyrations WHERE specimen_id = ? AND height_mm IS NULL", (row["id"],)).fetchone()[0]
+            if bad:
+                report.add(f"specimen {row['id']}: {bad} gyration rows without a height; expected a height at every gyration of a height log")
+    for row in conn.execute("SELECT * FROM mixes ORDER BY id"):
+        report.count("mix_hash")
+        if content_hash(mix_content(conn, row)) != row["content_sha256"]:
+            report.add(f"mix {row['id']}: its stored rows (gradation, properties) differ from what was imported "
+                       "(content hash mismatch); expected changes only through 'labtool import --replace'")
+
+
+def _check_orphans(conn, report: CheckReport) -> None:
+    for (sid,) in conn.execute("SELECT id FROM specimens s WHERE NOT EXISTS (SELECT 1 FROM gyrations g WHERE g.specimen_id = s.id) ORDER BY id"):
+        report.add(f"specimen {sid}: has no gyration rows; expected its height log or %Gmm curve")
+    orphan_queries = (
+        ("gyrations", "SELECT DISTINCT specimen_id FROM gyrations g WHERE NOT EXISTS (SELECT 1 FROM specimens s WHERE s.id = g.specimen_id)", "specimen"),
+        ("gradations", "SELECT DISTINCT mix_id FROM gradations g WHERE NOT EXISTS (SELECT 1 FROM mixes m WHERE m.id = g.mix_id)", "mix"),
+        ("gmm_results", "SELECT DISTINCT mix_id FROM gmm_results g WHERE NOT EXISTS (SELECT 1 FROM mixes m WHERE m.id = g.mix_id)", "mix"),
+        ("gmb_results", "SELECT DISTINCT specimen_id FROM gmb_results g WHERE NOT EXISTS (SELECT 1 FROM specimens s WHERE s.id = g.specimen_id)", "specimen"),
+        ("superseded", "SELECT DISTINCT replaced_by FROM superseded s WHERE NOT EXISTS (SELECT 1 FROM imports i WHERE i.id = s.replaced_by)", "import"),
+    )
+    for table, sql, parent in orphan_queries:
+        for (key,) in conn.execute(sql):
+            report.add(f"{table}: rows of {parent} '{key}', which is not in the store (orphans)")
+    report.count("orphans")
+
+
+def _check_audit(conn, report: CheckReport) -> None:
+    if conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'audit_log'").fetchone() is None:
+        return
+    checks = (
+        ("mix", "SELECT id, import_id FROM mixes"),
+        ("specimen", "SELECT id, import_id FROM specimens"),
+        ("gmm", "SELECT mix_id || ' / ' || sample, import_id FROM gmm_results"),
+        ("gmb", "SELECT specimen_id, import_id FROM gmb_results"),
+    )
+    for entity, sql in checks:
+        for key, import_id in conn.execute(sql):
+            report.count("audit_rows")
+            hit = conn.execute("SELECT 1 FROM audit_log WHERE entity = ? AND entity_id = ? AND import_id = ? "
+                               "AND action IN ('import', 'replace') LIMIT 1", (entity, key, import_id)).fetchone()
+            if hit is None:
+                report.add(f"{entity} {key}: no audit row for its import #{import_id}; expected every stored record in 'labtool history'")
