@@ -108,7 +108,7 @@ def _outliers(specimens: list[SpecimenData]) -> list[Diagnostic]:
         common = sorted(set.intersection(*[set(s.n.tolist()) for s in group]))
         if len(common) < 3:
             continue
-        ys = np.array([[100 * s.phi[s.n == n][0] for n in common] for s in group])
+        ys = np.array([100 * s.phi[np.searchsorted(s.n, common)] for s in group])
         dist = []
         for k in range(len(group)):
             others = np.delete(ys, k, axis=0).mean(axis=0)
@@ -214,7 +214,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
     spec_fits = []
     for s, f, j in fits:
         params = f.locals_[j]
-        in_main = f is fit
+        in_main = f is fit  # identity: the pooled fit, not the plateau side fit
         for name, p in params.items():
             if p.status != "fixed":
                 diagnostics += _identifiability(name, s.id, p, None, None, f"specimen {s.id}")
@@ -262,9 +262,10 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
                                       "tau_rp(r50) falls to <= 0 inside its own r50 range"))
 
     # phi0 relation: a line in the chosen basis over the specimens of the pooled fit.
+    main_ids = {s.id for s in main}
     phi0_x = [basis_value(by_id[f.specimen_id].inputs, settings.phi0_basis) for f in spec_fits
-              if by_id[f.specimen_id] in main]
-    phi0_y = [f.parameters["phi0"].value for f in spec_fits if by_id[f.specimen_id] in main]
+              if f.specimen_id in main_ids]
+    phi0_y = [f.parameters["phi0"].value for f in spec_fits if f.specimen_id in main_ids]
     phi0_rel = fit_relation("phi0", settings.phi0_basis, phi0_x, phi0_y, np.ones(len(phi0_x)), "line")
     if phi0_rel.note:
         diagnostics.append(Diagnostic("fallback", "phi0 relation", f"phi0 relation: {phi0_rel.note}"))

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import coo_matrix
 
 from labtool.model import ModelOptions, xi
 from labtool.model import viscoplastic
@@ -142,34 +142,68 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
             g[k] = float(_from_fit(k, x[i], GLOBAL_PARAMS))
         return g
 
-    def model_phi(j, s, g, x):
-        loc = dict(zip(local_names[j], _local_values(local_names[j], x[offsets[j]:offsets[j + 1]])))
-        phi0 = loc.get("phi0", phi0_fixed[j])
-        g_vp = g_vp_scaled(s, loc["eta_scale"], options) if "eta_scale" in loc else s.g_vp
-        dphi = dphi_rp_pooled(s, g["rp_a"], g["rp_b"], g["rp_tau"]) if ng else _dphi_fixed(s, g, options)
-        return phi0 * g_vp + xi(s.n, loc["tau_rp"]) * dphi
+    # Specimens of one mix measured at the same gyrations share Eq. 8: evaluate it once per
+    # such group and call (1,000 specimens of 100 mixes need 100 evaluations, not 1,000).
+    shape_key = [(s.mix_id, s.n.tobytes()) for s in specimens]
+
+    def dphi_all(g):
+        if not ng:
+            return [_dphi_fixed(s, g, options) for s in specimens]
+        cache = {}
+        for key, s in zip(shape_key, specimens):
+            if key not in cache:
+                cache[key] = dphi_rp_pooled(s, g["rp_a"], g["rp_b"], g["rp_tau"])
+        return [cache[key] for key in shape_key]
+
+    def local_values(j, x):
+        return dict(zip(local_names[j], _local_values(local_names[j], x[offsets[j]:offsets[j + 1]])))
 
     evaluations = [0]
 
+    # Flat arrays over all specimens, so one objective call is a few vector operations.
+    owner = np.repeat(np.arange(len(specimens)), [s.n.size for s in specimens])
+    n_flat = np.concatenate([s.n for s in specimens])
+    phi_flat = np.concatenate([s.phi for s in specimens])
+    gvp_flat = np.concatenate([s.g_vp for s in specimens])
+    col = {name: np.array([offsets[j] + names.index(name) if name in names else -1
+                           for j, names in enumerate(local_names)])
+           for name in ("tau_rp", "phi0", "eta_scale")}
+    phi0_const = np.array([p if p is not None else np.nan for p in phi0_fixed])
+
     def residuals(x):
         g = unpack(x)
-        out = np.empty(rows[-1])
-        for j, s in enumerate(specimens):
-            out[rows[j]:rows[j + 1]] = 100.0 * (model_phi(j, s, g, x) - s.phi)
+        dphi = np.concatenate(dphi_all(g))
+        tau = np.exp(x[col["tau_rp"]])[owner]
+        phi0 = np.where(col["phi0"] >= 0, x[np.maximum(col["phi0"], 0)], phi0_const)[owner]
+        if "eta_scale" in free:
+            gvp = np.concatenate([g_vp_scaled(s, float(np.exp(x[col["eta_scale"][j]])), options)
+                                  for j, s in enumerate(specimens)])
+        else:
+            gvp = gvp_flat
+        out = 100.0 * (phi0 * gvp + xi(n_flat, tau) * dphi - phi_flat)
         evaluations[0] += 1
         if progress is not None:
             progress(evaluations[0])
         return out
 
-    sparsity = lil_matrix((rows[-1], x0.size), dtype=int)
+    # Each specimen's residuals depend on the pooled parameters and on its own only.
+    r_idx, c_idx = [], []
     for j in range(len(specimens)):
-        sparsity[rows[j]:rows[j + 1], :ng] = 1
-        sparsity[rows[j]:rows[j + 1], offsets[j]:offsets[j + 1]] = 1
-    res = least_squares(residuals, x0, bounds=(lo, hi), jac_sparsity=sparsity.tocsr(),
+        cols = np.r_[np.arange(ng), np.arange(offsets[j], offsets[j + 1])]
+        rr = np.arange(rows[j], rows[j + 1])
+        r_idx.append(np.repeat(rr, cols.size))
+        c_idx.append(np.tile(cols, rr.size))
+    r_idx, c_idx = np.concatenate(r_idx), np.concatenate(c_idx)
+    sparsity = coo_matrix((np.ones(r_idx.size, dtype=np.int8), (r_idx, c_idx)),
+                          shape=(rows[-1], x0.size)).tocsr()
+    res = least_squares(residuals, x0, bounds=(lo, hi), jac_sparsity=sparsity,
                         method="trf", tr_solver="lsmr",
-                        x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200 * (1 + ng))
+                        x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=200 * (1 + ng))
     x = res.x
-    jac = res.jac.tocsc() if hasattr(res.jac, "tocsc") else np.asarray(res.jac)
+    # Pooled columns from the solver's Jacobian (dense, few); each specimen's own block
+    # analytically (tau_rp, phi0) or by a central difference (eta_scale).
+    jac_g = res.jac[:, :ng].toarray() if ng else np.zeros((rows[-1], 0))
+    dphi_final = dphi_all(unpack(res.x))
     # trf keeps iterates strictly inside the bounds, so "at a bound" also means within a
     # hair of one (in the fitted space).
     at_bound = (res.active_mask != 0) | (np.minimum(x - lo, hi - x) <= 1e-4 * (hi - lo))
@@ -183,9 +217,8 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
         r = res.fun[rows[j]:rows[j + 1]]
         m = r.size
         p = len(local_names[j])
-        sl = slice(offsets[j], offsets[j + 1])
-        jl = _dense(jac[rows[j]:rows[j + 1], sl])
-        jg = _dense(jac[rows[j]:rows[j + 1], :ng])
+        jl = _local_jacobian(s, local_names[j], local_values(j, x), phi0_fixed[j], dphi_final[j], options)
+        jg = jac_g[rows[j]:rows[j + 1]]
         s2 = float(r @ r) / max(m - p, 1)
         cov, corr = _covariance(jl, s2)
         params, hit = {}, []
@@ -239,8 +272,23 @@ def _dphi_fixed(s: SpecimenData, g: dict, options: ModelOptions):
     return s.dphi_rp if same else dphi_rp_pooled(s, g["rp_a"], g["rp_b"], g["rp_tau"])
 
 
-def _dense(block) -> np.ndarray:
-    return block.toarray() if hasattr(block, "toarray") else np.asarray(block)
+def _local_jacobian(s: SpecimenData, names, values: dict, phi0_fixed, dphi, options) -> np.ndarray:
+    """d(100·phi)/d(fitted local parameters) for one specimen at the optimum."""
+    phi0 = values.get("phi0", phi0_fixed)
+    eta = values.get("eta_scale", 1.0)
+    tau = values["tau_rp"]
+    g_vp = g_vp_scaled(s, eta, options)
+    cols = []
+    for name in names:
+        if name == "tau_rp":  # fitted as ln(tau_rp): d xi/d ln tau = -N·tau/(N + tau)²
+            cols.append(-100.0 * dphi * s.n * tau / (s.n + tau) ** 2)
+        elif name == "phi0":
+            cols.append(100.0 * g_vp)
+        else:  # ln(eta_scale), central difference
+            h = 1e-5
+            up, down = g_vp_scaled(s, eta * np.exp(h), options), g_vp_scaled(s, eta * np.exp(-h), options)
+            cols.append(100.0 * phi0 * (up - down) / (2 * h))
+    return np.column_stack(cols)
 
 
 def _covariance(j: np.ndarray, s2: float):
