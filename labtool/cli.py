@@ -314,6 +314,19 @@ def curve_cmd(obj, specimen, as_csv, as_json):
         click.echo(f"{g:>5} {_fmt(h, 1):>10} {_fmt(e, 4):>8} {_fmt(p):>7} {_fmt(phi, 4):>8}")
 
 
+def _register_commands() -> None:
+    """Commands that live beside the library code they drive."""
+    from labtool.calibration.cli import calibrate_cmd, calibrations_cmd, predict_cmd
+    from labtool.report.cli import export_cmd, report_cmd
+    from labtool.store.cli import backup, check, history
+
+    for command in (predict_cmd, calibrate_cmd, calibrations_cmd, report_cmd, export_cmd, history, backup, check):
+        cli.add_command(command)
+
+
+_register_commands()
+
+
 def main() -> None:
     cli(prog_name="labtool")
 

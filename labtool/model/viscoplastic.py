@@ -27,7 +27,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .gradation import ModelInputError
 
@@ -242,6 +241,8 @@ def log_gap_overdamped_ode(tau, a_over_h0sq: float, kappa: float = 0.0, method: 
         rhs, jac = _overdamped_rhs(a_over_h0sq, kappa)
         extra = {"jac": jac} if method in ("Radau", "BDF", "LSODA") else {}
         with np.errstate(all="ignore"):  # rejected trial steps may overflow; results are checked
+            from scipy.integrate import solve_ivp  # only the ODE readings need it (start-up cost)
+
             sol = solve_ivp(rhs, (0.0, grid[-1]), [0.0], method=method, t_eval=grid, rtol=rtol,
                             atol=rtol if atol is None else atol, **extra)
         if not sol.success:
@@ -298,6 +299,8 @@ def log_gap_second_order(tau, a_over_h0sq: float, kappa: float, eps0: float,
         rhs, jac = second_order_system(a_over_h0sq, kappa, eps0)
         tol = rtol if atol is None else atol
         with np.errstate(all="ignore"):
+            from scipy.integrate import solve_ivp  # only the ODE readings need it (start-up cost)
+
             sol = solve_ivp(rhs, (0.0, grid[-1]), [0.0, 0.0], method=method, t_eval=grid,
                             rtol=rtol, atol=tol, jac=jac)
         if not sol.success:
