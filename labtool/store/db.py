@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, Problem
 
 SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
 DEFAULT_DB_PATH = "labtool.db"
@@ -117,6 +117,8 @@ def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write
     """A LabtoolError naming the store file and what the user can do about ``exc``."""
     kind = _kind(exc)
     folder = Path(str(path)).parent if str(path) not in ("", ":memory:") else Path(".")
+    if kind in ("cantopen", "ioerr") and not _writable(Path(str(path)), folder):
+        kind = "readonly"  # SQLite cannot create its -wal/-shm files next to the store
     hint = {
         "readonly": f"the store or its folder {folder} is read-only; expected write permission on both "
                     "(SQLite keeps -wal and -shm files next to the store)",
@@ -127,7 +129,14 @@ def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write
         "busy": f"another labtool process kept the store busy for too long; expected it to finish (retry the command)",
         "corrupt": "the store file is damaged; expected an intact SQLite file (restore the last 'labtool backup')",
     }.get(kind, "expected a working labtool store")
-    return LabtoolError(f"{path}: {doing} ({exc}); {hint}")
+    return LabtoolError([Problem(str(path), f"{doing} ({exc}); {hint}")])
+
+
+def _writable(path: Path, folder: Path) -> bool:
+    try:
+        return os.access(folder, os.W_OK) and (not path.exists() or os.access(path, os.W_OK))
+    except OSError:
+        return True
 
 
 @contextmanager
