@@ -38,7 +38,7 @@ def _date(value: str | None) -> str:
         raise click.BadParameter(f"{value!r} is not a date; expected YYYY-MM-DD", param_hint="--date") from None
 
 
-def _target(output: Path | None, stem: str, suffix: str) -> Path:
+def _target(output: str | None, stem: str, suffix: str) -> Path:
     """Where one sheet goes: ``-o`` as given, inside ``-o`` if it is a folder, else
     ``./<safe id><suffix>``. Names derived from ids never leave the chosen folder."""
     from labtool.report.render import path_inside, safe_name
@@ -46,11 +46,11 @@ def _target(output: Path | None, stem: str, suffix: str) -> Path:
     name = safe_name(stem) + suffix
     if output is None:
         return path_inside(Path("."), name)
-    if output.is_dir() or str(output).endswith(("/", os.sep)):
-        output.mkdir(parents=True, exist_ok=True)
-        return path_inside(output, name)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    return output
+    if output.endswith(("/", os.sep)) or Path(output).is_dir():
+        Path(output).mkdir(parents=True, exist_ok=True)
+        return path_inside(Path(output), name)
+    Path(output).parent.mkdir(parents=True, exist_ok=True)
+    return Path(output)
 
 
 def _write(sheet, path: Path, fmt: str, linear: bool, page_size: str) -> int | None:
@@ -74,8 +74,8 @@ def _say(done: list[dict], as_json: bool) -> None:
 
 @click.command("report")
 @click.argument("mix_id", required=False)
-@click.option("-o", "--output", type=click.Path(path_type=Path),
-              help="Output file (or folder); with --all a folder (default ./reports).")
+@click.option("-o", "--output", type=click.Path(),
+              help="Output file, or a folder (ending in / or existing); with --all a folder (default ./reports).")
 @click.option("--specimen", "specimen_id", default=None, help="A one-specimen sheet instead of a mix sheet.")
 @click.option("--all", "all_mixes", is_flag=True, help="One sheet per mix in the store.")
 @click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
@@ -123,7 +123,7 @@ def report_cmd(obj, mix_id, output, specimen_id, all_mixes, criteria, ndes, fmt,
     from labtool.report.render import path_inside, safe_name
     from labtool.store.queries import mix_ids
 
-    folder = output if output is not None else Path(DEFAULT_ALL_DIR)
+    folder = Path(output if output is not None else DEFAULT_ALL_DIR)
     if folder.exists() and not folder.is_dir():
         raise LabtoolError(f"{folder}: not a folder; --all writes one file per mix into a folder")
     folder.mkdir(parents=True, exist_ok=True)

@@ -154,9 +154,9 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
             keep = n >= (0 if linear else 1)
             lo, hi = predicted["band_low"], predicted["band_high"]
             if lo is not None and hi is not None:
+                # the band never sets the y range: a wide band would flatten the curves
                 ax.fill_between(n[keep], lo[keep], hi[keep], color="#bbbbbb", alpha=0.6, lw=0,
-                                label="prediction band (calibration)")
-                ys += [lo[keep], hi[keep]]
+                                label="95 % band (calibration)")
             ax.plot(n[keep], y[keep], color="black", lw=1.4, label="predicted (model)", zorder=3)
             ys.append(y[keep])
             n_hi = max(n_hi, float(n.max()))
@@ -177,8 +177,8 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
         y_lo = math.floor(float(np.nanmin(y_all)) - 0.5)
         y_hi = math.ceil(max(float(np.nanmax(y_all)), 98.0) + 0.5)
         ax.set_ylim(y_lo, y_hi)
-        from matplotlib.ticker import FormatStrFormatter, MultipleLocator
-        ax.yaxis.set_major_locator(MultipleLocator(2 if y_hi - y_lo <= 24 else 5))
+        from matplotlib.ticker import FormatStrFormatter, MaxNLocator
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=10, steps=[1, 2, 2.5, 5, 10]))
         ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
         if linear:
             ax.set_xlim(0, n_hi * 1.02)

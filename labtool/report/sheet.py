@@ -16,6 +16,10 @@ from labtool import __version__
 from labtool.errors import LabtoolError
 from labtool.records import Mix, SpecimenCurve
 
+WIDE_BAND_PCT = 5.0
+"""A 95 % band wider than this (%Gmm, high - low) at Ndes is flagged: the prediction then
+says little about this mix."""
+
 REPRESENT_RMSE_PCT = 1.0
 """A specimen whose measured curve is further than this (RMSE, %Gmm) from the prediction is
 listed as a curve the model does not represent."""
@@ -100,7 +104,7 @@ def _predict(conn, mix: Mix, n_max: int):
     try:
         return predict_mix(conn, mix.id, n_max), None
     except LabtoolError as exc:
-        return None, str(exc).removeprefix(f"predict {mix.id}: ")
+        return None, "; ".join(p.message.removeprefix(f"predict {mix.id}: ") for p in exc.problems)
 
 
 def _residuals(curve: SpecimenCurve, n_pred: np.ndarray, pct_pred: np.ndarray) -> dict:
@@ -207,27 +211,54 @@ def _header(kind: str, title_id: str, lab: str | None, date: str, calibration_ve
             "criteria": criteria.describe()}
 
 
-def _prediction_block(mp, reason: str | None, curves: list[SpecimenCurve]) -> tuple[dict, dict | None, list]:
+def _prediction_block(mp, reason: str | None, curves: list[SpecimenCurve], levels: dict) -> tuple[dict, dict | None, list]:
     """(prediction section, arrays for the plot, residual rows)."""
     if mp is None:
         return ({"available": False, "reason": reason, "inputs": [], "warnings": [], "phi0_source": None,
-                 "band": False}, None, [])
+                 "band": False, "band_at": {}, "predicted_at": {}}, None, [])
     p = mp.prediction
     lo = None if mp.band_low_pct_gmm is None else np.asarray(mp.band_low_pct_gmm, dtype=float)
     hi = None if mp.band_high_pct_gmm is None else np.asarray(mp.band_high_pct_gmm, dtype=float)
     arrays = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
               "band_low": lo, "band_high": hi}
     residuals = [_residuals(c, arrays["gyration"], arrays["pct_gmm"]) for c in curves]
+    band_at = {}
+    if lo is not None and hi is not None:
+        for key, n in levels.items():
+            hit = np.flatnonzero(arrays["gyration"] == n) if n else np.array([], dtype=int)
+            if hit.size:
+                band_at[key] = {"n": int(n), "low": float(lo[hit[0]]), "high": float(hi[hit[0]]),
+                                "predicted": float(arrays["pct_gmm"][hit[0]])}
     section = {"available": True, "reason": None, "inputs": _model_inputs(p.inputs),
                "all_inputs": p.inputs, "warnings": list(mp.warnings),
                "phi0_stderr": mp.phi0_stderr, "tau_rp_stderr": mp.tau_rp_stderr,
                "phi0_source": p.inputs.get("phi0", {}).get("source"), "band": lo is not None and hi is not None,
+               "band_at": band_at,
+               "predicted_at": {key: float(np.interp(n, arrays["gyration"], arrays["pct_gmm"]))
+                                for key, n in levels.items() if n and n <= arrays["gyration"][-1]},
                "n_to": int(arrays["gyration"][-1])}
     return section, arrays, residuals
 
 
+DIAGNOSTIC_KINDS = {"cannot_represent": "model cannot represent", "outside_range": "r50 range",
+                    "poor_fit": "calibration fit", "at_bound": "calibration fit",
+                    "unidentifiable": "calibration fit"}
+"""Sheet label of each calibration diagnostic kind that concerns one mix or its specimens."""
+
+
+def _calibration_diagnostics(conn, version, mix_id: str, specimen_ids: list[str]) -> list[tuple[str, str]]:
+    """(kind, message) of the calibration's diagnostics about this mix or its specimens."""
+    if version is None:
+        return []
+    from labtool.calibration import load_calibration
+
+    subjects = {mix_id, *specimen_ids}
+    return [(DIAGNOSTIC_KINDS.get(d.kind, d.kind.replace("_", " ")), f"calibration {version}: {d.message}")
+            for d in load_calibration(conn, version).diagnostics if d.subject in subjects]
+
+
 def _warnings(mix: Mix, vol: dict, specimens: list[dict], model: dict, residuals: list[dict],
-              replicate: list[str]) -> list[dict]:
+              replicate: list[str], diagnostics: list[tuple[str, str]]) -> list[dict]:
     """Every warning the sheet prints, each with its kind."""
     out = []
     seen = set()
@@ -237,9 +268,13 @@ def _warnings(mix: Mix, vol: dict, specimens: list[dict], model: dict, residuals
             seen.add(text)
             out.append({"kind": kind, "text": text})
 
+    by_flag: dict[str, list[str]] = {}
     for s in specimens:
         for flag in s["flags"]:
-            add("absorption" if "absorption" in flag else "specimen", f"specimen {s['id']}: {flag}")
+            by_flag.setdefault(flag, []).append(s["id"])
+    for flag, ids in by_flag.items():
+        who = f"specimen {ids[0]}" if len(ids) == 1 else f"specimens {', '.join(ids)}"
+        add("absorption" if "absorption" in flag else "specimen", f"{who}: {flag}")
     for text in replicate:
         add("replicate spread", text)
     if mix.binder_viscosity_defaulted:
@@ -256,6 +291,13 @@ def _warnings(mix: Mix, vol: dict, specimens: list[dict], model: dict, residuals
         if r["rmse"] is not None and r["rmse"] > REPRESENT_RMSE_PCT:
             add("model fit", f"specimen {r['specimen_id']}: the model does not represent this curve "
                              f"(RMSE {r['rmse']:.2f} %Gmm > {REPRESENT_RMSE_PCT:g})")
+    for kind, text in diagnostics:
+        add(kind, text)
+    wide = model.get("band_at", {}).get("ndes")
+    if wide and wide["high"] - wide["low"] > WIDE_BAND_PCT:
+        add("wide band", f"the calibration's 95 % band at Ndes = {wide['n']} spans {wide['low']:.1f} to "
+                         f"{wide['high']:.1f} %Gmm (wider than {WIDE_BAND_PCT:g}): the prediction says little "
+                         "about this mix")
     if vol.get("tdi_extrapolated"):
         add("extrapolated", "TDI uses an extrapolation past the end of the log (see the indices)")
     for text in vol.get("notes", []):
@@ -284,7 +326,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: str | None = None, date:
     n_logs = [int(c.gyration[-1]) for c in curves if len(c.gyration)]
     n_max = max(n_levels + n_logs + [mix.ndes or 0, 1])
     mp, reason = _predict(conn, mix, n_max)
-    model, predicted, residuals = _prediction_block(mp, reason, curves)
+    levels = {k: vol.get(k) for k in ("nini", "ndes", "nmax")}
+    model, predicted, residuals = _prediction_block(mp, reason, curves, levels)
     if mp is not None:
         calibration_version = mp.calibration_version
     else:
@@ -306,7 +349,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: str | None = None, date:
         "residuals": residuals,
     }
     data["warnings"] = _warnings(mix, vol, specimens, model, residuals,
-                                 replicate_warnings(conn, [mix.id], limits.GMM_D2S, limits.GMB_D2S))
+                                 replicate_warnings(conn, [mix.id], limits.GMM_D2S, limits.GMB_D2S),
+                                 _calibration_diagnostics(conn, calibration_version, mix.id, [c.id for c in curves]))
     return Sheet(data=data, curves=curves, predicted=predicted)
 
 
@@ -324,8 +368,13 @@ def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: str | None = N
     spec = _specimen_row(curve, row, vol.get("ndes"))
     residuals = [r for r in d["residuals"] if r["specimen_id"] == specimen_id]
     mix = d["mix"]
-    warnings = [w for w in d["warnings"]
-                if not w["text"].startswith("specimen ") or w["text"].startswith(f"specimen {specimen_id}:")]
+    def about_this(text: str) -> bool:
+        if not text.startswith("specimen"):
+            return True  # about the mix
+        who = text.split(": ", 1)[0].split(" ", 1)[1]
+        return specimen_id in who.split(", ")
+
+    warnings = [w for w in d["warnings"] if about_this(w["text"])]
     data = dict(d, header=dict(d["header"], kind="specimen", id=specimen_id, mix_id=mix["id"]),
                 specimens=[spec], volumetrics=vol, specimen_volumetrics=[vol], residuals=residuals,
                 volumetric_rows=quantity_rows(vol, VOLUMETRIC_ROWS), index_rows=quantity_rows(vol, INDEX_ROWS),
