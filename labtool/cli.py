@@ -57,9 +57,36 @@ def _nan_to_none(values):
     return [None if (v is None or (isinstance(v, float) and math.isnan(v))) else v for v in values]
 
 
+LAZY_COMMANDS = {
+    # name: (module, attribute) for commands that live beside the library code they drive;
+    # imported only when used, so that `labtool import` does not pay for scipy or WeasyPrint.
+    "predict": ("labtool.calibration.cli", "predict_cmd"),
+    "calibrate": ("labtool.calibration.cli", "calibrate_cmd"),
+    "calibrations": ("labtool.calibration.cli", "calibrations_cmd"),
+    "report": ("labtool.report.cli", "report_cmd"),
+    "export": ("labtool.report.cli", "export_cmd"),
+    "history": ("labtool.store.cli", "history"),
+    "backup": ("labtool.store.cli", "backup"),
+    "check": ("labtool.store.cli", "check"),
+}
+
+
 class LabtoolGroup(click.Group):
     """Turns LabtoolError into exit 1 with one line per problem, and any other failure into
-    one line (set LABTOOL_DEBUG=1 for the traceback)."""
+    one line (set LABTOOL_DEBUG=1 for the traceback). Loads LAZY_COMMANDS on first use."""
+
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(LAZY_COMMANDS))
+
+    def get_command(self, ctx, name):
+        command = super().get_command(ctx, name)
+        if command is None and name in LAZY_COMMANDS:
+            import importlib
+
+            module, attr = LAZY_COMMANDS[name]
+            command = getattr(importlib.import_module(module), attr)
+            self.add_command(command, name)
+        return command
 
     def invoke(self, ctx):
         try:
@@ -312,19 +339,6 @@ def curve_cmd(obj, specimen, as_csv, as_json):
     click.echo(f"{'N':>5} {'height mm':>10} {'Gmb_est':>8} {'%Gmm':>7} {'phi_mix':>8}")
     for g, h, e, p, phi in zip(*cols.values()):
         click.echo(f"{g:>5} {_fmt(h, 1):>10} {_fmt(e, 4):>8} {_fmt(p):>7} {_fmt(phi, 4):>8}")
-
-
-def _register_commands() -> None:
-    """Commands that live beside the library code they drive."""
-    from labtool.calibration.cli import calibrate_cmd, calibrations_cmd, predict_cmd
-    from labtool.report.cli import export_cmd, report_cmd
-    from labtool.store.cli import backup, check, history
-
-    for command in (predict_cmd, calibrate_cmd, calibrations_cmd, report_cmd, export_cmd, history, backup, check):
-        cli.add_command(command)
-
-
-_register_commands()
 
 
 def main() -> None:

@@ -100,7 +100,7 @@ def test_pooled_rp_a_is_recovered():
 
 def test_unidentifiable_pooled_parameters_are_reported():
     specimens, _ = synthetic(n_mixes=2, replicates=2)
-    cal = fit_calibration(specimens, ModelOptions(), Settings())
+    cal = fit_calibration(specimens, ModelOptions(), Settings(pooled=("rp_a", "rp_b", "rp_tau")))
     kinds = {(d.kind, d.subject) for d in cal.diagnostics}
     assert ("correlated", "pooled fit") in kinds or ("unidentifiable", "pooled fit") in kinds \
         or ("at_bound", "pooled fit") in kinds
@@ -212,7 +212,9 @@ def test_cli_cross_validate_shape(calrun):
     for r in table["mixes"]:
         assert r["rmse_hybrid"] > 0 and r["rmse_loglinear"] > 0
         assert r["error_ndes_hybrid"] is not None and r["error_nini_loglinear"] is not None
-        assert r["tau_rp_curve"] == "line"  # parabola through 2 r50 values: fallback, said so
-        assert any("fitted a line instead" in n for n in r["notes"])
+        # A parabola through 2 r50 values (or 1, when a mix's tau_rp all sit at a bound and
+        # leave the curve) cannot be fitted: the fallback is taken and said so.
+        assert r["tau_rp_curve"] in ("line", "constant")
+        assert any(f"fitted a {r['tau_rp_curve']} instead" in n for n in r["notes"] if n.startswith("tau_rp"))
     assert set(table["overall"]) >= {"rmse_hybrid", "rmse_loglinear"}
     assert json.loads(calrun("calibrations", "--json").stdout) == []  # CV stores nothing

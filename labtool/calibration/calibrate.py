@@ -27,6 +27,11 @@ from .store import find_identical, load_calibration, save_calibration, activate
 CURVE_DEGREE = {"parabola": 2, "line": 1, "constant": 0}
 FREE_CHOICES = ("tau_rp", "phi0", "eta_scale")
 POOL_CHOICES = tuple(GLOBAL_PARAMS)
+DEFAULT_POOL = ("rp_a",)
+"""Pool only Eq. 7's A by default. Measured on the FHWA + sample data (docs/calibration.md):
+pooling A, B and tau drives B to its bound with |corr| > 0.99 between all three, while A
+alone is determined (0.052 ± 0.005 on FHWA); leave-one-mix-out RMSE is the same (2.99 vs
+3.00 %Gmm) and the fit is 2.6× faster. ``--pool rp_a,rp_b,rp_tau`` restores MODEL.md §5."""
 DEFAULT_PHI0_BASIS = "r50_mm"
 """The phi0 relation's x by default; chosen by measurement (docs/calibration.md)."""
 
@@ -157,7 +162,7 @@ class Settings:
 
     free: tuple = ()
     curve: str = "parabola"
-    pooled: tuple = POOL_CHOICES
+    pooled: tuple = DEFAULT_POOL
     phi0_basis: str = DEFAULT_PHI0_BASIS
     mixes: tuple = ()
     include_plateau: bool = False
@@ -334,7 +339,7 @@ def store_mix_inputs(conn, options):
 
 
 def calibrate(conn: sqlite3.Connection, *, mix_ids=(), free=(), curve: str = "parabola",
-              pooled=POOL_CHOICES, phi0_basis: str = DEFAULT_PHI0_BASIS, overrides=(),
+              pooled=DEFAULT_POOL, phi0_basis: str = DEFAULT_PHI0_BASIS, overrides=(),
               include_plateau: bool = False, dry_run: bool = False, progress=None) -> CalibrationRun:
     """Calibrate on the store's measured specimens and store a new version (made active).
 

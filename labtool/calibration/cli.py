@@ -140,8 +140,9 @@ def calibrations_activate(obj, version):
                    "specimen has no N = 0 reading), eta_scale. Comma-separated.")
 @click.option("--curve", type=click.Choice(["parabola", "line"]), default="parabola", show_default=True,
               help="Form of tau_rp(r50) across specimens.")
-@click.option("--pool", "pool", default="rp_a,rp_b,rp_tau", show_default=True, metavar="LIST",
-              help="Eq. 7 parameters fitted across all specimens ('none' keeps the model's).")
+@click.option("--pool", "pool", default="rp_a", show_default=True, metavar="LIST",
+              help="Eq. 7 parameters fitted across all specimens: any of rp_a,rp_b,rp_tau, or "
+                   "'none' to keep the model's (docs/calibration.md: why only rp_a by default).")
 @click.option("--phi0-basis", type=click.Choice(["r50_mm", "fam_fraction"]), default="r50_mm",
               show_default=True, help="x of the phi0 relation used for unmeasured mixes.")
 @click.option("--option", "options", multiple=True, metavar="NAME=VALUE", help="Model reading (repeatable).")
