@@ -307,3 +307,15 @@ def test_report_module_starts_light():
             "print(any(m in sys.modules for m in ('weasyprint', 'matplotlib', 'openpyxl', 'jinja2')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_helper_process_and_serial_write_the_same_pdf(sample_db, tmp_path, monkeypatch):
+    run = CliRunner()
+    out = {}
+    for flag in ("1", "0"):
+        monkeypatch.setenv("LABTOOL_REPORT_WORKER", flag)
+        target = tmp_path / f"w{flag}.pdf"
+        result = run.invoke(cli, ["--db", str(sample_db), "report", "3N30", "-o", str(target), "--date", DATE])
+        assert result.exit_code == 0, result.output
+        out[flag] = target.read_bytes()
+    assert out["1"] == out["0"]

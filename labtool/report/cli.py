@@ -53,14 +53,16 @@ def _target(output: str | None, stem: str, suffix: str) -> Path:
     return Path(output)
 
 
-def _write(sheet, path: Path, fmt: str, linear: bool, page_size: str) -> int | None:
-    from labtool.report.render import render_html, render_pdf
+def _write(sheet, path: Path, fmt: str, linear: bool, page_size: str, worker):
+    """Start writing one sheet; returns a callable giving its page count (None for HTML)."""
+    from labtool.report.render import render_html
 
+    html = render_html(sheet, linear=linear, page_size=page_size)
     if fmt == "html":
-        path.write_text(render_html(sheet, linear=linear, page_size=page_size), encoding="utf-8")
-        return None
-    _, pages = render_pdf(sheet, path, linear=linear, page_size=page_size)
-    return pages
+        path.write_text(html, encoding="utf-8")
+        return lambda: None
+    done = worker.submit(html, path)
+    return lambda: done()[1]
 
 
 def _say(done: list[dict], as_json: bool) -> None:
@@ -100,25 +102,31 @@ def report_cmd(obj, mix_id, output, specimen_id, all_mixes, criteria, ndes, fmt,
       labtool report --specimen 3N50-1 --format html
       labtool report --all -o reports/
     """
-    from labtool.report.sheet import mix_sheet, specimen_sheet
+    from labtool.report.render import PdfWorker
 
     if [mix_id is not None, specimen_id is not None, all_mixes].count(True) != 1:
         raise click.UsageError("give exactly one of MIX, --specimen ID or --all")
     date = _date(date_text)
+    # started before the store is opened: WeasyPrint loads in a helper while we compute
+    with PdfWorker(enabled=None if fmt == "pdf" else False) as worker:
+        done = _report(obj, worker, mix_id, output, specimen_id, all_mixes, fmt, linear, page_size,
+                       dict(criteria=criteria, lab=lab, date=date, ndes=ndes))
+    _say(done, as_json)
+
+
+def _report(obj, worker, mix_id, output, specimen_id, all_mixes, fmt, linear, page_size, common) -> list[dict]:
+    from labtool.report.sheet import mix_sheet, specimen_sheet
+
     suffix = "." + fmt
-    common = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
     conn = obj.conn
-    done: list[dict] = []
     if not all_mixes:
         if specimen_id is not None:
             sheet, kind, ident = specimen_sheet(conn, specimen_id, **common), "specimen", specimen_id
         else:
             sheet, kind, ident = mix_sheet(conn, mix_id, **common), "mix", mix_id
         path = _target(output, ident, suffix)
-        pages = _write(sheet, path, fmt, linear, page_size)
-        done.append({"kind": kind, "id": ident, "path": str(path), "format": fmt, "pages": pages})
-        _say(done, as_json)
-        return
+        pages = _write(sheet, path, fmt, linear, page_size, worker)()
+        return [{"kind": kind, "id": ident, "path": str(path), "format": fmt, "pages": pages}]
 
     from labtool.report.render import path_inside, safe_name
     from labtool.store.queries import mix_ids
@@ -129,6 +137,7 @@ def report_cmd(obj, mix_id, output, specimen_id, all_mixes, criteria, ndes, fmt,
     folder.mkdir(parents=True, exist_ok=True)
     ids = mix_ids(conn)
     failed: list[str] = []
+    pending = []
     show = sys.stderr.isatty()
     with click.progressbar(ids, label="sheets", file=sys.stderr, show_pos=True,
                            item_show_func=lambda i: i or "") if show else _plain(ids) as items:
@@ -136,14 +145,16 @@ def report_cmd(obj, mix_id, output, specimen_id, all_mixes, criteria, ndes, fmt,
             try:
                 sheet = mix_sheet(conn, ident, **common)
                 path = path_inside(folder, safe_name(ident) + suffix)
-                pages = _write(sheet, path, fmt, linear, page_size)
+                # the helper writes this sheet while the next one is computed
+                pending.append((ident, path, _write(sheet, path, fmt, linear, page_size, worker)))
             except LabtoolError as exc:
                 failed.extend(f"mix {ident}: {line}" for line in exc.lines())
-                continue
-            done.append({"kind": "mix", "id": ident, "path": str(path), "format": fmt, "pages": pages})
-    _say(done, as_json)
+    done = [{"kind": "mix", "id": ident, "path": str(path), "format": fmt, "pages": pages()}
+            for ident, path, pages in pending]
     if failed:
+        _say(done, False)
         raise LabtoolError(failed)
+    return done
 
 
 class _plain:

@@ -148,14 +148,66 @@ def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter"
     return env.get_template("sheet.html").render(d=sheet.data, plots=plots, css=css, linear=linear)
 
 
-def render_pdf(sheet: Sheet, target: Path | None = None, *, linear: bool = False,
-               page_size: str = "letter") -> tuple[bytes | None, int]:
-    """Write the PDF to ``target`` (or return its bytes when None) and the page count."""
+def _pdf_from_html(html: str, target: str | None) -> tuple[bytes | None, int]:
     from weasyprint import HTML
 
-    html = render_html(sheet, linear=linear, page_size=page_size)
     doc = HTML(string=html, base_url=str(TEMPLATE_DIR)).render()
-    pages = len(doc.pages)
-    pdf = doc.write_pdf(target=str(target) if target is not None else None,
-                        pdf_identifier=PDF_IDENTIFIER)
-    return pdf, pages
+    pdf = doc.write_pdf(target=target, pdf_identifier=PDF_IDENTIFIER)
+    return pdf, len(doc.pages)
+
+
+def _warm() -> None:
+    import weasyprint  # noqa: F401 - imported ahead, while the parent gathers data and draws
+
+
+class PdfWorker:
+    """WeasyPrint in a forked helper process that imports it while this process reads the
+    store, runs the model and draws the plots (on Linux; elsewhere, or with
+    ``LABTOOL_REPORT_WORKER=0``, everything runs here). The output is the same either way.
+
+    Start it before anything opens the store, so the child holds no SQLite connection.
+    """
+
+    def __init__(self, enabled: bool | None = None):
+        import os
+        import sys
+
+        if enabled is None:
+            enabled = sys.platform.startswith("linux") and os.environ.get("LABTOOL_REPORT_WORKER", "1") != "0"
+        self._pool = None
+        if enabled:
+            import multiprocessing
+            self._pool = multiprocessing.get_context("fork").Pool(1, initializer=_warm)
+
+    def submit(self, html: str, target: Path | None):
+        """Start writing; returns a callable giving (pdf bytes or None, page count)."""
+        t = None if target is None else str(target)
+        if self._pool is None:
+            result = _pdf_from_html(html, t)
+            return lambda: result
+        pending = self._pool.apply_async(_pdf_from_html, (html, t))
+        return pending.get
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._pool is not None and exc[0] is not None:
+            self._pool.terminate()
+        self.close()
+        return False
+
+
+def render_pdf(sheet: Sheet, target: Path | None = None, *, linear: bool = False,
+               page_size: str = "letter", worker: PdfWorker | None = None) -> tuple[bytes | None, int]:
+    """Write the PDF to ``target`` (or return its bytes when None) and the page count."""
+    html = render_html(sheet, linear=linear, page_size=page_size)
+    if worker is None:
+        return _pdf_from_html(html, None if target is None else str(target))
+    return worker.submit(html, target)()
