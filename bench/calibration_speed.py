@@ -69,8 +69,11 @@ def main() -> None:
     t_prep = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    cal = fit_calibration(specimens, options, Settings())
+    cal = fit_calibration(specimens, options, Settings())  # default: pool Eq. 7's A only
     t_pooled = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cal_all = fit_calibration(specimens, options, Settings(pooled=("rp_a", "rp_b", "rp_tau")))
+    t_all = time.perf_counter() - t0
     t0 = time.perf_counter()
     cal_tau = fit_calibration(specimens, options, Settings(pooled=()))
     t_tau = time.perf_counter() - t0
@@ -89,9 +92,11 @@ def main() -> None:
 
     total_fast = t_prep + t_pooled
     rows.append(("model terms once per specimen (Eq. 4, Eq. 7 time scales)", t_prep, ""))
-    rows.append(("joint fit: tau_rp per specimen + pooled A, B, tau (jac_sparsity)", t_pooled,
+    rows.append(("joint fit (default): tau_rp per specimen + pooled A (jac_sparsity)", t_pooled,
                  f"{cal.summary['objective_evaluations']} objective calls"))
-    rows.append(("  total, pooled calibration", total_fast, ""))
+    rows.append(("  total, default calibration", total_fast, ""))
+    rows.append(("joint fit: tau_rp per specimen + pooled A, B, tau (--pool rp_a,rp_b,rp_tau)", t_all,
+                 f"{cal_all.summary['objective_evaluations']} objective calls"))
     rows.append(("tau_rp per specimen only (pool none), after the terms", t_tau,
                  f"{cal_tau.summary['objective_evaluations']} objective calls"))
     rows.append((f"naive: re-solve the model every call, {NAIVE_SUBSET} specimens scaled x{N_SPECIMENS // NAIVE_SUBSET}",
@@ -102,7 +107,7 @@ def main() -> None:
     for name, t, note in rows:
         print(f"| {name} | {t:.2f} | {note} |")
     print(f"\nratio naive / fast (tau_rp only, same task, terms included): "
-          f"{t_naive / (t_prep + t_tau):.1f}x; naive / pooled calibration: {t_naive / total_fast:.1f}x")
+          f"{t_naive / (t_prep + t_tau):.1f}x; naive / default calibration: {t_naive / total_fast:.1f}x")
     print(f"fast and naive tau_rp agree within {100 * agree:.2g} % on the subset")
     print(f"pooled: rp_a {cal.parameters['rp_a'].line()}; overall RMSE {cal.summary['rmse_pct_gmm']:.3f} %Gmm; "
           f"converged {cal.summary['converged']}")
