@@ -58,10 +58,15 @@ def parse_list(text: str | None, valid: tuple, what: str) -> tuple:
 
 
 def weighted_polyfit(x, y, se, degree: int):
-    """Weighted least-squares polynomial (highest power first) and its covariance, scaled
-    by the reduced chi² when it exceeds 1 (replicate scatter larger than the errors)."""
+    """Weighted least-squares polynomial (highest power first) and its covariance.
+
+    With standard errors ``se`` the covariance is scaled by the reduced chi² when that
+    exceeds 1 (replicate scatter larger than the errors); with ``se=None`` (no error known
+    per point) the points are weighted equally and the covariance is s²·(VᵀV)⁻¹ with s² the
+    residual variance."""
     x, y = np.asarray(x, float), np.asarray(y, float)
-    w = 1.0 / np.asarray(se, float) ** 2
+    known = se is not None
+    w = 1.0 / np.asarray(se, float) ** 2 if known else np.ones_like(x)
     v = np.vander(x, degree + 1)
     info = v.T @ (w[:, None] * v)
     cov = np.linalg.inv(info)
@@ -69,7 +74,12 @@ def weighted_polyfit(x, y, se, degree: int):
     r = y - v @ coef
     dof = x.size - (degree + 1)
     chi2 = float((w * r ** 2).sum())
-    scale = max(1.0, chi2 / dof) if dof > 0 else 1.0
+    if dof <= 0:
+        # An exact fit through the points says nothing of its error; the unscaled inverse is
+        # kept (wide for phi0, whose unit weight is 1) rather than a number we cannot store.
+        scale = 1.0
+    else:
+        scale = max(1.0, chi2 / dof) if known else chi2 / dof
     resid_sd = float(np.sqrt((r ** 2).sum() / dof)) if dof > 0 else None
     return coef, cov * scale, resid_sd
 
@@ -271,7 +281,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
     phi0_x = [basis_value(by_id[f.specimen_id].inputs, settings.phi0_basis) for f in spec_fits
               if f.specimen_id in main_ids]
     phi0_y = [f.parameters["phi0"].value for f in spec_fits if f.specimen_id in main_ids]
-    phi0_rel = fit_relation("phi0", settings.phi0_basis, phi0_x, phi0_y, np.ones(len(phi0_x)), "line")
+    phi0_rel = fit_relation("phi0", settings.phi0_basis, phi0_x, phi0_y, None, "line")
     if phi0_rel.note:
         diagnostics.append(Diagnostic("fallback", "phi0 relation", f"phi0 relation: {phi0_rel.note}"))
 
