@@ -218,3 +218,19 @@ def test_cli_cross_validate_shape(calrun):
         assert any(f"fitted a {r['tau_rp_curve']} instead" in n for n in r["notes"] if n.startswith("tau_rp"))
     assert set(table["overall"]) >= {"rmse_hybrid", "rmse_loglinear"}
     assert json.loads(calrun("calibrations", "--json").stdout) == []  # CV stores nothing
+
+
+def test_relation_without_point_errors_uses_residual_variance():
+    """phi0 relation (no per-point errors): cov = s²·(VᵀV)⁻¹, s² = Σr²/(n − 2). A regression
+    test for a band that came out ±60 %Gmm because the unit weights were taken as errors."""
+    from labtool.calibration.calibrate import fit_relation
+
+    x = np.array([1.4, 1.5, 1.6, 1.7, 1.8])
+    y = np.array([0.800, 0.796, 0.794, 0.789, 0.787])
+    rel = fit_relation("phi0", "r50_mm", x, y, None, "line")
+    v = np.vander(x, 2)
+    coef = np.linalg.lstsq(v, y, rcond=None)[0]
+    s2 = float(((y - v @ coef) ** 2).sum() / (5 - 2))
+    assert np.allclose(rel.coefficients, coef)
+    assert np.allclose(rel.covariance, s2 * np.linalg.inv(v.T @ v))
+    assert np.sqrt(rel.covariance[0][0]) < 0.01  # slope se: thousandths, not units
