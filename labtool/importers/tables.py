@@ -89,7 +89,7 @@ def size_problem(path: Path, name: str) -> Problem | None:
     if st.st_size == 0:
         return Problem(name, "file is empty; expected an SGC log, gravities, mix design or run workbook")
     if st.st_size > MAX_FILE_BYTES:
-        return Problem(name, f"file is {st.st_size / 1e6:,.0f} MB; expected at most {MAX_FILE_BYTES / 1e6:.0f} MB "
+        return Problem(name, f"file is {st.st_size / 2**20:,.0f} MiB; expected at most {MAX_FILE_BYTES / 2**20:.0f} MiB "
                              "(an SGC log is a few kB, a run workbook under 1 MB)")
     return None
 
@@ -101,7 +101,7 @@ def _read_workbook(path: Path, name: str, data: bytes, is_zip: bool) -> Table:
             with zipfile.ZipFile(io.BytesIO(data)) as zf:
                 unpacked = sum(info.file_size for info in zf.infolist())
                 if unpacked > MAX_UNZIPPED_BYTES:
-                    return Table(name, "workbook", [], [Problem(name, f"workbook would unpack to {unpacked / 1e6:,.0f} MB; expected at most {MAX_UNZIPPED_BYTES / 1e6:.0f} MB")])
+                    return Table(name, "workbook", [], [Problem(name, f"workbook would unpack to {unpacked / 2**20:,.0f} MiB; expected at most {MAX_UNZIPPED_BYTES / 2**20:.0f} MiB (a zip bomb?)")])
                 problems.extend(_uncached_formulas(zf, name))
         except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, OSError, ValueError,
                 RuntimeError, UnicodeDecodeError):
@@ -142,6 +142,8 @@ def _clean_cell(c: object) -> Cell:
 
 _NS = {"m": "http://schemas.openxmlformats.org/spreadsheetml/2006/main"}
 _REL_NS = "{http://schemas.openxmlformats.org/officeDocument/2006/relationships}id"
+_F_TAG = "{" + _NS["m"] + "}f"
+_V_TAG = "{" + _NS["m"] + "}v"
 
 
 def _uncached_formulas(zf: zipfile.ZipFile, name: str) -> list[Problem]:
@@ -155,8 +157,17 @@ def _uncached_formulas(zf: zipfile.ZipFile, name: str) -> list[Problem]:
         rels = ElementTree.fromstring(zf.read("xl/_rels/workbook.xml.rels"))
     except (KeyError, ElementTree.ParseError):
         return []
+    problems: list[Problem] = []
+    try:
+        _find_uncached(zf, name, wb, rels, problems)
+    except (ElementTree.ParseError, KeyError, zipfile.BadZipFile, EOFError, OSError, ValueError):
+        pass  # a damaged part: the workbook reader refuses it with its own message
+    return problems
+
+
+def _find_uncached(zf: zipfile.ZipFile, name: str, wb, rels, problems: list[Problem]) -> None:
+    names = zf.namelist()
     targets = {r.get("Id"): r.get("Target") for r in rels}
-    problems = []
     for sh in wb.iterfind("m:sheets/m:sheet", _NS):
         target = targets.get(sh.get(_REL_NS), "")
         part = "xl/" + target.lstrip("/").removeprefix("xl/")
@@ -164,8 +175,12 @@ def _uncached_formulas(zf: zipfile.ZipFile, name: str) -> list[Problem]:
             continue
         for _, el in ElementTree.iterparse(zf.open(part)):
             if el.tag.endswith("}c"):
-                f = el.find("m:f", _NS)
-                v = el.find("m:v", _NS)
+                f = v = None
+                for child in el:  # direct children: faster than find() with a namespace map
+                    if child.tag == _F_TAG:
+                        f = child
+                    elif child.tag == _V_TAG:
+                        v = child
                 if f is not None and (v is None or v.text is None):
                     ref = el.get("r", "")
                     m = re.match(r"([A-Z]+)(\d+)", ref)
@@ -173,9 +188,8 @@ def _uncached_formulas(zf: zipfile.ZipFile, name: str) -> list[Problem]:
                         name, "formula has no saved value; open the workbook in Excel or LibreOffice and save it, then import again",
                         sheet=sh.get("name"), row=int(m.group(2)) if m else None, column=m.group(1) if m else None))
                     if len(problems) >= 20:
-                        return problems
+                        return
                 el.clear()
-    return problems
 
 
 def decode_text(data: bytes) -> str:
