@@ -211,8 +211,8 @@ def test_the_unmutated_seeds_import(seed_store):
 
 # ------------------------------------------------------------------------------ absurd sizes
 
-def _refused(seed_store, path: Path, expected: str) -> str:
-    db = path.parent / "limits.db"
+def _refused(seed_store, path: Path, expected: str, folder: Path | None = None) -> str:
+    db = (folder or path.parent) / "limits.db"
     shutil.copy(seed_store, db)
     before = dump_store(db)
     with time_limit(30):
@@ -292,7 +292,7 @@ def test_a_text_file_without_line_breaks_is_refused(seed_store, tmp_path):
 
 def test_a_sheet_with_too_many_rows_is_refused(seed_store, tmp_path, monkeypatch):
     monkeypatch.setattr(tables, "MAX_ROWS", 10)
-    _refused(seed_store, TEMPLATES / "sgc_log_template.xlsx", "rows; expected at most 10")
+    _refused(seed_store, TEMPLATES / "sgc_log_template.xlsx", "rows; expected at most 10", folder=tmp_path)
 
 
 def test_a_folder_or_device_is_refused(seed_store, tmp_path):
