@@ -11,15 +11,26 @@ Public API (stable; ``labtool predict`` and the report build on it):
 docs/calibration.md describes what is fitted, the versions and the diagnostics.
 """
 
-from .calibrate import CalibrationRun, Settings, calibrate, fit_calibration
-from .crossval import cross_validate
-from .predict import DEFAULT_GYRATIONS, MixPrediction, predict_mix, resolve_calibration
-from .result import Calibration, Diagnostic, Parameter, Relation, SpecimenFit
-from .store import activate, active_calibration, list_calibrations, load_calibration
+import importlib
 
-__all__ = [
-    "DEFAULT_GYRATIONS", "Calibration", "CalibrationRun", "Settings", "calibrate",
-    "cross_validate", "fit_calibration", "Diagnostic", "MixPrediction", "Parameter", "Relation",
-    "SpecimenFit", "activate", "active_calibration", "list_calibrations", "load_calibration",
-    "predict_mix", "resolve_calibration",
-]
+# Exported names and the submodule that defines each. Loaded on first use (PEP 562), so that
+# predicting or reporting does not import scipy.optimize, which only fitting needs.
+_EXPORTS = {
+    "CalibrationRun": "calibrate", "Settings": "calibrate", "calibrate": "calibrate",
+    "fit_calibration": "calibrate", "cross_validate": "crossval",
+    "DEFAULT_GYRATIONS": "predict", "MixPrediction": "predict", "predict_mix": "predict",
+    "resolve_calibration": "predict",
+    "Calibration": "result", "Diagnostic": "result", "Parameter": "result", "Relation": "result",
+    "SpecimenFit": "result",
+    "activate": "store", "active_calibration": "store", "list_calibrations": "store",
+    "load_calibration": "store",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'labtool.calibration' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value
+    return value
