@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from conftest import ROOT, SAMPLE, dump_store
 from labtool.cli import cli
@@ -179,6 +179,7 @@ def test_mutated_text_logs(seed_store, case):
 
 @FAST
 @given(case=bytes_case)
+@example(case=(TEMPLATES / "sgc_log_template.xlsx", [(0, 14351, 0, b"")]))  # found by the long run: zlib.error
 def test_mutated_bytes_of_sample_files(seed_store, case):
     _bytes_example(seed_store, case)
 

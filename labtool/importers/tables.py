@@ -14,6 +14,7 @@ import io
 import re
 import stat
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree
@@ -103,7 +104,7 @@ def _read_workbook(path: Path, name: str, data: bytes, is_zip: bool) -> Table:
                 if unpacked > MAX_UNZIPPED_BYTES:
                     return Table(name, "workbook", [], [Problem(name, f"workbook would unpack to {unpacked / 2**20:,.0f} MiB; expected at most {MAX_UNZIPPED_BYTES / 2**20:.0f} MiB (a zip bomb?)")])
                 problems.extend(_uncached_formulas(zf, name))
-        except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, OSError, ValueError,
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, NotImplementedError, EOFError, OSError, ValueError,
                 RuntimeError, UnicodeDecodeError):
             # a damaged entry, a size that lies (zipfile stops at the declared size and fails the CRC),
             # an unsupported compression, an encrypted part
@@ -155,12 +156,12 @@ def _uncached_formulas(zf: zipfile.ZipFile, name: str) -> list[Problem]:
             return []
         wb = ElementTree.fromstring(zf.read("xl/workbook.xml"))
         rels = ElementTree.fromstring(zf.read("xl/_rels/workbook.xml.rels"))
-    except (KeyError, ElementTree.ParseError):
+    except (KeyError, ElementTree.ParseError, zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError):
         return []
     problems: list[Problem] = []
     try:
         _find_uncached(zf, name, wb, rels, problems)
-    except (ElementTree.ParseError, KeyError, zipfile.BadZipFile, EOFError, OSError, ValueError):
+    except (ElementTree.ParseError, KeyError, zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError):
         pass  # a damaged part: the workbook reader refuses it with its own message
     return problems
 
