@@ -1,10 +1,7 @@
 -- labtool store, schema version 2: calibration versions (issue 4, MODEL.md §5).
 --
 -- A calibration is an immutable record: once a version is written its rows are never
--- changed or deleted. The refusal is done by triggers (BEFORE UPDATE / BEFORE DELETE ->
--- RAISE(ABORT)); their DDL lives in labtool/calibration/store.py (IMMUTABILITY_TRIGGERS)
--- and is installed on first use, because this migration runner splits files on every
--- semicolon and a trigger body needs one inside BEGIN ... END.
+-- changed or deleted. The triggers at the end refuse UPDATE and DELETE (RAISE(ABORT)).
 -- "One active" is a one-row pointer table (slot = 1), so there is no flag to keep
 -- consistent across versions and activating never touches a stored version.
 -- Specimens are referenced by id and content hash, without a foreign key: a calibration
@@ -65,3 +62,29 @@ CREATE TABLE active_calibration (
     version       INTEGER NOT NULL REFERENCES calibrations (version),
     activated_at  TEXT NOT NULL
 ) STRICT;
+
+-- Immutability: stored versions cannot be changed or deleted; calibrate again instead.
+CREATE TRIGGER calibrations_no_update BEFORE UPDATE ON calibrations
+BEGIN
+    SELECT RAISE(ABORT, 'calibration versions are immutable: calibrations rows cannot be changed; calibrate again for a new version');
+END;
+CREATE TRIGGER calibrations_no_delete BEFORE DELETE ON calibrations
+BEGIN
+    SELECT RAISE(ABORT, 'calibration versions are immutable: calibrations rows cannot be deleted; calibrate again for a new version');
+END;
+CREATE TRIGGER calibration_parameters_no_update BEFORE UPDATE ON calibration_parameters
+BEGIN
+    SELECT RAISE(ABORT, 'calibration versions are immutable: calibration_parameters rows cannot be changed; calibrate again for a new version');
+END;
+CREATE TRIGGER calibration_parameters_no_delete BEFORE DELETE ON calibration_parameters
+BEGIN
+    SELECT RAISE(ABORT, 'calibration versions are immutable: calibration_parameters rows cannot be deleted; calibrate again for a new version');
+END;
+CREATE TRIGGER calibration_specimens_no_update BEFORE UPDATE ON calibration_specimens
+BEGIN
+    SELECT RAISE(ABORT, 'calibration versions are immutable: calibration_specimens rows cannot be changed; calibrate again for a new version');
+END;
+CREATE TRIGGER calibration_specimens_no_delete BEFORE DELETE ON calibration_specimens
+BEGIN
+    SELECT RAISE(ABORT, 'calibration versions are immutable: calibration_specimens rows cannot be deleted; calibrate again for a new version');
+END;

@@ -144,6 +144,12 @@ def test_determinism_and_versions(store):
         with pytest.raises(sqlite3.DatabaseError, match="immutable"):
             store.execute(sql)
     assert load_calibration(store, 1).same_parameters(first.calibration)
+    # every version written and every activation is in the audit trail, with what it replaced
+    trail = [(r[0], r[1], r[2]) for r in store.execute(
+        "SELECT action, entity_id, replaced FROM audit_log WHERE entity = 'calibration' ORDER BY id")]
+    assert trail == [("calibrate", "1", None), ("activate", "1", None),
+                     ("calibrate", "2", None), ("activate", "2", '{"active_version": 1}'),
+                     ("activate", "1", '{"active_version": 2}')]
     spec = old.specimens[0]
     assert len(spec.import_sha256) == 64 and len(spec.content_sha256) == 64
     assert {"numpy", "scipy", "labtool"} <= set(old.libraries)

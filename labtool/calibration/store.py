@@ -1,7 +1,8 @@
 """Stored calibration versions (schema 002): write once, read, list, activate.
 
-Stored rows are immutable: :data:`IMMUTABILITY_TRIGGERS` refuse UPDATE and DELETE on every
-calibration table. The one active version is a pointer row in ``active_calibration``.
+Stored rows are immutable: triggers in schemas/002_calibrations.sql refuse UPDATE and DELETE
+on every calibration table. The one active version is a pointer row in ``active_calibration``.
+Writing a version and activating one are recorded in the audit trail (labtool.store.audit).
 """
 
 from __future__ import annotations
@@ -10,32 +11,10 @@ import json
 import sqlite3
 
 from labtool.errors import LabtoolError
+from labtool.store import audit
 from labtool.store.db import transaction
 
 from .result import Calibration, Diagnostic, Parameter, Relation, SpecimenFit
-
-IMMUTABLE_TABLES = ("calibrations", "calibration_parameters", "calibration_specimens")
-
-# One trigger per table and statement. Kept here rather than in schemas/002 because the
-# migration runner splits schema files on every ';' (a trigger body contains one).
-IMMUTABILITY_TRIGGERS = {
-    f"{table}_no_{verb.lower()}":
-        f"CREATE TRIGGER IF NOT EXISTS {table}_no_{verb.lower()} BEFORE {verb} ON {table} "
-        f"BEGIN SELECT RAISE(ABORT, 'calibration versions are immutable: {table} rows cannot be "
-        f"{'changed' if verb == 'UPDATE' else 'deleted'}; calibrate again for a new version'); END"
-    for table in IMMUTABLE_TABLES for verb in ("UPDATE", "DELETE")}
-
-
-def ensure_triggers(conn: sqlite3.Connection) -> None:
-    """Install the immutability triggers if the store lacks them (idempotent)."""
-    have = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'")}
-    missing = [sql for name, sql in IMMUTABILITY_TRIGGERS.items() if name not in have]
-    if not missing:
-        return
-    with transaction(conn):
-        for sql in missing:
-            conn.execute(sql)
-
 
 def _dumps(value) -> str:
     return json.dumps(value, sort_keys=True, allow_nan=False)
@@ -43,7 +22,6 @@ def _dumps(value) -> str:
 
 def save_calibration(conn: sqlite3.Connection, cal: Calibration, *, activate: bool = True) -> int:
     """Store ``cal`` as the next version (and make it active). Returns the version number."""
-    ensure_triggers(conn)
     d = cal.to_json_dict()
     with transaction(conn):
         version = conn.execute("SELECT coalesce(max(version), 0) + 1 FROM calibrations").fetchone()[0]
@@ -69,6 +47,9 @@ def save_calibration(conn: sqlite3.Connection, cal: Calibration, *, activate: bo
                  s["n_points"], s["n_first"], s["n_last"],
                  _dumps({"parameters": s["parameters"], "phi0_source": s["phi0_source"]}), s["rmse_pct_gmm"],
                  s["r2"], _dumps(s["bounds_hit"]), int(s["used_in_curves"]), _dumps(s["notes"])))
+        audit.record(conn, "calibrate", "calibration", str(version),
+                     details={"inputs_sha256": cal.inputs_sha256, "specimens": len(d["specimens"]),
+                              "rmse_pct_gmm": d["summary"].get("rmse_pct_gmm")})
         if activate:
             _set_active(conn, version)
     return version
@@ -76,6 +57,9 @@ def save_calibration(conn: sqlite3.Connection, cal: Calibration, *, activate: bo
 
 def _set_active(conn: sqlite3.Connection, version: int) -> None:
     from datetime import datetime, timezone
+    previous = active_version(conn)
+    audit.record(conn, "activate", "calibration", str(version),
+                 replaced=None if previous is None else {"active_version": previous})
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
     conn.execute("INSERT INTO active_calibration (slot, version, activated_at) VALUES (1, ?, ?) "
                  "ON CONFLICT (slot) DO UPDATE SET version = excluded.version, "
