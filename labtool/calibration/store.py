@@ -58,6 +58,8 @@ def save_calibration(conn: sqlite3.Connection, cal: Calibration, *, activate: bo
 def _set_active(conn: sqlite3.Connection, version: int) -> None:
     from datetime import datetime, timezone
     previous = active_version(conn)
+    if previous == version:
+        return  # already active: nothing changes, nothing to record
     audit.record(conn, "activate", "calibration", str(version),
                  replaced=None if previous is None else {"active_version": previous})
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
