@@ -7,7 +7,6 @@ the store's job (``labtool.store.imports``).
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from labtool.importers.fhwa import looks_like_fhwa, parse_fhwa
@@ -23,12 +22,8 @@ def read_file(path: Path, display_name: str | None = None) -> ParsedFile:
     """Read and check one file. Problems are collected in ``ParsedFile.problems``."""
     path = Path(path)
     name = display_name or str(path)
-    try:
-        sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError as exc:
-        return ParsedFile(name, "unknown", "0" * 64, problems=[Problem(name, f"cannot read file ({exc.strerror}); expected a readable file")])
-    table = read_table_file(path, name)
-    parsed = ParsedFile(name, "unknown", sha, problems=list(table.problems))
+    table = read_table_file(path, name)  # checks the size before reading, reads the bytes once
+    parsed = ParsedFile(name, "unknown", table.sha256, problems=list(table.problems))
     if table.problems and not table.sheets:
         return parsed
     if looks_like_fhwa(table):

@@ -10,6 +10,7 @@ are not what its extension says is refused with a clear message.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import re
 import stat
@@ -52,6 +53,8 @@ class Table:
     """'workbook' or 'text'."""
     sheets: list[Sheet]
     problems: list[Problem]
+    sha256: str = "0" * 64
+    """sha256 of the file's bytes (zeros when the file could not be read)."""
 
 
 def read_table_file(path: Path, display_name: str | None = None) -> Table:
@@ -65,6 +68,12 @@ def read_table_file(path: Path, display_name: str | None = None) -> Table:
         data = path.read_bytes()
     except OSError as exc:
         return Table(name, "unknown", [], [Problem(name, f"cannot read file ({exc.strerror}); expected a readable file")])
+    table = _read_bytes(path, name, data)
+    table.sha256 = hashlib.sha256(data).hexdigest()
+    return table
+
+
+def _read_bytes(path: Path, name: str, data: bytes) -> Table:
     ext = path.suffix.lower()
     is_zip = data[:4] == b"PK\x03\x04"
     is_ole = data[:8] == b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1"
