@@ -12,6 +12,7 @@ Gmb (the correction factor makes the last curve point agree with it).
 
 from __future__ import annotations
 
+import math
 import statistics
 
 from labtool.records import Mix, SpecimenCurve
@@ -132,7 +133,13 @@ def specimen_volumetrics(curve: SpecimenCurve, mix: Mix, criteria: CriteriaSet |
     out.update(_levels_dict(levels))
 
     first, last = float(n[0]), float(n[-1])
+    # A curve without %Gmm (no Gmm for the specimen or its mix) has NaN at every gyration:
+    # every %Gmm quantity is then not available, never a NaN that a check would fail.
+    no_pct = None if any(math.isfinite(x) for x in g) else "not available: no %Gmm (specimen and mix have no Gmm)"
     for key, attr in (("pct_gmm_nini", "nini"), ("pct_gmm_ndes", "ndes"), ("pct_gmm_nmax", "nmax")):
+        if no_pct:
+            out[key], na[key] = None, no_pct
+            continue
         if levels is None:
             out[key] = None
             na[key] = "not available: mix has no Ndes or traffic level (give --ndes)"
@@ -175,24 +182,31 @@ def specimen_volumetrics(curve: SpecimenCurve, mix: Mix, criteria: CriteriaSet |
     out.update(values)
 
     for key, level in LEVELS_PCT.items():
-        out[key] = ix.n_at_pct_gmm(n, g, level)
+        out[key] = None if no_pct else ix.n_at_pct_gmm(n, g, level)
         if out[key] is None:
-            na[key] = f"not available: curve never reaches {level:g} %Gmm"
+            na[key] = no_pct or f"not available: curve never reaches {level:g} %Gmm"
 
     fit_to = fit_to_n if fit_to_n is not None else (levels.ndes if levels else None)
-    fit = ix.log_linear_fit(n, g, fit_from_n, fit_to)
+    fit = None if no_pct else ix.log_linear_fit(n, g, fit_from_n, fit_to)
     out["k"] = fit.k if fit else None
     out["c1"] = fit.c1 if fit else None
     out["fit"] = fit.to_dict() if fit else None
-    if fit is None:
+    if fit is None and no_pct:
+        na["k"] = na["c1"] = no_pct
+    elif fit is None:
         na["k"] = na["c1"] = f"not available: fewer than two records with N >= 1 in N = {fit_from_n:g}..{fit_to}"
     elif fit_to is not None and fit.n_to < fit_to:
         notes.append(f"log-linear fit asked for N up to {fit_to:g}; the log ends at {fit.n_to:g}")
     elif fit_to is None:
         notes.append("Ndes not known: log-linear fit over all records with N >= 1")
 
-    c = ix.cdi(n, g, baseline=cdi_baseline)
-    t = ix.tdi(n, g, baseline=tdi_baseline, extrapolate=tdi_extrapolate)
+    if no_pct:
+        reason = no_pct.removeprefix("not available: ")
+        c = ix.DensificationIndex(None, str(cdi_baseline), None, None, note=reason)
+        t = ix.DensificationIndex(None, str(tdi_baseline), None, None, note=reason)
+    else:
+        c = ix.cdi(n, g, baseline=cdi_baseline)
+        t = ix.tdi(n, g, baseline=tdi_baseline, extrapolate=tdi_extrapolate)
     out["cdi"], out["cdi_detail"] = c.value, c.to_dict()
     out["tdi"], out["tdi_detail"] = t.value, t.to_dict()
     out["tdi_extrapolated"] = t.extrapolated
