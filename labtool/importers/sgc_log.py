@@ -245,12 +245,15 @@ def parse_sgc_log(sheet: Sheet, file: str) -> tuple[ParsedSpecimen | None, list[
     if specimen_id is None or mix_id is None:
         return None, [], [], problems, warnings
 
+    def at(key: str) -> Where:
+        return Where(file, sheet.name, *loc(key))
+
     spec = ParsedSpecimen(
-        id=specimen_id, mix_id=mix_id, where=where, curve_kind=kind, gyrations=gyrations,
+        id=specimen_id, mix_id=mix_id, where=at("specimen_id"), curve_kind=kind, gyrations=gyrations,
         mass_g=mass, diameter_mm=diameter, pressure_kpa=pressure, angle_deg=angle,
         compacted_on=date, gyration_target=int(target) if target else None,
         extra_columns=[name or column_letter(i) for i, name in extra_cols],
     )
-    gmbs = [ParsedGmb(specimen_id, "value", gmb, where, mix_id=mix_id)] if gmb is not None else []
-    gmms = [ParsedGmm(mix_id, f"log {specimen_id}", "value", gmm, where)] if gmm is not None else []
+    gmbs = [ParsedGmb(specimen_id, "value", gmb, at("gmb"), mix_id=mix_id)] if gmb is not None else []
+    gmms = [ParsedGmm(mix_id, f"log {specimen_id}", "value", gmm, at("gmm"))] if gmm is not None else []
     return spec, gmbs, gmms, problems, warnings

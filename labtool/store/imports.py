@@ -133,12 +133,16 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
     events: dict[int, list[tuple]] = {}
     """Audit rows per import id, written once it is known which files changed anything."""
 
+    written: dict[tuple[str, str], object] = {}
+    """(entity, key) -> where of the record this command wrote, to tell two files of one command apart."""
+
     def upsert(f: ParsedFile, outcome: FileOutcome, entity: str, key: str, table: str, where_sql: str,
-               where_args: tuple, content: dict, insert) -> None:
+               where_args: tuple, content: dict, insert, where) -> None:
         sha = content_hash(content)
         row = conn.execute(f"SELECT * FROM {table} WHERE {where_sql}", where_args).fetchone()
         if row is None:
             insert(sha)
+            written[(entity, key)] = where
             events.setdefault(outcome.import_id, []).append(("import", entity, key, None))
             outcome.added[entity] = outcome.added.get(entity, 0) + 1
             return
@@ -146,14 +150,24 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         if old_sha == sha:
             outcome.unchanged[entity] = outcome.unchanged.get(entity, 0) + 1
             return
+        earlier = written.get((entity, key))
+        if earlier is not None:
+            # two files of this command disagree: neither is "the newer one", --replace or not
+            at = ":".join(str(x) for x in (earlier.file, earlier.sheet, earlier.row) if x is not None)
+            conflicts.append(Problem(f.file, f"{entity} '{key}' is also in {at} of this import, with different values; "
+                                     "expected each id in one file of a command (import the newer file by itself, with --replace)",
+                                     where.sheet, where.row, where.column))
+            return
         if not replace:
-            conflicts.append(Problem(f.file, f"{entity} '{key}' is already in the store with different values; expected new ids, or --replace to supersede the stored record (it stays retrievable)"))
+            conflicts.append(Problem(f.file, f"{entity} '{key}' is already in the store with different values; expected new ids, or --replace to supersede the stored record (it stays retrievable)",
+                                     where.sheet, where.row, where.column))
             return
         snapshot = _snapshot(conn, entity, row)
         sup = conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
                            (entity, key, outcome.import_id, json.dumps(snapshot, default=str)))
         _delete(conn, entity, row)
         insert(sha)
+        written[(entity, key)] = where
         events.setdefault(outcome.import_id, []).append(
             ("replace", entity, key, {"superseded_id": sup.lastrowid, "import_id": row["import_id"], "content_sha256": old_sha}))
         outcome.replaced[entity] = outcome.replaced.get(entity, 0) + 1
@@ -161,18 +175,18 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
     for f, o in pending:
         for m in f.mixes:
             upsert(f, o, "mix", m.id, "mixes", "id = ?", (m.id,), m.content(),
-                   lambda sha, m=m, o=o: _insert_mix(conn, m, o.import_id, sha))
+                   lambda sha, m=m, o=o: _insert_mix(conn, m, o.import_id, sha), m.where)
     for f, o in pending:
         for s in f.specimens:
             upsert(f, o, "specimen", s.id, "specimens", "id = ?", (s.id,), s.content(),
-                   lambda sha, s=s, o=o: _insert_specimen(conn, s, o.import_id, sha))
+                   lambda sha, s=s, o=o: _insert_specimen(conn, s, o.import_id, sha), s.where)
     for f, o in pending:
         for g in f.gmm:
             upsert(f, o, "gmm", f"{g.mix_id} / {g.sample}", "gmm_results", "mix_id = ? AND sample = ?",
-                   (g.mix_id, g.sample), g.content(), lambda sha, g=g, o=o: _insert_gmm(conn, g, o.import_id))
+                   (g.mix_id, g.sample), g.content(), lambda sha, g=g, o=o: _insert_gmm(conn, g, o.import_id), g.where)
         for g in f.gmb:
             upsert(f, o, "gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
-                   lambda sha, g=g, o=o: _insert_gmb(conn, g, o.import_id))
+                   lambda sha, g=g, o=o: _insert_gmb(conn, g, o.import_id), g.where)
     if conflicts:
         raise ImportFailed(conflicts)
     for f, o in pending:

@@ -1,0 +1,40 @@
+"""QA regressions: import edge cases a lab produces."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from conftest import ROOT, dump_store
+
+TEMPLATES = ROOT / "templates" / "import"
+
+
+def _changed_log(tmp_path: Path) -> Path:
+    """The CSV log template with one height changed: same specimen id, other values."""
+    text = (TEMPLATES / "sgc_log_template.csv").read_text()
+    assert "\n5,113.6" in text
+    out = tmp_path / "changed.csv"
+    out.write_text(text.replace("\n5,113.6", "\n5,113.5"))
+    return out
+
+
+def test_two_files_of_one_command_disagree_refused_even_with_replace(run, db_path, tmp_path):
+    changed = _changed_log(tmp_path)
+    run("mixes")  # create the store
+    before = dump_store(db_path)
+    for args in ((), ("--replace",)):
+        r = run("import", *args, TEMPLATES / "run_template.xlsx", changed, expect=1)
+        lines = r.stderr.strip().splitlines()
+        assert f"{changed}:1:B: specimen 'EXAMPLE-1' is also in {TEMPLATES / 'run_template.xlsx'}:EXAMPLE-1:1 of this import" in lines[0]
+        assert "already in the store" not in r.stderr
+        assert dump_store(db_path) == before
+
+
+def test_conflict_with_the_store_names_the_row(run, tmp_path):
+    changed = _changed_log(tmp_path)
+    run("import", TEMPLATES / "run_template.xlsx")
+    r = run("import", changed, expect=1)
+    assert r.stderr.splitlines()[0].startswith(
+        f"{changed}:1:B: specimen 'EXAMPLE-1' is already in the store with different values")
+    r = run("import", "--replace", changed)
+    assert "replaced 1 specimen" in r.stdout
