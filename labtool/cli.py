@@ -176,7 +176,13 @@ def import_cmd(obj, paths, dry_run, replace, as_json, gmm_d2s, gmb_d2s):
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def mixes_cmd(obj, as_json):
-    """List the mixes in the store."""
+    """List the mixes in the store.
+
+    \b
+    Example:
+      labtool mixes
+      labtool mixes --json
+    """
     from labtool.store.queries import load_mix, mix_ids, specimen_rows
 
     rows = []
@@ -212,7 +218,13 @@ def _pct_at(curve, n: int | None) -> float | None:
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def specimens_cmd(obj, mix_id, as_json):
-    """List specimens with %Gmm at Nini, Ndes and the final gyration."""
+    """List specimens with %Gmm at Nini, Ndes and the final gyration.
+
+    \b
+    Example:
+      labtool specimens --mix 3N50
+      labtool specimens --json
+    """
     from labtool.store.queries import load_curve, load_mix, specimen_rows
     from labtool.volumetrics import load_criteria
 

@@ -38,3 +38,27 @@ def test_conflict_with_the_store_names_the_row(run, tmp_path):
         f"{changed}:1:B: specimen 'EXAMPLE-1' is already in the store with different values")
     r = run("import", "--replace", changed)
     assert "replaced 1 specimen" in r.stdout
+
+
+def _commands(group, prefix=()):
+    import click
+
+    ctx = click.Context(group)
+    for name in group.list_commands(ctx):
+        cmd = group.get_command(ctx, name)
+        yield (*prefix, name), cmd
+        if isinstance(cmd, click.Group):
+            yield from _commands(cmd, (*prefix, name))
+
+
+# `calibrations show` and `calibrations activate` live in labtool/calibration/cli.py, under
+# review by another engineer: reported, not changed here.
+NOT_MINE = {("calibrations", "show"), ("calibrations", "activate")}
+
+
+def test_every_command_help_has_an_example(run):
+    from labtool.cli import cli
+
+    missing = [" ".join(path) for path, _ in _commands(cli) if path not in NOT_MINE
+               and "Example" not in run(*path, "--help").stdout]
+    assert missing == []

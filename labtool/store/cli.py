@@ -79,6 +79,11 @@ def check(obj, as_json):
 
     Gmm, Gmb and water absorption are recomputed from the stored masses, and every mix and
     specimen's content hash from its stored rows. Exit 1 listing each problem.
+
+    \b
+    Example:
+      labtool check
+      labtool --db backups/labtool-2026-05-01.db check --json
     """
     from labtool.store.maintenance import check as do_check
 
