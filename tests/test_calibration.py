@@ -240,3 +240,104 @@ def test_relation_without_point_errors_uses_residual_variance():
     assert np.allclose(rel.coefficients, coef)
     assert np.allclose(rel.covariance, s2 * np.linalg.inv(v.T @ v))
     assert np.sqrt(rel.covariance[0][0]) < 0.01  # slope se: thousandths, not units
+
+
+def _dense_fd_jacobian(fun, p, h=1e-6):
+    cols = []
+    for i in range(p.size):
+        up, down = p.copy(), p.copy()
+        up[i] += h
+        down[i] -= h
+        cols.append((fun(up) - fun(down)) / (2 * h))
+    return np.column_stack(cols)
+
+
+def test_standard_errors_match_a_dense_finite_difference_jacobian():
+    """s²·(JᵀJ)⁻¹ with J by central differences of Eq. 10 over [A, ln tau_1..k], written
+    out here: the pooled A's error must match the Schur-complement one, each tau_rp's the
+    conditional one (delta method: se(tau) = tau·se(ln tau))."""
+    from labtool.calibration.fit import dphi_rp_pooled
+    from labtool.model import xi
+
+    specimens, _ = synthetic(n_mixes=3, replicates=2, noise_pct=0.05, options=ModelOptions(rp_a=0.045))
+    cal = fit_calibration(specimens, ModelOptions(), Settings(pooled=("rp_a",)))
+    fits = {f.specimen_id: f for f in cal.specimens}
+    specimens = sorted(specimens, key=lambda s: s.id)
+
+    def residuals(p):
+        out = []
+        for j, s in enumerate(specimens):
+            phi0 = fits[s.id].parameters["phi0"].value  # held at the N = 0 reading
+            model = phi0 * s.g_vp + xi(s.n, np.exp(p[1 + j])) * dphi_rp_pooled(s, p[0], 0.17, 1.0)
+            out.append(100 * (model - s.phi))
+        return np.concatenate(out)
+
+    p = np.array([cal.parameters["rp_a"].value]
+                 + [np.log(fits[s.id].parameters["tau_rp"].value) for s in specimens])
+    r = residuals(p)
+    jac = _dense_fd_jacobian(residuals, p)
+    cov = float(r @ r) / (r.size - p.size) * np.linalg.inv(jac.T @ jac)
+    assert_allclose(cal.parameters["rp_a"].stderr, np.sqrt(cov[0, 0]), rtol=1e-3)
+    rows = np.cumsum([0] + [s.n.size for s in specimens])
+    for j, s in enumerate(specimens):
+        rj, jj = r[rows[j]:rows[j + 1]], jac[rows[j]:rows[j + 1], 1 + j]
+        se_ln = np.sqrt(float(rj @ rj) / (rj.size - 1) / float(jj @ jj))
+        tau = fits[s.id].parameters["tau_rp"]
+        assert_allclose(tau.stderr, tau.value * se_ln, rtol=1e-3)
+        assert_allclose([tau.ci_low, tau.ci_high], tau.value * np.exp([-1.96 * se_ln, 1.96 * se_ln]),
+                        rtol=1e-3)
+
+
+def test_relation_through_as_many_points_as_coefficients_has_unknown_error():
+    """No residual degrees of freedom: with point errors they propagate; without, the
+    covariance is unknown (NaN), not (VᵀV)⁻¹, which read as a phi0 error of 100 %Gmm."""
+    from labtool.calibration.calibrate import fit_relation
+
+    rel = fit_relation("phi0", "r50_mm", [1.5, 1.6], [0.80, 0.79], None, "line")
+    assert_allclose(rel.coefficients, [-0.1, 0.95])
+    assert np.all(np.isnan(rel.covariance)) and np.isnan(rel.value(1.55)[1])
+    known = fit_relation("tau_rp", "r50_mm", [1.5, 1.6], [26.0, 24.0], [1.0, 2.0], "line")
+    # exact line; se at the points are the point errors themselves
+    assert_allclose([known.value(1.5)[1], known.value(1.6)[1]], [1.0, 2.0])
+
+
+def test_predict_band_is_the_first_order_propagation(store):
+    """Band half-width = 1.96·sqrt((dphi/dphi0·se_phi0)² + (dphi/dtau_rp·se_tau)²), the
+    derivatives taken here by finite differences of predict_curve."""
+    from labtool.model import predict_curve
+    from labtool.store.queries import load_mix
+
+    import_files(store, [PAPER_RUN])
+    cal = calibrate(store).calibration
+    mp = predict_mix(store, "3N50", 100)
+    assert mp.phi0_stderr > 0 and mp.tau_rp_stderr > 0
+    mix, opts = load_mix(store, "3N50"), cal.model_options()
+
+    def pct(phi0, tau):
+        return predict_curve(mix, 100, opts.with_overrides(tau_rp=tau), phi0=phi0, phi0_source="x").pct_gmm
+
+    h = 1e-4
+    d_phi0 = (pct(mp.phi0 + h, mp.tau_rp) - pct(mp.phi0 - h, mp.tau_rp)) / (2 * h)
+    d_tau = (pct(mp.phi0, mp.tau_rp * (1 + h)) - pct(mp.phi0, mp.tau_rp * (1 - h))) / (2 * h * mp.tau_rp)
+    half = 1.959964 * np.sqrt((d_phi0 * mp.phi0_stderr) ** 2 + (d_tau * mp.tau_rp_stderr) ** 2)
+    assert_allclose(mp.band_high_pct_gmm - mp.prediction.pct_gmm, half, rtol=1e-5)
+    assert_allclose(mp.prediction.pct_gmm - mp.band_low_pct_gmm, half, rtol=1e-5)
+    assert half.max() < 5.0  # %Gmm: a band, not the whole scale
+
+
+def test_no_band_when_the_phi0_relation_has_no_error(store):
+    """One specimen: the phi0 relation is a constant through one point, its error unknown;
+    the prediction then carries no band and says why (it used to be ±196 %Gmm)."""
+    from labtool.calibration.data import load_specimens
+    from labtool.calibration.store import save_calibration
+
+    import_files(store, [PAPER_RUN])
+    specimens, _ = load_specimens(store, ModelOptions(), ["3N50"])
+    cal = fit_calibration(specimens[:1], ModelOptions(), Settings())
+    save_calibration(store, cal)
+    mp = predict_mix(store, "3N50", 50)
+    assert mp.calibration_version is not None
+    assert mp.band_low_pct_gmm is None and mp.band_high_pct_gmm is None
+    assert mp.phi0_stderr is None
+    assert any("no 95 % band: the phi0 relation" in w for w in mp.warnings)
+    json.dumps(mp.to_json_dict(), allow_nan=False)

@@ -63,7 +63,9 @@ def weighted_polyfit(x, y, se, degree: int):
     With standard errors ``se`` the covariance is scaled by the reduced chi² when that
     exceeds 1 (replicate scatter larger than the errors); with ``se=None`` (no error known
     per point) the points are weighted equally and the covariance is s²·(VᵀV)⁻¹ with s² the
-    residual variance."""
+    residual variance. Without residual degrees of freedom (as many points as coefficients)
+    s² is unknown: the covariance is then NaN (no band), not (VᵀV)⁻¹, which would give each
+    point a standard error of 1 in y's unit (100 %Gmm for phi0)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     known = se is not None
     w = 1.0 / np.asarray(se, float) ** 2 if known else np.ones_like(x)
@@ -75,9 +77,9 @@ def weighted_polyfit(x, y, se, degree: int):
     dof = x.size - (degree + 1)
     chi2 = float((w * r ** 2).sum())
     if dof <= 0:
-        # An exact fit through the points says nothing of its error; the unscaled inverse is
-        # kept (wide for phi0, whose unit weight is 1) rather than a number we cannot store.
-        scale = 1.0
+        # An exact fit through the points says nothing of its error: with known point errors
+        # the unscaled inverse propagates them; without, the error is unknown.
+        scale = 1.0 if known else float("nan")
     else:
         scale = max(1.0, chi2 / dof) if known else chi2 / dof
     resid_sd = float(np.sqrt((r ** 2).sum() / dof)) if dof > 0 else None
@@ -264,8 +266,9 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
                                  [f.parameters["tau_rp"].stderr for f in usable], settings.curve)
     else:
         base = ModelOptions()
+        # Its uncertainty is unknown (NaN, so no band), not zero.
         tau_curve = Relation("tau_rp", "r50_mm", "parabola", settings.curve, tuple(base.tau_rp_poly),
-                             tuple(tuple(0.0 for _ in base.tau_rp_poly) for _ in base.tau_rp_poly),
+                             tuple(tuple(float("nan") for _ in base.tau_rp_poly) for _ in base.tau_rp_poly),
                              tuple(base.tau_rp_r50_range_mm), 0, 0,
                              note="no specimen gave a usable tau_rp: the Table 1 parabola is kept")
     if tau_curve.note:

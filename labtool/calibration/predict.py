@@ -7,6 +7,7 @@ values). Every prediction names the calibration version it used (None for the de
 
 from __future__ import annotations
 
+import math
 import sqlite3
 from dataclasses import dataclass, field
 
@@ -123,18 +124,31 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
     tau_se = None
     low = high = None
     if cal is not None:
-        fixed_tau = options.tau_rp is not None
+        # tau_rp fixed by the user (a value, or a polynomial of their own) adds no width.
+        fixed_tau = options.tau_rp is not None or \
+            tuple(options.tau_rp_poly) != tuple(cal.tau_rp_curve.coefficients)
         tau_se = 0.0 if fixed_tau else cal.tau_rp_for(inputs.r50_mm)[1]
         x = basis_value(inputs, cal.phi0_relation.basis)
         if phi0 is None and not cal.phi0_relation.inside(x):
             warnings.append(f"mix {mix_id}: {cal.phi0_relation.basis} = {x:.3f} lies "
                             f"outside the range the phi0 relation of {cal.label} was fitted on "
                             f"({cal.phi0_relation.x_range[0]:.3f}-{cal.phi0_relation.x_range[1]:.3f})")
-        n = pred.gyration
-        dphi_dtau = -pred.dphi_rp * n / (n + tau) ** 2
-        g_vp = pred.phi_vp / phi0_value
-        half = Z95 * 100.0 * np.sqrt((g_vp * (phi0_se or 0.0)) ** 2 + (dphi_dtau * tau_se) ** 2)
-        low, high = pred.pct_gmm - half, pred.pct_gmm + half
+        unknown = [what for what, se in (("phi0 relation", phi0_se), ("tau_rp(r50) curve", tau_se))
+                   if not math.isfinite(se)]
+        if unknown:
+            # e.g. a relation through as many points as coefficients: its error is unknown.
+            warnings.append(f"mix {mix_id}: no 95 % band: the {' and the '.join(unknown)} of "
+                            f"{cal.label} has no standard error (fitted on as many specimens as "
+                            "coefficients, or not fitted)")
+            phi0_se = phi0_se if math.isfinite(phi0_se) else None
+            tau_se = tau_se if math.isfinite(tau_se) else None
+        else:
+            # First order: d phi/d phi0 = g_vp; d phi/d tau_rp = dphi_rp·d xi/d tau_rp (Eq. 9).
+            n = pred.gyration
+            dphi_dtau = -pred.dphi_rp * n / (n + tau) ** 2
+            g_vp = pred.phi_vp / phi0_value
+            half = Z95 * 100.0 * np.sqrt((g_vp * phi0_se) ** 2 + (dphi_dtau * tau_se) ** 2)
+            low, high = pred.pct_gmm - half, pred.pct_gmm + half
     return MixPrediction(prediction=pred, calibration_version=None if cal is None else cal.version,
                          phi0=phi0_value, phi0_source=phi0_source, phi0_stderr=phi0_se, tau_rp=tau,
                          tau_rp_stderr=tau_se, band_low_pct_gmm=low, band_high_pct_gmm=high,
