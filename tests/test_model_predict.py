@@ -209,3 +209,26 @@ def test_extremes_give_finite_monotone_bounded_curve_or_named_error(eta_b, cuts,
 def test_binder_viscosity_extremes_through_the_api(eta_b):
     pred = predict(table1_mix("3N50", binder_viscosity_pa_s=eta_b), 10000)
     assert np.all(np.isfinite(pred.phi)) and np.all(np.diff(pred.phi) >= 0)
+
+
+@pytest.mark.parametrize("rp_length, factor", [("radius", 0.5), ("diameter", 1.0)])
+def test_eq7_eq8_by_hand(rp_length, factor):
+    """Eq. 8 over the groups of a 3-sieve gradation, the pan included, with Eq. 7 as printed
+    and t* = t·sqrt(g/L), L = rbar_i (or dbar_i) in metres, written out here."""
+    sieves, passing = (4.75, 2.36, 1.18), (100.0, 50.0, 20.0)
+    from labtool.model.gradation import size_groups
+    groups = size_groups(sieves, passing)
+    dbar_m = np.sqrt(np.array([4.75 * 2.36, 2.36 * 1.18, 1.18 * 0.59])) * 1e-3
+    psi = np.array([0.5, 0.3, 0.2])
+    for t in (2.0, 200.0, 2000.0):  # N = 1, 100, 1000 at 30 rpm
+        t_star = t * np.sqrt(9.81 / (factor * dbar_m))
+        each = 0.052 - 0.052 / (1 + 0.17 * np.log(1 + t_star / 1.0))
+        assert_allclose(rearrangement_total(np.array([t]), groups, rp_length), [psi @ each],
+                        rtol=1e-12)
+    # t = 200 s, radius: t* = 200·sqrt(9.81/1.674e-3) = 15,311 for the top group
+    assert_allclose(200 * np.sqrt(9.81 / (0.5 * dbar_m[0])), 1.5311e4, rtol=1e-4)
+
+
+def test_xi_is_eq9_as_printed():
+    n = np.array([1.0, 7.0, 50.0, 300.0, 1e4])
+    assert_allclose(xi(n, 26.3), 0.5 + 1 / (1 + 26.3 / n), rtol=1e-15)

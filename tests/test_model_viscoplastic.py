@@ -123,3 +123,37 @@ def test_closed_form_refuses_large_normal_term():
         vp.gap_closed_form([1.0], cell)
     d = vp.gap_overdamped_ode(np.array([1.0, 600.0]), cell)
     assert np.all(np.isfinite(d))
+
+
+def test_film_coefficient_is_literal_eq4b():
+    """Eq. 4b as printed, G_f = 1 - [1 + 2·V_L/(pi·R_eff·D²)]^-0.5, at wide and narrow gaps."""
+    cell = cell_for()
+    for gap in (cell.h0_m, 0.3 * cell.h0_m, 1e-3 * cell.h0_m, 50 * cell.h0_m):
+        literal = 1 - (1 + 2 * cell.v_l_m3 / (math.pi * cell.r_eff_m * gap ** 2)) ** -0.5
+        assert_allclose(vp.film_coefficient(gap, cell.v_l_m3, cell.r_eff_m), literal, rtol=1e-12)
+    # the cell's geometry is MODEL §3's: R_eff = d50c/4, h0 = 2·delta_c, V_L = 8·delta_c³
+    d, delta = 5.8e-3, 0.11 * 5.8e-3
+    assert_allclose([cell.r_eff_m, cell.h0_m, cell.v_l_m3, cell.cell_height_m, cell.force_n],
+                    [d / 4, 2 * delta, 8 * delta ** 3, d + 2 * delta, 600e3 * math.pi * d ** 2 / 4])
+
+
+@pytest.mark.parametrize("ratio", [1e-4, 0.11, 0.5])
+def test_closed_form_inverts_the_forward_time_formula(ratio):
+    """Pick gaps D, compute t = T·[f(w(D)) - f(w(h0))], f(w) = ln((w + 1)²/w), by the
+    forward formula written out here (in 50-digit decimals: at thin coatings f - ln 4 is
+    ~1e-8 and doubles would cancel); the closed form must return those gaps."""
+    from decimal import Decimal, localcontext
+
+    cell = cell_for(delta_ratio=ratio)
+    gaps = cell.h0_m * np.array([0.999, 0.9, 0.5, 0.1, 1e-2, 1e-4])
+    with localcontext() as ctx:
+        ctx.prec = 50
+        a = 2 * Decimal(cell.v_l_m3) / (Decimal(math.pi) * Decimal(cell.r_eff_m))
+
+        def f(gap):
+            w = (1 + a / Decimal(gap) ** 2).sqrt()
+            return ((w + 1) ** 2 / w).ln()
+
+        t = np.array([float(Decimal(cell.time_scale_s) * (f(g) - f(cell.h0_m))) for g in gaps])
+    assert np.all(np.diff(t) > 0)
+    assert_allclose(vp.gap_closed_form(t, cell), gaps, rtol=1e-9)
