@@ -1,7 +1,8 @@
 """Calibration speed: recalibrating 1,000 synthetic specimens x 200 gyrations.
 
 Fast path (labtool.calibration): g_vp and the Eq. 7 time scales once per specimen, then one
-sparse least-squares problem (per-specimen tau_rp + pooled Eq. 7 A, B, tau). Naive baseline:
+sparse least-squares problem (per-specimen tau_rp + pooled Eq. 7 A by default; also timed
+with A, B, tau pooled and with nothing pooled). Naive baseline:
 a per-specimen tau_rp fit whose objective re-solves the model (``model_terms``: Eq. 4 and
 Eqs. 7-8) at every call. The naive fit runs on a subset and is scaled to 1,000 specimens
 (said in the table). Run: .venv/bin/python bench/calibration_speed.py

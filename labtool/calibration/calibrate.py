@@ -30,8 +30,9 @@ POOL_CHOICES = tuple(GLOBAL_PARAMS)
 DEFAULT_POOL = ("rp_a",)
 """Pool only Eq. 7's A by default. Measured on the FHWA + sample data (docs/calibration.md):
 pooling A, B and tau drives B to its bound with |corr| > 0.99 between all three, while A
-alone is determined (0.052 ± 0.005 on FHWA); leave-one-mix-out RMSE is the same (2.99 vs
-3.00 %Gmm) and the fit is 2.6× faster. ``--pool rp_a,rp_b,rp_tau`` restores MODEL.md §5."""
+alone is determined (0.082 ± 0.0007 on FHWA, B and tau held); leave-one-mix-out RMSE is
+the same (2.99 vs 3.00 %Gmm) and the fit is 8× faster (3.5× with the model terms).
+``--pool rp_a,rp_b,rp_tau`` restores MODEL.md §5."""
 DEFAULT_PHI0_BASIS = "r50_mm"
 """The phi0 relation's x by default; chosen by measurement (docs/calibration.md)."""
 
