@@ -62,3 +62,21 @@ def test_every_command_help_has_an_example(run):
     missing = [" ".join(path) for path, _ in _commands(cli) if path not in NOT_MINE
                and "Example" not in run(*path, "--help").stdout]
     assert missing == []
+
+
+def test_rice_result_without_sample_id_never_replaces_a_stored_one(run, db_path, tmp_path):
+    from conftest import PAPER_RUN
+
+    run("import", PAPER_RUN)  # 3N50 has Rice samples '1' and '2'
+    rice = tmp_path / "rice.csv"
+    rice.write_text("Test,Mix,Value\nGmm,3N50,2.485\n")
+    before = dump_store(db_path)
+    for args in ((), ("--replace",)):
+        r = run("import", *args, rice, expect=1)
+        assert r.stderr.strip() == (
+            f"{rice}:2: Gmm row has no Sample id, so it was numbered '1', and mix '3N50' already has a Gmm "
+            "sample '1' with another value; expected a Sample id: a new one to add this result, or the stored "
+            "one with --replace to correct it")
+        assert dump_store(db_path) == before
+    rice.write_text("Test,Mix,Sample,Value\nGmm,3N50,3,2.485\n")
+    assert "1 gmm" in run("import", rice).stdout

@@ -105,6 +105,7 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
                 problems.append(where.problem("Gmm row has no mix; expected the mix id", rown, column_letter(cols.get("mix", cols["test"]))))
                 continue
             sample = clean_text(cell("sample"))
+            numbered = sample is None
             if sample is None:
                 sample_counter[mix] = sample_counter.get(mix, 0) + 1
                 sample = str(sample_counter[mix])
@@ -140,7 +141,8 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
             gmms.append(ParsedGmm(mix, sample, method, g, Where(file, sheet.name, rown),
                                   mass_dry_g=a, mass_in_water_g=c if method == "bowl" else None,
                                   mass_flask_water_g=d if method == "flask" else None,
-                                  mass_flask_sample_water_g=e if method == "flask" else None))
+                                  mass_flask_sample_water_g=e if method == "flask" else None,
+                                  sample_numbered=numbered))
         else:
             specimen = clean_text(cell("specimen"))
             if specimen is None:

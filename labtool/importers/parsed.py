@@ -91,10 +91,13 @@ class ParsedGmm:
     mass_in_water_g: float | None = None
     mass_flask_water_g: float | None = None
     mass_flask_sample_water_g: float | None = None
+    sample_numbered: bool = False
+    """True when the Sample cell was empty and the sample id is the row's count in the file."""
 
     def content(self) -> dict:
         d = asdict(self)
         d.pop("where")
+        d.pop("sample_numbered")
         return d
 
 

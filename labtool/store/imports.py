@@ -137,7 +137,7 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
     """(entity, key) -> where of the record this command wrote, to tell two files of one command apart."""
 
     def upsert(f: ParsedFile, outcome: FileOutcome, entity: str, key: str, table: str, where_sql: str,
-               where_args: tuple, content: dict, insert, where) -> None:
+               where_args: tuple, content: dict, insert, where, numbered: bool = False) -> None:
         sha = content_hash(content)
         row = conn.execute(f"SELECT * FROM {table} WHERE {where_sql}", where_args).fetchone()
         if row is None:
@@ -156,6 +156,14 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
             at = ":".join(str(x) for x in (earlier.file, earlier.sheet, earlier.row) if x is not None)
             conflicts.append(Problem(f.file, f"{entity} '{key}' is also in {at} of this import, with different values; "
                                      "expected each id in one file of a command (import the newer file by itself, with --replace)",
+                                     where.sheet, where.row, where.column))
+            return
+        if numbered:
+            # the file gave no Sample id: replacing the stored sample of that number would
+            # silently change a Rice result the user did not name
+            conflicts.append(Problem(f.file, f"Gmm row has no Sample id, so it was numbered '{where_args[1]}', and mix "
+                                     f"'{where_args[0]}' already has a Gmm sample '{where_args[1]}' with another value; "
+                                     "expected a Sample id: a new one to add this result, or the stored one with --replace to correct it",
                                      where.sheet, where.row, where.column))
             return
         if not replace:
@@ -183,7 +191,8 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
     for f, o in pending:
         for g in f.gmm:
             upsert(f, o, "gmm", f"{g.mix_id} / {g.sample}", "gmm_results", "mix_id = ? AND sample = ?",
-                   (g.mix_id, g.sample), g.content(), lambda sha, g=g, o=o: _insert_gmm(conn, g, o.import_id), g.where)
+                   (g.mix_id, g.sample), g.content(), lambda sha, g=g, o=o: _insert_gmm(conn, g, o.import_id), g.where,
+                   g.sample_numbered)
         for g in f.gmb:
             upsert(f, o, "gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
                    lambda sha, g=g, o=o: _insert_gmb(conn, g, o.import_id), g.where)
