@@ -59,7 +59,7 @@ def test_predict_csv_matches_predict_curve_with_option(calrun, store):
     got = np.array([float(r["pct_gmm"]) for r in rows])
     assert_allclose(got, ref.pct_gmm, rtol=1e-7)
     assert_allclose([float(r["xi"]) for r in rows], ref.xi, rtol=1e-7)
-    # xi at N = tau_rp is exactly 1 (Eq. 9's balancing point)
+    # Eq. 9 at N = 1: xi = 0.5 + 1/(1 + tau_rp)
     assert float(rows[0]["xi"]) == pytest.approx(0.5 + 1 / 27.3, rel=1e-7)
 
 
