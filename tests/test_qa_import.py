@@ -80,3 +80,31 @@ def test_rice_result_without_sample_id_never_replaces_a_stored_one(run, db_path,
         assert dump_store(db_path) == before
     rice.write_text("Test,Mix,Sample,Value\nGmm,3N50,3,2.485\n")
     assert "1 gmm" in run("import", rice).stdout
+
+
+def _log_csv(specimen: str, mix: str) -> str:
+    import math
+
+    rows = [f"{n},{137.2 - 12 * math.log10(1 + n):.1f}" for n in range(0, 101)]
+    return "\n".join([f"Specimen ID,{specimen}", f"Mix ID,{mix}", "Mass (g),4858.3", "Diameter (mm),150", "",
+                      "Gyration,Height (mm)", *rows]) + "\n"
+
+
+def test_gmb_from_gravities_not_below_mix_gmm_is_refused(run, db_path, tmp_path):
+    from conftest import PAPER_RUN
+
+    run("import", PAPER_RUN)
+    log, grav = tmp_path / "hi.csv", tmp_path / "hi-gmb.csv"
+    log.write_text(_log_csv("HI-1", "3N50"))
+    grav.write_text("Test,Mix,Specimen,Value\nGmb,3N50,HI-1,2.60\n")
+    before = dump_store(db_path)
+    r = run("import", log, grav, expect=1)
+    assert r.stderr.strip() == (f"{grav}:2: Gmb 2.600 of specimen 'HI-1' is not below Gmm 2.486 of mix '3N50' "
+                                "(the mean of its Rice results); expected Gmb < Gmm (air voids > 0)")
+    assert dump_store(db_path) == before
+    # a Rice result that pulls the mix's Gmm below its specimens' Gmb is refused too
+    low = tmp_path / "low.csv"
+    low.write_text("Test,Mix,Sample,Value\nGmm,3N50,3,1.9\n")
+    r = run("import", low, expect=1)
+    assert f"{low}:2: Gmb 2.370 of specimen '3N50-1' is not below Gmm 2.291 of mix '3N50'" in r.stderr
+    assert dump_store(db_path) == before

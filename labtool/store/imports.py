@@ -67,6 +67,7 @@ def import_files(conn: sqlite3.Connection, paths: list[Path], *, replace: bool =
         with store_errors(conn, "cannot write the import"):
             _check_references(conn, parsed)
             outcomes = _store_files(conn, parsed, replace=replace, command=command)
+            _check_gmb_below_gmm(conn, parsed)
             if dry_run:
                 conn.execute("ROLLBACK")
                 for o in outcomes:
@@ -101,6 +102,38 @@ def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> Non
                 problems.append(Problem(w.file, f"Gmb for specimen '{g.specimen_id}': the specimen is not in the store or in this import; expected its height log first or in the same command", w.sheet, w.row, w.column))
             elif g.mix_id is not None and g.mix_id != mix_of:
                 problems.append(Problem(w.file, f"Gmb row says specimen '{g.specimen_id}' is of mix '{g.mix_id}', but the specimen is of mix '{mix_of}'", w.sheet, w.row, w.column))
+    if problems:
+        raise ImportFailed(problems)
+
+
+def _check_gmb_below_gmm(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> None:
+    """Air voids must stay positive: every Gmb of a mix the import touches below the mix's
+    Gmm (the mean of its Rice results) as they are once the import is written. Run inside the
+    write transaction; raising rolls it back."""
+    gmb_at = {g.specimen_id: g.where for f in parsed for g in f.gmb}
+    gmm_at: dict[str, object] = {}
+    for f in parsed:
+        for g in f.gmm:
+            gmm_at.setdefault(g.mix_id, g.where)
+    mixes = set(gmm_at)
+    for specimen_id in gmb_at:
+        row = conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (specimen_id,)).fetchone()
+        if row is not None:
+            mixes.add(row[0])
+    problems = []
+    for mix_id in sorted(mixes):
+        gmm = conn.execute("SELECT avg(gmm) FROM gmm_results WHERE mix_id = ?", (mix_id,)).fetchone()[0]
+        if gmm is None:
+            continue
+        for specimen_id, gmb in conn.execute(
+                """SELECT s.id, b.gmb FROM specimens s JOIN gmb_results b ON b.specimen_id = s.id
+                   WHERE s.mix_id = ? AND b.gmb >= ? ORDER BY s.id""", (mix_id, gmm)):
+            w = gmb_at.get(specimen_id) or gmm_at.get(mix_id)
+            if w is None:
+                continue
+            problems.append(Problem(w.file, f"Gmb {gmb:.3f} of specimen '{specimen_id}' is not below Gmm {gmm:.3f} of mix "
+                                    f"'{mix_id}' (the mean of its Rice results); expected Gmb < Gmm (air voids > 0)",
+                                    w.sheet, w.row, w.column))
     if problems:
         raise ImportFailed(problems)
 
