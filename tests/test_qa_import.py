@@ -108,3 +108,15 @@ def test_gmb_from_gravities_not_below_mix_gmm_is_refused(run, db_path, tmp_path)
     r = run("import", low, expect=1)
     assert f"{low}:2: Gmb 2.370 of specimen '3N50-1' is not below Gmm 2.291 of mix '3N50'" in r.stderr
     assert dump_store(db_path) == before
+
+
+def test_report_and_export_ndes_must_be_positive(run, tmp_path):
+    from conftest import PAPER_RUN
+
+    run("import", PAPER_RUN)
+    for args in (("report", "3N50", "-o", tmp_path / "x.pdf"), ("export", "3N50", "-o", tmp_path / "x.xlsx")):
+        for bad in ("0", "-5"):
+            r = run(*args, "--ndes", bad, expect=2)
+            assert "Invalid value for '--ndes'" in r.stderr
+            assert "internal error" not in r.stderr
+    assert not (tmp_path / "x.pdf").exists() and not (tmp_path / "x.xlsx").exists()
