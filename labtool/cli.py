@@ -129,8 +129,8 @@ def cli(ctx, db):
 @click.option("--dry-run", is_flag=True, help="Check everything and report what would be written; write nothing.")
 @click.option("--replace", is_flag=True, help="Supersede stored records whose values changed (the old ones stay retrievable).")
 @click.option("--json", "as_json", is_flag=True, help="Print the outcome as JSON.")
-@click.option("--gmm-d2s", type=float, default=None, help="Acceptable range of two Rice results (default 0.014).")
-@click.option("--gmb-d2s", type=float, default=None, help="Acceptable range of replicate Gmb (default 0.02).")
+@click.option("--gmm-d2s", type=click.FloatRange(min=0), default=None, help="Acceptable range of two Rice results (default 0.014).")
+@click.option("--gmb-d2s", type=click.FloatRange(min=0), default=None, help="Acceptable range of replicate Gmb (default 0.02).")
 @click.pass_obj
 def import_cmd(obj, paths, dry_run, replace, as_json, gmm_d2s, gmb_d2s):
     """Import SGC height logs, gravities, mix designs or run workbooks.
@@ -157,7 +157,8 @@ def import_cmd(obj, paths, dry_run, replace, as_json, gmm_d2s, gmb_d2s):
             files.append(p)
     outcomes = import_files(obj.conn, files, replace=replace, dry_run=dry_run)
     touched = {m for o in outcomes if o.added or o.replaced for m in o.mixes}
-    flags = [] if dry_run else replicate_warnings(obj.conn, sorted(touched), gmm_d2s or limits.GMM_D2S, gmb_d2s or limits.GMB_D2S)
+    flags = [] if dry_run else replicate_warnings(obj.conn, sorted(touched), limits.GMM_D2S if gmm_d2s is None else gmm_d2s,
+                                                  limits.GMB_D2S if gmb_d2s is None else gmb_d2s)
     if as_json:
         echo_json({"files": [o.to_json() for o in outcomes], "warnings": flags})
     else:

@@ -120,3 +120,13 @@ def test_report_and_export_ndes_must_be_positive(run, tmp_path):
             assert "Invalid value for '--ndes'" in r.stderr
             assert "internal error" not in r.stderr
     assert not (tmp_path / "x.pdf").exists() and not (tmp_path / "x.xlsx").exists()
+
+
+def test_d2s_options(run):
+    from conftest import PAPER_RUN
+
+    r = run("import", "--gmm-d2s", "-1", PAPER_RUN, expect=2)
+    assert "Invalid value for '--gmm-d2s'" in r.stderr
+    # 0 is a limit (every spread is reported), not "use the default"
+    r = run("import", "--gmm-d2s", "0", PAPER_RUN)
+    assert "warning: mix 3N50: Gmm results range" in r.stderr
