@@ -130,3 +130,15 @@ def test_d2s_options(run):
     # 0 is a limit (every spread is reported), not "use the default"
     r = run("import", "--gmm-d2s", "0", PAPER_RUN)
     assert "warning: mix 3N50: Gmm results range" in r.stderr
+
+
+def test_gravity_value_beside_disagreeing_masses_is_warned(run, tmp_path):
+    from conftest import PAPER_RUN
+
+    run("import", PAPER_RUN)
+    f = tmp_path / "rice.csv"
+    f.write_text("Test,Mix,Sample,Value,A dry mass (g),C mass in water (g)\n"
+                 "Gmm,3N50,7,2.300,2074.8,1241.4\nGmm,3N50,8,2.490,2074.8,1241.4\n")
+    r = run("import", f)
+    assert r.stderr.strip() == (f"warning: {f}:2:D: Value 2.3 differs from A/(A − C) = 2.4896 from the masses; "
+                                "the masses are used (leave Value empty, or set Method to 'value' to use it)")

@@ -135,6 +135,9 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
             else:
                 problems.append(where.problem(f"method '{method}' is not known for Gmm; expected value, bowl or flask", rown, column_letter(cols["method"])))
                 continue
+            if method != "value":
+                _value_disagrees(warnings, where, value, g, "A/(A − C)" if method == "bowl" else "A/(A + D − E)",
+                                 rown, cols)
             if not (limits.SPECIFIC_GRAVITY_RANGE[0] < g < limits.SPECIFIC_GRAVITY_RANGE[1]):
                 problems.append(where.problem(f"Gmm {g:.4f} is outside 1.5–3.5; expected a specific gravity", rown, first_col))
                 continue
@@ -170,6 +173,8 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
             else:
                 problems.append(where.problem(f"method '{method}' is not known for Gmb; expected value or ssd", rown, column_letter(cols["method"])))
                 continue
+            if method == "ssd":
+                _value_disagrees(warnings, where, value, g, "A/(B − C)", rown, cols)
             if not (limits.SPECIFIC_GRAVITY_RANGE[0] < g < limits.SPECIFIC_GRAVITY_RANGE[1]):
                 problems.append(where.problem(f"Gmb {g:.4f} is outside 1.5–3.5; expected a specific gravity", rown, first_col))
                 continue
@@ -178,3 +183,16 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
     if not gmms and not gmbs and not problems:
         problems.append(where.problem("no Gmm or Gmb rows under the header", hrow + 1))
     return gmms, gmbs, problems, warnings
+
+
+VALUE_ROUNDING = 0.0005
+"""A Value cell beside masses may be the rounded result (3 decimals); beyond this it disagrees."""
+
+
+def _value_disagrees(warnings: list, where: Where, value: float | None, computed: float, formula: str,
+                     rown: int, cols: dict[str, int]) -> None:
+    """A row with both a Value and masses: the masses are used; say so when they disagree."""
+    if value is not None and abs(value - computed) > VALUE_ROUNDING:
+        warnings.append(where.problem(f"Value {value:g} differs from {formula} = {computed:.4f} from the masses; "
+                                      "the masses are used (leave Value empty, or set Method to 'value' to use it)",
+                                      rown, column_letter(cols["value"])))
