@@ -142,3 +142,14 @@ def test_gravity_value_beside_disagreeing_masses_is_warned(run, tmp_path):
     r = run("import", f)
     assert r.stderr.strip() == (f"warning: {f}:2:D: Value 2.3 differs from A/(A − C) = 2.4896 from the masses; "
                                 "the masses are used (leave Value empty, or set Method to 'value' to use it)")
+
+
+def test_mix_design_without_sieve_row_says_so(run, db_path, tmp_path):
+    f = tmp_path / "mix.csv"
+    f.write_text("Mix ID,M1\nNMAS (mm),9.5\nPb (%),5.3\nGb,1.03\nGsb,2.65\n")
+    run("mixes")
+    before = dump_store(db_path)
+    r = run("import", f, expect=1)
+    assert r.stderr.strip() == (f"{f}:1:A: mix design has no 'Sieve (mm)' row; expected the gradation below the "
+                                "properties: a 'Sieve (mm)' row, then one row per sieve with % passing")
+    assert dump_store(db_path) == before

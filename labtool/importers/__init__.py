@@ -11,7 +11,7 @@ from pathlib import Path
 
 from labtool.importers.fhwa import looks_like_fhwa, parse_fhwa
 from labtool.importers.gravities import looks_like_gravities, parse_gravities
-from labtool.importers.mix_design import looks_like_mix_design, parse_mix_design
+from labtool.importers.mix_design import looks_like_mix_design, missing_gradation, parse_mix_design
 from labtool.importers.parsed import ParsedFile
 from labtool.importers.sgc_log import looks_like_sgc_log, parse_sgc_log
 from labtool.importers.tables import read_table_file
@@ -55,6 +55,9 @@ def read_file(path: Path, display_name: str | None = None) -> ParsedFile:
             parsed.gmm += gmms
             kinds.append("sgc_log")
         else:
+            if (problem := missing_gradation(sheet, name)) is not None:
+                parsed.problems.append(problem)
+                continue
             if table.kind == "text":
                 parsed.problems.append(Problem(name, "content not recognised; expected an SGC log (a 'Gyration' and a 'Height (mm)' column), a gravities table ('Test', 'Value' or masses) or a mix design ('Mix ID' and 'Sieve (mm)' rows)"))
             else:

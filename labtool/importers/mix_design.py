@@ -63,6 +63,25 @@ def looks_like_mix_design(sheet: Sheet) -> bool:
     return mix_row is not None and sieve_row is not None and mix_row < sieve_row
 
 
+GRADATION_MISSING_HINTS = ("nmas_mm", "pb_pct", "gsb", "gb")
+"""Property rows that only a mix design has: with one of them and no 'Sieve (mm)' row, the
+sheet is a mix design that lost its gradation, not some other sheet."""
+
+
+def missing_gradation(sheet: Sheet, file: str):
+    """A problem for a mix design sheet without a 'Sieve (mm)' row, else None."""
+    mix_row, sieve_row = _find_rows(sheet)
+    if mix_row is None or sieve_row is not None:
+        return None
+    keys = {k for row in sheet.rows[mix_row + 1:300] if row
+            for k, pat, _ in PROPERTIES if pat.match(norm_label(row[0]))}
+    if not keys & set(GRADATION_MISSING_HINTS):
+        return None
+    return Where(file, sheet.name).problem(
+        "mix design has no 'Sieve (mm)' row; expected the gradation below the properties: a 'Sieve (mm)' row, "
+        "then one row per sieve with % passing", mix_row + 1, "A")
+
+
 def sieve_size_mm(cell) -> float | None:
     """Sieve opening in mm from '12.5', 12.5, '12.5 mm', 'No. 4', '3/8 in'."""
     try:
