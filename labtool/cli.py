@@ -18,18 +18,29 @@ from pathlib import Path
 import click
 
 from labtool import __version__
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, Problem
+
+
+CREATING_COMMANDS = {"import"}
+"""Only these may create a new store; any other command on a missing store is a mistyped
+--db or LABTOOL_DB, and says so instead of quietly making an empty store."""
 
 
 class Context:
-    def __init__(self, db: str | None):
+    def __init__(self, db: str | None, command: str | None = None):
         self.db = db
+        self.command = command
         self._conn = None
 
     @property
     def conn(self):
         if self._conn is None:
-            from labtool.store.db import connect
+            from labtool.store.db import connect, resolve_db_path
+
+            path = resolve_db_path(self.db)
+            if self.command not in CREATING_COMMANDS and not path.exists():
+                raise LabtoolError([Problem(str(path), "no labtool store here; expected an existing store "
+                                            "(check --db or LABTOOL_DB, or create one with 'labtool import')")])
             self._conn = connect(self.db)
         return self._conn
 
@@ -121,7 +132,7 @@ def cli(ctx, db):
       labtool specimens --mix 3N50
       labtool curve 3N50-1 --csv
     """
-    ctx.obj = Context(db)
+    ctx.obj = Context(db, ctx.invoked_subcommand)
 
 
 @cli.command("import")

@@ -93,15 +93,18 @@ def test_predict_mix_raises_labtool_error(store):
 
 
 def test_commands_work_in_a_local_group(db_path):
-    """The commands also run on their own group (before the integrator registers them)."""
+    """The commands also run on their own group, not only through labtool.cli."""
     import click
 
     from labtool.cli import Context
+    from labtool.store.db import connect
+
+    connect(db_path).close()  # an empty store (only `import` creates one)
 
     @click.group(cls=LabtoolGroup)
     @click.pass_context
     def local(ctx):
-        ctx.obj = Context(str(db_path))
+        ctx.obj = Context(str(db_path), ctx.invoked_subcommand)
 
     local.add_command(calibrations_cmd)
     res = CliRunner().invoke(local, ["calibrations"])

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from conftest import ROOT, dump_store
+from labtool.store.db import connect
 
 TEMPLATES = ROOT / "templates" / "import"
 
@@ -20,7 +23,7 @@ def _changed_log(tmp_path: Path) -> Path:
 
 def test_two_files_of_one_command_disagree_refused_even_with_replace(run, db_path, tmp_path):
     changed = _changed_log(tmp_path)
-    run("mixes")  # create the store
+    connect(db_path).close()  # an empty store
     before = dump_store(db_path)
     for args in ((), ("--replace",)):
         r = run("import", *args, TEMPLATES / "run_template.xlsx", changed, expect=1)
@@ -51,17 +54,26 @@ def _commands(group, prefix=()):
             yield from _commands(cmd, (*prefix, name))
 
 
-# `calibrations show` and `calibrations activate` live in labtool/calibration/cli.py, under
-# review by another engineer: reported, not changed here.
-NOT_MINE = {("calibrations", "show"), ("calibrations", "activate")}
-
-
 def test_every_command_help_has_an_example(run):
     from labtool.cli import cli
 
-    missing = [" ".join(path) for path, _ in _commands(cli) if path not in NOT_MINE
-               and "Example" not in run(*path, "--help").stdout]
+    missing = [" ".join(path) for path, _ in _commands(cli) if "Example" not in run(*path, "--help").stdout]
     assert missing == []
+
+
+@pytest.mark.parametrize("args", [("mixes",), ("specimens", "--json"), ("calibrate",), ("check",),
+                                  ("report", "--all"), ("history",)])
+def test_a_mistyped_store_path_is_an_error_not_a_new_empty_store(run, db_path, args):
+    r = run(*args, expect=1)
+    assert r.stderr.strip() == (f"{db_path}: no labtool store here; expected an existing store "
+                                "(check --db or LABTOOL_DB, or create one with 'labtool import')")
+    assert not db_path.exists()
+
+
+def test_report_all_on_a_store_without_mixes_says_so(run, tmp_path):
+    run("import", ROOT / "templates" / "import" / "run_template.xlsx", "--dry-run")  # creates the store, writes nothing
+    r = run("report", "--all", "-o", tmp_path / "sheets", expect=1)
+    assert "the store holds no mixes" in r.stderr
 
 
 def test_rice_result_without_sample_id_never_replaces_a_stored_one(run, db_path, tmp_path):
@@ -147,7 +159,7 @@ def test_gravity_value_beside_disagreeing_masses_is_warned(run, tmp_path):
 def test_mix_design_without_sieve_row_says_so(run, db_path, tmp_path):
     f = tmp_path / "mix.csv"
     f.write_text("Mix ID,M1\nNMAS (mm),9.5\nPb (%),5.3\nGb,1.03\nGsb,2.65\n")
-    run("mixes")
+    connect(db_path).close()  # an empty store
     before = dump_store(db_path)
     r = run("import", f, expect=1)
     assert r.stderr.strip() == (f"{f}:1:A: mix design has no 'Sieve (mm)' row; expected the gradation below the "

@@ -112,7 +112,12 @@ def calibrations_cmd(ctx, as_json):
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def calibrations_show(obj, version, as_json):
-    """Print one stored calibration: parameters, curves, specimens, diagnostics."""
+    """Print one stored calibration: parameters, curves, specimens, diagnostics.
+
+    \b
+    Example:
+      labtool calibrations show 2 --json
+    """
     from .store import load_calibration
 
     cal = load_calibration(obj.conn, version)
@@ -126,7 +131,12 @@ def calibrations_show(obj, version, as_json):
 @click.argument("version", type=int)
 @click.pass_obj
 def calibrations_activate(obj, version):
-    """Make VERSION the calibration that predictions and reports use."""
+    """Make VERSION the calibration that predictions and reports use.
+
+    \b
+    Example:
+      labtool calibrations activate 1
+    """
     from .store import activate
 
     activate(obj.conn, version)

@@ -136,6 +136,8 @@ def _report(obj, worker, mix_id, output, specimen_id, all_mixes, fmt, linear, pa
         raise LabtoolError(f"{folder}: not a folder; --all writes one file per mix into a folder")
     folder.mkdir(parents=True, exist_ok=True)
     ids = mix_ids(conn)
+    if not ids:
+        raise LabtoolError("the store holds no mixes; expected at least one (import a mix design first)")
     failed: list[str] = []
     pending = []
     show = sys.stderr.isatty()
