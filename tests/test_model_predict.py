@@ -232,3 +232,14 @@ def test_eq7_eq8_by_hand(rp_length, factor):
 def test_xi_is_eq9_as_printed():
     n = np.array([1.0, 7.0, 50.0, 300.0, 1e4])
     assert_allclose(xi(n, 26.3), 0.5 + 1 / (1 + 26.3 / n), rtol=1e-15)
+
+
+def test_coating_beyond_tested_range_is_warned():
+    """delta_c/d50c = (1/2)·[(1 + V_FAM/V_c)^(1/3) − 1]. With 0.01 % coarser than 2.36 mm the
+    ratio V_FAM/V_c is in the thousands: the grains float in FAM (warned, not refused); the
+    Table 1 mixes (ratio ~0.85, delta_c/d50c ~0.11) are not warned."""
+    fine = Mix("F", Gradation((4.75, 2.36, 1.18, 0.6, 0.3, 0.075), (100, 99.99, 80, 60, 30, 8)), pb_pct=7.0)
+    inputs = mix_inputs(fine)
+    assert inputs.delta_c_mm / inputs.d50c_mm > 0.5
+    assert any("delta_c/d50c" in w and "exceeds 0.5" in w for w in inputs.warnings)
+    assert not any("delta_c/d50c" in w for w in mix_inputs(table1_mix("3N50")).warnings)

@@ -73,6 +73,11 @@ class MixInputs:
         return {name: q.as_dict() for name, q in self.quantities.items()}
 
 
+MAX_COATING_RATIO = 0.5
+"""delta_c/d50c above this (MODEL.md §6 tests 1e-4..0.5) gets a warning: the coarse grains
+float in FAM rather than forming the skeleton Eq. 4's cell assumes."""
+
+
 def _positive(value, name: str, where: str) -> float:
     if value is None or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ModelInputError(f"{where}: {name} = {value!r} must be a finite number > 0")
@@ -147,6 +152,11 @@ def mix_inputs(mix: Mix, options: ModelOptions = ModelOptions()) -> MixInputs:
         r50_source = options.r50_definition
     ratio = grad.fam_to_coarse_volume_ratio(coarse_fraction, pb, gsb, gb)
     delta_c = float(grad.coating_thickness_mm(d50c, ratio))
+    if delta_c / d50c > MAX_COATING_RATIO:
+        warnings.append(
+            f"{where}: FAM coating delta_c/d50c = {delta_c / d50c:.2f} exceeds {MAX_COATING_RATIO} "
+            f"(coarse fraction {coarse_fraction:.1%}): the coarse grains hardly touch, outside the "
+            "range the visco-plastic cell was built and tested for (MODEL.md §6)")
 
     sigma = options.sigma_pa
     rate = options.shear_rate_1_s
