@@ -21,10 +21,8 @@ from labtool import __version__
 from labtool.errors import ImportFailed, Problem
 from labtool.importers import read_file
 from labtool.importers.parsed import ParsedFile, content_hash
-from labtool.importers.tables import size_problem
 from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S
 from labtool.store import audit
-from labtool.store.audit import os_user  # noqa: F401 - kept importable from here
 from labtool.store.db import begin_immediate, rollback_quietly, store_errors
 
 
@@ -54,10 +52,7 @@ def import_files(conn: sqlite3.Connection, paths: list[Path], *, replace: bool =
     Every file, record added and record replaced gets an audit row (``labtool.store.audit``)
     in the same transaction. Files are parsed before the write transaction starts, so the
     store is locked only for the short time the rows take to write."""
-    parsed = []
-    for p in paths:
-        too_big = size_problem(Path(p), str(p))  # before anything reads (and hashes) the whole file
-        parsed.append(ParsedFile(str(p), "unknown", "0" * 64, problems=[too_big]) if too_big else read_file(Path(p)))
+    parsed = [read_file(Path(p)) for p in paths]  # each checks its size before reading anything
     problems = [p for f in parsed for p in f.problems]
     if problems:
         raise ImportFailed(problems)
@@ -158,7 +153,7 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         cur = conn.execute(
             "INSERT INTO imports (file_name, sha256, kind, imported_at, tool_version, os_user, command, row_counts) VALUES (?,?,?,?,?,?,?,?)",
             (Path(f.file).name, f.sha256, f.kind, datetime.now(timezone.utc).isoformat(timespec="seconds"),
-             __version__, os_user(), command, json.dumps(f.row_counts())))
+             __version__, audit.os_user(), command, json.dumps(f.row_counts())))
         outcome.import_id = cur.lastrowid
         pending.append((f, outcome))
 
