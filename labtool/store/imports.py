@@ -201,7 +201,7 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         snapshot = _snapshot(conn, entity, row)
         sup = conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
                            (entity, key, outcome.import_id, json.dumps(snapshot, default=str)))
-        _delete(conn, entity, row)
+        _drop_child_rows(conn, entity, row)
         insert(sha)
         written[(entity, key)] = where
         events.setdefault(outcome.import_id, []).append(
@@ -312,7 +312,7 @@ def _snapshot(conn, entity: str, row: sqlite3.Row) -> dict:
     return snap
 
 
-def _delete(conn, entity: str, row: sqlite3.Row) -> None:
+def _drop_child_rows(conn, entity: str, row: sqlite3.Row) -> None:
     """Remove what the replacing record rewrites. Every record is updated in place (mixes
     and specimens have gravities and specimens referring to them; no record is ever
     DELETEd, which the audit trail would count as a deletion), so only the child rows
