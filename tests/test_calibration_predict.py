@@ -109,3 +109,23 @@ def test_commands_work_in_a_local_group(db_path):
     local.add_command(calibrations_cmd)
     res = CliRunner().invoke(local, ["calibrations"])
     assert res.exit_code == 0 and "no calibration yet" in res.output
+
+
+def test_predict_a_measured_specimen_starts_from_its_own_n0(calrun, db_path):
+    """--specimen: phi0 is the specimen's own phi_mix at its first record (N = 0 here), hand
+    checked from the raw data (100·Gmb·h_final/(Gmm·h_0) for 3N50-1: h_0 = 137.2 mm)."""
+    from labtool.store.db import connect
+    from labtool.store.queries import load_curve
+
+    out = json.loads(calrun("predict", "--specimen", "3N50-1", "--gyrations", "50", "--json").stdout)
+    gmm = (2074.8 / (2074.8 - 1241.4) + 2113.4 / (2113.4 - 1262.2)) / 2
+    gmb = 4857.2 / (4865.4 - 2815.6)
+    phi0 = gmb * 114.3 / (gmm * 137.2)
+    assert out["inputs"]["phi0"]["value"] == pytest.approx(phi0, abs=1e-9)
+    assert out["inputs"]["phi0"]["source"] == "specimen 3N50-1 at N = 0"
+    conn = connect(db_path)
+    assert load_curve(conn, "3N50-1").phi_mix[0] == pytest.approx(phi0, abs=1e-12)
+    expected = predict_curve(load_mix(conn, "3N50"), 50, ModelOptions(), phi0=phi0, phi0_source="x")
+    assert_allclose(out["curve"]["pct_gmm"], expected.pct_gmm, rtol=1e-12)
+    assert "not '3N30'" in calrun("predict", "3N30", "--specimen", "3N50-1", expect=1).stderr
+    calrun("predict", expect=2)

@@ -23,7 +23,9 @@ def _progress_wanted(quiet: bool, as_json: bool) -> bool:
 
 
 @click.command("predict")
-@click.argument("mix_id", metavar="MIX")
+@click.argument("mix_id", metavar="[MIX]", required=False)
+@click.option("--specimen", "specimen_id", default=None,
+              help="Predict this measured specimen: its mix, and phi0 from its own first record (N = 0 if logged).")
 @click.option("--gyrations", type=click.IntRange(min=1), default=300, show_default=True,
               help="Predict N = 1..GYRATIONS.")
 @click.option("--phi0", type=float, default=None,
@@ -36,19 +38,39 @@ def _progress_wanted(quiet: bool, as_json: bool) -> bool:
 @click.option("--csv", "as_csv", is_flag=True, help="One CSV row per gyration on stdout.")
 @click.option("--json", "as_json", is_flag=True, help="Inputs with sources, readings, warnings, curve.")
 @click.pass_obj
-def predict_cmd(obj, mix_id, gyrations, phi0, options, version, as_csv, as_json):
+def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, as_csv, as_json):
     """Predict a mix's compaction curve from its design with the active calibration.
 
     \b
     Example:
       labtool predict 3N50 --gyrations 160 --csv > 3N50-model.csv
       labtool predict 3N50 --option tau_rp=26.3 --phi0 0.80 --json
+      labtool predict --specimen 3N50-1 --gyrations 100 --csv
     """
+    import math
+
+    from labtool.store.queries import load_curve
+
     from .predict import predict_mix
 
     if as_csv and as_json:
         raise LabtoolError("predict: choose one of --csv and --json")
-    mp = predict_mix(obj.conn, mix_id, gyrations, phi0=phi0, overrides=list(options),
+    phi0_source = "--phi0"
+    if specimen_id is not None:
+        if phi0 is not None:
+            raise click.UsageError("--specimen takes phi0 from the specimen; give --phi0 without --specimen")
+        curve = load_curve(obj.conn, specimen_id)
+        if mix_id is not None and mix_id != curve.mix_id:
+            raise LabtoolError(f"predict: specimen '{specimen_id}' is of mix '{curve.mix_id}', not '{mix_id}'")
+        mix_id = curve.mix_id
+        finite = [k for k, v in enumerate(curve.pct_gmm) if not math.isnan(v)]
+        if not finite:
+            raise LabtoolError(f"predict: specimen '{specimen_id}' has no %Gmm (no Gmm for its mix); expected a Rice result")
+        phi0 = float(curve.phi_mix[finite[0]])
+        phi0_source = f"specimen {specimen_id} at N = {int(curve.gyration[finite[0]])}"
+    elif mix_id is None:
+        raise click.UsageError("give a MIX, or --specimen ID")
+    mp = predict_mix(obj.conn, mix_id, gyrations, phi0=phi0, phi0_source=phi0_source, overrides=list(options),
                      calibration_version=version)
     if as_json:
         _echo_json(mp.to_json_dict())

@@ -80,8 +80,8 @@ def resolve_calibration(conn: sqlite3.Connection, version: int | None) -> Calibr
 
 
 def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIONS, *,
-                phi0: float | None = None, overrides=(), calibration_version: int | None = None
-                ) -> MixPrediction:
+                phi0: float | None = None, phi0_source: str = "--phi0", overrides=(),
+                calibration_version: int | None = None) -> MixPrediction:
     """Predict the compaction curve of a stored mix from its design.
 
     Parameters
@@ -93,6 +93,9 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
     phi0 : float, optional
         Starting volume fraction; default from the calibration's phi0 relation, else
         :data:`labtool.model.DEFAULT_PHI0`.
+    phi0_source : str
+        Where a given ``phi0`` came from, reported with the inputs (``"--phi0"``, or
+        ``"specimen S1 at N = 0"`` when predicting a measured specimen).
     overrides : list of str
         ``NAME=VALUE`` model options, applied on top of the calibration.
     calibration_version : int, optional
@@ -111,7 +114,7 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
         inputs = mix_inputs(mix, options)
         phi0_se = None
         if phi0 is not None:
-            phi0_value, phi0_source, phi0_se = float(phi0), "--phi0", 0.0
+            phi0_value, phi0_se = float(phi0), 0.0
         elif cal is not None:
             phi0_value, phi0_se, phi0_source = cal.phi0_for(inputs)
         else:
