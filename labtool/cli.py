@@ -8,7 +8,6 @@ the input is bad or a command fails (one line per problem:
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import sys
@@ -19,6 +18,7 @@ import click
 
 from labtool import __version__
 from labtool.errors import LabtoolError, Problem
+from labtool.output import echo_json
 
 
 CREATING_COMMANDS = {"import"}
@@ -49,19 +49,6 @@ def _fmt(x, digits=2) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
     return f"{x:.{digits}f}"
-
-
-def _json_default(o):
-    import numpy as np
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o)}")
-
-
-def echo_json(data) -> None:
-    click.echo(json.dumps(data, indent=2, default=_json_default, allow_nan=False))
 
 
 def _nan_to_none(values):

@@ -11,11 +11,7 @@ import sys
 import click
 
 from labtool.errors import LabtoolError
-
-
-def _echo_json(data) -> None:
-    from labtool.cli import echo_json  # late: labtool.cli imports this module to register it
-    echo_json(data)
+from labtool.output import echo_json
 
 
 def _progress_wanted(quiet: bool, as_json: bool) -> bool:
@@ -73,7 +69,7 @@ def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, as_
     mp = predict_mix(obj.conn, mix_id, gyrations, phi0=phi0, phi0_source=phi0_source, overrides=list(options),
                      calibration_version=version)
     if as_json:
-        _echo_json(mp.to_json_dict())
+        echo_json(mp.to_json_dict())
         return
     if as_csv:
         w = csv.writer(sys.stdout, lineterminator="\n")
@@ -115,7 +111,7 @@ def calibrations_cmd(ctx, as_json):
 
     rows = list_calibrations(ctx.obj.conn)
     if as_json:
-        _echo_json(rows)
+        echo_json(rows)
         return
     if not rows:
         click.echo("no calibration yet: predictions use the model defaults (run 'labtool calibrate')")
@@ -144,7 +140,7 @@ def calibrations_show(obj, version, as_json):
 
     cal = load_calibration(obj.conn, version)
     if as_json:
-        _echo_json(cal.to_json_dict())
+        echo_json(cal.to_json_dict())
     else:
         click.echo(cal.report())
 
@@ -216,7 +212,7 @@ def calibrate_cmd(obj, mix_ids, free, curve, pool, phi0_basis, options, include_
                 else _NoBar() as bar:
             table = cross_validate(specimens, opts, settings, progress=lambda k: bar.update(1))
         if as_json:
-            _echo_json(table)
+            echo_json(table)
         else:
             click.echo(format_cv_table(table))
         return
@@ -225,7 +221,7 @@ def calibrate_cmd(obj, mix_ids, free, curve, pool, phi0_basis, options, include_
                         phi0_basis=phi0_basis, overrides=options, include_plateau=include_plateau,
                         dry_run=dry_run, progress=lambda k: bar.update(1) if k < 1000 else None)
     if as_json:
-        _echo_json(run.to_json_dict())
+        echo_json(run.to_json_dict())
         return
     cal = run.calibration
     if dry_run:

@@ -8,7 +8,6 @@ and openpyxl load inside the commands, so ``labtool --help`` stays fast.
 from __future__ import annotations
 
 import datetime as dt
-import json
 import os
 import sys
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import click
 
 from labtool.errors import LabtoolError
+from labtool.output import echo_json
 
 LAB_ENV = "LABTOOL_LAB_NAME"
 DEFAULT_ALL_DIR = "reports"
@@ -67,7 +67,7 @@ def _write(sheet, path: Path, fmt: str, linear: bool, page_size: str, worker):
 
 def _say(done: list[dict], as_json: bool) -> None:
     if as_json:
-        click.echo(json.dumps(done, indent=2))
+        echo_json(done)
         return
     for r in done:
         what = f"{r['pages']} page{'s' if r['pages'] != 1 else ''}" if r["pages"] is not None else r["format"]

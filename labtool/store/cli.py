@@ -6,16 +6,12 @@ Registered on the main group by ``labtool.cli`` (``cli.add_command(history)`` et
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
 from labtool.errors import LabtoolError, Problem
-
-
-def _echo_json(data) -> None:
-    click.echo(json.dumps(data, indent=2, default=str))
+from labtool.output import echo_json
 
 
 @click.command("history")
@@ -38,7 +34,7 @@ def history(obj, target, as_json):
 
     entries = load_history(obj.conn, target)
     if as_json:
-        _echo_json(entries)
+        echo_json(entries)
         return
     for e in entries:
         click.echo(describe(e))
@@ -63,7 +59,7 @@ def backup(obj, path, force, as_json):
 
     summary = do_backup(obj.conn, path, force=force)
     if as_json:
-        _echo_json(summary)
+        echo_json(summary)
         return
     rows = summary["rows"]
     click.echo(f"{path}: backup of {summary['source']} (schema {summary['schema_version']}; "
@@ -89,7 +85,7 @@ def check(obj, as_json):
 
     report = do_check(obj.conn)
     if as_json:
-        _echo_json(report.to_json())
+        echo_json(report.to_json())
         if not report.ok:
             raise click.exceptions.Exit(1)
         return
