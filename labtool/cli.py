@@ -206,10 +206,13 @@ def mixes_cmd(obj, as_json):
 
 
 def _pct_at(curve, n: int | None) -> float | None:
-    if n is None:
+    """%Gmm of a curve at gyration n, as volumetrics reads it (None when not available)."""
+    from labtool.volumetrics.indices import pct_gmm_at
+
+    if n is None or not len(curve.gyration):
         return None
-    hit = curve.gyration == n
-    return float(curve.pct_gmm[hit][0]) if hit.any() and not math.isnan(curve.pct_gmm[hit][0]) else None
+    value = pct_gmm_at(curve.gyration, curve.pct_gmm, n)
+    return None if value is None or math.isnan(value) else value
 
 
 @cli.command("specimens")
