@@ -32,8 +32,13 @@ PAPER = ROOT / "sample_data" / "paper-3N" / "run.xlsx"
 MIXES = ("20RAP", "40RAP-B", "40RAP-P")
 
 CANDIDATES = [
-    # (label, options, pooled, phi0 basis)
-    ("default: pressure-imposed Eq. 6a, pool eta_scale + A, phi0 = c·packing", [], ("eta_scale", "rp_a"), "packing_index"),
+    # (label, options, pooled, phi0 basis[, plateau specimens in the pooled fit])
+    ("default: air-voids bound w = 0.01, pressure-imposed Eq. 6a, pool eta_scale + A, phi0 = c·packing", [], ("eta_scale", "rp_a"), "packing_index"),
+    ("unbounded Eq. 10 (voids_bound=none, the previous default)", ["voids_bound=none"], ("eta_scale", "rp_a"), "packing_index"),
+    ("air-voids bound w = 0.005", ["voids_bound_width=0.005"], ("eta_scale", "rp_a"), "packing_index"),
+    ("air-voids bound w = 0.02", ["voids_bound_width=0.02"], ("eta_scale", "rp_a"), "packing_index"),
+    ("default, plateau specimens kept in the pooled fit (--include-plateau)", [], ("eta_scale", "rp_a"), "packing_index", True),
+    ("unbounded, plateau specimens kept in the pooled fit", ["voids_bound=none"], ("eta_scale", "rp_a"), "packing_index", True),
     ("legacy phi_s = phi_FAM Eq. 6a, same pooling", ["rheology=phi_fam"], ("eta_scale", "rp_a"), "packing_index"),
     ("legacy Eq. 6a, A pooled only, eta_scale 1 (the old default fit)", ["rheology=phi_fam"], ("rp_a",), "packing_index"),
     ("pool A only (eta_scale held at 1)", [], ("rp_a",), "packing_index"),
@@ -58,9 +63,10 @@ def main():
         print("## Held-out skill on the FHWA curves (3 mixes, 9 specimens, N = 1..50), RMSE %Gmm\n")
         print("| reading | model | log-linear | mean curve | mean shape + model phi0 | 20RAP | 40RAP-B | 40RAP-P |")
         print("|---|---:|---:|---:|---:|---:|---:|---:|")
-        for label, opts, pooled, basis in CANDIDATES:
+        for label, opts, pooled, basis, *plateau in CANDIDATES:
             options, specimens, _ = prepare(conn, MIXES, opts)
-            t = cross_validate(specimens, options, Settings(pooled=pooled, phi0_basis=basis))
+            t = cross_validate(specimens, options, Settings(pooled=pooled, phi0_basis=basis,
+                                                            include_plateau=bool(plateau and plateau[0])))
             o = t["overall"]
             per = {r["mix"]: r["rmse_hybrid"] for r in t["mixes"]}
             print(f"| {label} | {fmt(o['rmse_hybrid'])} | {fmt(o['rmse_loglinear'])} | {fmt(o['rmse_mean_curve'])} "

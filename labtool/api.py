@@ -599,12 +599,12 @@ class Store:
         pool : str or iterable of str, optional
             Parameters fitted across all specimens (default
             ``labtool.calibration.calibrate.DEFAULT_POOL``); ``"none"`` or ``()`` for none.
-        phi0_basis : {"r50_mm", "fam_fraction"}, optional
-            x of the phi0 relation used for mixes without specimens.
+        phi0_basis : {"packing_index", "r50_mm", "fam_fraction"}, optional
+            x of the phi0 relation used for mixes without specimens (default packing_index).
         options : iterable of str
             Model readings ``NAME=VALUE``.
         include_plateau : bool
-            Keep curves the model cannot represent in the pooled fit.
+            Keep plateau curves (flat near 100 %Gmm) in the pooled fit and curves.
         dry_run : bool
             Fit and report; store nothing.
         activate_anyway : bool

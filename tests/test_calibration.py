@@ -13,7 +13,8 @@ from conftest import FHWA, PAPER_RUN, SAMPLE
 from labtool.calibration import (active_calibration, calibrate, fit_calibration,
                                  list_calibrations, load_calibration, predict_mix)
 from labtool.calibration import activate as activate_version
-from labtool.calibration.calibrate import Settings
+from labtool.calibration.calibrate import Settings, prepare
+from labtool.calibration.crossval import cross_validate
 from labtool.calibration.cli import calibrate_cmd, calibrations_cmd, predict_cmd
 from labtool.calibration.data import specimen_data
 from labtool.cli import cli
@@ -199,7 +200,7 @@ def test_fhwa_calibration_runs_and_is_stored(store):
     cal = run.calibration
     assert run.stored and cal.version == 1
     assert cal.summary["n_specimens"] == 9 and cal.summary["n_mixes"] == 3
-    plateau = {d.subject for d in cal.diagnostics if d.kind == "cannot_represent" and "plateau" in d.message}
+    plateau = {d.subject for d in cal.diagnostics if d.kind == "plateau" and "plateau near 100 %Gmm" in d.message}
     assert plateau == {"40RAP-P-R1", "40RAP-P-R2", "40RAP-P-R3"}
     assert all(not f.used_in_curves for f in cal.specimens if f.mix_id == "40RAP-P")
     assert cal.summary["n_pooled"] == 6
@@ -212,10 +213,30 @@ def test_fhwa_calibration_runs_and_is_stored(store):
     overall = cal.summary["skill"]["overall"]
     assert overall["rmse_hybrid"] < overall["rmse_loglinear"]
     assert overall["rmse_hybrid"] < overall["rmse_mean_curve"]
+    # measured (bench/prediction_skill.py): 1.01 %Gmm held out, against log-linear 4.83, the
+    # mean curve 3.18 and the mean shape started at the model's phi0 1.04
+    assert overall["rmse_hybrid"] == pytest.approx(1.01, abs=0.01)
+    assert overall["rmse_loglinear"] == pytest.approx(4.83, abs=0.01)
+    assert overall["rmse_mean_curve"] == pytest.approx(3.18, abs=0.01)
+    assert overall["rmse_mean_shape"] == pytest.approx(1.04, abs=0.01)
+    per_mix = {r["mix"]: r["rmse_hybrid"] for r in cal.summary["skill"]["mixes"]}
+    assert per_mix["40RAP-P"] == pytest.approx(0.72, abs=0.01)  # the plateau mix
     assert run.activated and active_calibration(store).version == 1
     # phi0 of each held-out mix from the packing index, within 1.5 %Gmm of its N = 0 mean
     for row in cal.summary["skill"]["mixes"]:
         assert abs(row["phi0_predicted"] - row["phi0_measured"]) < 0.015
+
+
+def test_air_voids_bound_is_what_fixes_the_plateau_mix(store):
+    """The same cross-validation with the paper's unbounded Eq. 10 (voids_bound=none): the
+    plateau mix 40RAP-P is overshot past 100 %Gmm (2.58 %Gmm held out, against 0.72 with the
+    bound) and the overall error is 1.72 (docs/calibration.md)."""
+    import_files(store, [FHWA])
+    options, specimens, _ = prepare(store, ("20RAP", "40RAP-B", "40RAP-P"), ["voids_bound=none"])
+    table = cross_validate(specimens, options, Settings())
+    per_mix = {r["mix"]: r["rmse_hybrid"] for r in table["mixes"]}
+    assert table["overall"]["rmse_hybrid"] == pytest.approx(1.72, abs=0.01)
+    assert per_mix["40RAP-P"] == pytest.approx(2.58, abs=0.01)
 
 
 def test_guards_keep_a_worse_than_baseline_calibration_inactive(store):
@@ -319,7 +340,7 @@ def _dense_fd_jacobian(fun, p, h=1e-6):
 
 
 def test_standard_errors_match_a_dense_finite_difference_jacobian():
-    """s²·(JᵀJ)⁻¹ with J by central differences of Eq. 10 over [A, ln tau_1..k], written
+    """s²·(JᵀJ)⁻¹ with J by central differences of Eq. 10 (bounded) over [A, ln tau_1..k], written
     out here: the pooled A's error must match the Schur-complement one, each tau_rp's the
     conditional one (delta method: se(tau) = tau·se(ln tau))."""
     from labtool.calibration.fit import dphi_rp_pooled
@@ -334,7 +355,8 @@ def test_standard_errors_match_a_dense_finite_difference_jacobian():
         out = []
         for j, s in enumerate(specimens):
             phi0 = fits[s.id].parameters["phi0"].value  # held at the N = 0 reading
-            model = phi0 * s.g_vp + xi(s.n, np.exp(p[1 + j])) * dphi_rp_pooled(s, p[0], 0.17, 1.0)
+            total = phi0 * s.g_vp + xi(s.n, np.exp(p[1 + j])) * dphi_rp_pooled(s, p[0], 0.17, 1.0)
+            model = 1 - 0.01 * np.logaddexp(0, (1 - total) / 0.01)  # Eq. 10's air-voids bound
             out.append(100 * (model - s.phi))
         return np.concatenate(out)
 

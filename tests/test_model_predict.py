@@ -12,7 +12,7 @@ from numpy.testing import assert_allclose
 
 from labtool.model import (CSV_COLUMNS, DEFAULT_PHI0, ModelInputError, ModelOptions, combine,
                            mix_inputs, model_terms, parse_option_assignments, predict_curve,
-                           tau_rp_curve, xi)
+                           tau_rp_curve, voids_bound, voids_bound_slope, xi)
 from labtool.model.params import TABLE1_PARABOLA
 from labtool.model.rearrangement import rearrangement_group, rearrangement_total
 from labtool.records import Gradation, Mix
@@ -62,20 +62,58 @@ def test_eq8_weights_sum_to_one_with_pan():
     assert_allclose(inputs.groups.psi[-1], 0.043)
 
 
+UNBOUNDED = ModelOptions(voids_bound="none")
+
+
 def test_phi_is_sum_of_parts_and_monotone():
-    pred = predict(table1_mix("3N50"))
+    pred = predict(table1_mix("3N50"), options=UNBOUNDED)
     assert_allclose(pred.phi, pred.phi_vp + pred.xi * pred.dphi_rp, rtol=1e-15)
     assert_allclose(pred.pct_gmm, 100 * pred.phi)
     for arr in (pred.phi_vp, pred.dphi_rp, pred.xi, pred.phi):
         assert np.all(np.diff(arr) > 0)
 
 
-def test_eq10_not_clipped():
-    pred = predict(table1_mix("3N30"), 1000, phi0=0.85)
+def test_voids_bound_closed_form():
+    # phi = 1 - w·ln(1 + exp((1 - phi_u)/w)), w = 0.01, by hand:
+    # phi_u = 1.00 -> 1 - 0.01·ln 2 = 0.9930685; 0.99 -> 1 - 0.01·ln(1 + e) = 0.9868674;
+    # 0.80 -> 0.80 - 0.01·ln(1 + e^-20) = 0.80 - 2.06e-11; 1.10 -> 1 - 0.01·ln(1 + e^-10).
+    opts = ModelOptions()
+    got = voids_bound(np.array([1.0, 0.99, 0.80, 1.10]), opts)
+    assert_allclose(got, [0.99306853, 0.98686738, 0.80 - 2.0612e-11, 1 - 4.53989e-7],
+                    rtol=0, atol=1e-8)
+    assert abs(got[2] - 0.80) < 1e-10
+    # Its slope is the logistic function of (1 - phi_u)/w: 0.5 at phi_u = 1.
+    assert_allclose(voids_bound_slope(np.array([1.0, 0.99]), opts), [0.5, 1 / (1 + np.exp(-1))])
+    h = 1e-7
+    assert_allclose((voids_bound(0.995 + h, opts) - voids_bound(0.995 - h, opts)) / (2 * h),
+                    voids_bound_slope(0.995, opts), rtol=1e-6)
+    assert_allclose(voids_bound(np.array([1.3, 0.9]), UNBOUNDED), [1.3, 0.9], rtol=0)
+
+
+def test_default_curve_is_bounded_sum_of_parts():
+    pred = predict(table1_mix("3N50"))
+    total = pred.phi_vp + pred.xi * pred.dphi_rp
+    assert_allclose(pred.phi, voids_bound(total, ModelOptions()), rtol=1e-15)
+    assert np.all(pred.phi < 1.0) and np.all(np.diff(pred.phi) > 0)
+    # Far below phi = 1 the bound changes nothing that shows: N = 1 (phi_u about 0.85).
+    assert abs(pred.phi[0] - total[0]) < 1e-6
+
+
+def test_eq10_not_clipped_when_unbounded():
+    pred = predict(table1_mix("3N30"), 1000, phi0=0.85, options=UNBOUNDED)
     assert pred.phi.max() > 1.0
     assert any("model failure: negative air voids" in w for w in pred.warnings)
-    ok = predict(table1_mix("3N30"), 20, phi0=0.7)
+    ok = predict(table1_mix("3N30"), 20, phi0=0.7, options=UNBOUNDED)
     assert not any("negative air voids" in w for w in ok.warnings)
+
+
+def test_default_bound_says_where_the_terms_pass_one():
+    pred = predict(table1_mix("3N30"), 1000, phi0=0.85)
+    assert pred.phi.max() < 1.0
+    total = pred.phi_vp + pred.xi * pred.dphi_rp
+    first = int(pred.gyration[total > 1].min())
+    assert any(f"pass phi = 1 from N = {first} " in w for w in pred.warnings)
+    assert not any("negative air voids" in w for w in pred.warnings)
 
 
 def test_terms_reused_by_combine_match_predict():
@@ -84,8 +122,9 @@ def test_terms_reused_by_combine_match_predict():
     terms = model_terms(mix, 120)
     assert_allclose(combine(terms, 0.81, pred.inputs["tau_rp"]["value"]), pred.phi, rtol=1e-15)
     assert_allclose(terms.g_vp * 0.81, pred.phi_vp)
-    # phi_vp is linear in phi0
-    assert_allclose(combine(terms, 0.7, 20.0) - combine(terms, 0.6, 20.0), 0.1 * terms.g_vp)
+    # phi_vp is linear in phi0 (the unbounded sum; low phi0 keeps the bound out of the way)
+    free = model_terms(mix, 120, UNBOUNDED)
+    assert_allclose(combine(free, 0.7, 20.0) - combine(free, 0.6, 20.0), 0.1 * free.g_vp)
     trials = combine(terms, 0.81, np.array([[10.0], [30.0]]))
     assert trials.shape == (2, 120)
 
@@ -99,7 +138,10 @@ def test_fifty_gyrations_do_not_pay_for_300():
 
 def test_n_zero_gives_phi0():
     pred = predict(table1_mix("3N50"), [0, 1, 2])
-    assert pred.phi[0] == 0.81 and pred.xi[0] == 0.5 and pred.dphi_rp[0] == 0.0
+    assert pred.xi[0] == 0.5 and pred.dphi_rp[0] == 0.0
+    # The air-voids bound lowers phi0 = 0.81 by 0.01·ln(1 + e^-19) = 5.6e-11.
+    assert abs(pred.phi[0] - (0.81 - 5.6028e-11)) < 1e-14
+    assert predict(table1_mix("3N50"), [0, 1], UNBOUNDED).phi[0] == 0.81
 
 
 @pytest.mark.parametrize("method", ["overdamped_ode", "second_order"])
@@ -201,7 +243,8 @@ def test_extremes_give_finite_monotone_bounded_curve_or_named_error(eta_b, cuts,
     bound = 0.81 * inputs.cell.cell_height_m / inputs.cell.d50c_m + 1.5 * 0.052
     assert np.all(np.isfinite(pred.phi))
     assert np.all(np.diff(pred.phi) >= 0)
-    assert np.all(pred.phi <= bound * (1 + 1e-12)) and pred.phi[0] >= 0.81
+    assert np.all(pred.phi <= bound * (1 + 1e-12)) and pred.phi[0] >= 0.81 - 1e-10
+    assert np.all(pred.phi <= 1.0)  # the default air-voids bound (1 in floating point far above)
 
 
 @settings(max_examples=25, deadline=None)

@@ -148,7 +148,7 @@ def test_3n50_sheet_lists_model_inputs_and_warnings(sheet_3n50):
     for label in ("d50c", "r50", "δc", "τrp", "φ0"):
         assert label in text
     assert "override" in text  # r50 source for the paper mixes
-    assert "negative air voids" in text  # the model's phi > 1 warning
+    assert "pass phi = 1 from N =" in text  # Eq. 10's terms alone would exceed 100 %Gmm
     assert "exceeds d2s" not in text or "Gmb of specimens" in text
 
 

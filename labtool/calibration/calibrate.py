@@ -372,7 +372,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
                     skipped=(), other_inputs=(), progress=None) -> Calibration:
     """Fit one calibration on ``specimens`` (no store involved).
 
-    Plateau specimens (a curve Eq. 10 cannot represent) are fitted on their own with the
+    Plateau specimens (flat near 100 %Gmm: no information on the rates) are fitted on their own with the
     pooled Eq. 7 parameters held, and left out of the pooled fit and the curves unless
     ``settings.include_plateau``. ``other_inputs`` are (mix_id, MixInputs) of mixes to check
     against the calibrated r50 range.
@@ -387,7 +387,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
         diagnostics.append(Diagnostic("excluded", sid, f"specimen {sid} not fitted: {why}"))
     for s in specimens:
         if s.plateau:
-            diagnostics.append(Diagnostic("cannot_represent", s.id, f"specimen {s.id} {s.plateau}; "
+            diagnostics.append(Diagnostic("plateau", s.id, f"specimen {s.id} {s.plateau}; "
                                           + ("kept in the pooled fit and curves (--include-plateau)"
                                              if settings.include_plateau else
                                              "fitted on its own, left out of the pooled fit and the curves")))

@@ -178,7 +178,7 @@ def calibrations_activate(obj, version):
               help="x of the phi0 relation used for unmeasured mixes.")
 @click.option("--option", "options", multiple=True, metavar="NAME=VALUE", help="Model reading (repeatable).")
 @click.option("--include-plateau", is_flag=True,
-              help="Keep curves the model cannot represent (plateau near 100 %Gmm) in the pooled fit.")
+              help="Keep plateau curves (flat near 100 %Gmm) in the pooled fit and curves.")
 @click.option("--cross-validate", "cross", is_flag=True,
               help="Only the held-out skill table (model vs log-linear vs mean-curve baselines); "
                    "stores nothing. Every stored calibration carries the same table.")

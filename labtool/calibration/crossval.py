@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import t as student_t
 
-from labtool.model import xi
+from labtool.model import voids_bound, xi
 
 from .data import SpecimenData
 from .fit import dphi_rp_pooled, g_vp_scaled
@@ -60,7 +60,7 @@ def hybrid_pct_gmm(cal, s: SpecimenData, options) -> tuple[np.ndarray, float, fl
     tau = max(tau, 1e-6)
     gvp = g_vp_scaled(s, g.get("eta_scale", options.eta_scale), options)
     dphi = dphi_rp_pooled(s, g["rp_a"], g["rp_b"], g["rp_tau"])
-    return 100.0 * (phi0 * gvp + xi(s.n, tau) * dphi), phi0, tau
+    return 100.0 * voids_bound(phi0 * gvp + xi(s.n, tau) * dphi, options), phi0, tau
 
 
 def mean_curve(train: list[SpecimenData]) -> tuple[np.ndarray, np.ndarray, float]:

@@ -24,8 +24,9 @@ from labtool.store.status import exclusions, status_of
 from labtool.volumetrics import load_criteria
 
 PLATEAU_MIN_PCT_GMM = 98.5
-"""A curve that ends at or above this %Gmm and has stopped densifying is a plateau the model
-cannot represent (Eq. 10 keeps rising with N) [%Gmm]."""
+"""A curve that ends at or above this %Gmm and has stopped densifying is a plateau: the
+air-voids bound of Eq. 10 follows it, but its flat part says nothing about how fast the mix
+compacts (and the unbounded reading, voids_bound=none, keeps rising through it) [%Gmm]."""
 
 PLATEAU_SLOPE_RATIO = 1.0
 """Plateau when the late slope (per decade of N, upper half of log N) falls below the early
@@ -52,7 +53,7 @@ class SpecimenData:
     ndes: int
     import_sha256: str
     content_sha256: str
-    plateau: str | None  # why the model cannot represent it, or None
+    plateau: str | None  # why it is a plateau near 100 %Gmm, or None
 
     @property
     def id(self) -> str:
@@ -80,8 +81,8 @@ def plateau_reason(n: np.ndarray, pct: np.ndarray) -> str | None:
     s_late = np.polyfit(logn[late], pct[late], 1)[0]
     if s_early > 0 and s_late < PLATEAU_SLOPE_RATIO * s_early:
         return (f"reaches {np.nanmax(pct):.1f} %Gmm and flattens (late slope {s_late:.2f} vs early "
-                f"{s_early:.2f} %Gmm per decade of N): a plateau near 100 %Gmm that Eq. 10 cannot "
-                "represent")
+                f"{s_early:.2f} %Gmm per decade of N): a plateau near 100 %Gmm, whose flat part "
+                "carries no information on the compaction rates")
     return None
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from labtool.model import ModelOptions, xi
+from labtool.model import ModelOptions, voids_bound, voids_bound_slope, xi
 from labtool.model import viscoplastic
 from labtool.model.rearrangement import rearrangement_group
 
@@ -142,7 +142,7 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
     x0 = [_to_fit(k, gvals[k], GLOBAL_PARAMS) for k in gnames]
     for s, names, phi0_start in zip(specimens, local_names, phi0_starts):
         gvp = g_vp_scaled(s, gvals["eta_scale"], options)
-        trial = phi0_start * gvp + xi(s.n, TAU_RP_GRID[:, None]) * s.dphi_rp
+        trial = voids_bound(phi0_start * gvp + xi(s.n, TAU_RP_GRID[:, None]) * s.dphi_rp, options)
         best = TAU_RP_GRID[int(np.argmin(((trial - s.phi) ** 2).sum(axis=1)))]
         start = {"tau_rp": best, "phi0": min(max(phi0_start, 0.51), 0.98),
                  "eta_scale": gvals["eta_scale"]}
@@ -215,7 +215,7 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
                                   for j, s in enumerate(specimens)])
         else:
             gvp = gvp_all(g)
-        out = 100.0 * (phi0 * gvp + xi(n_flat, tau) * dphi - phi_flat)
+        out = 100.0 * (voids_bound(phi0 * gvp + xi(n_flat, tau) * dphi, options) - phi_flat)
         if tau_prior is not None:
             out = np.concatenate([out, prior_w * (x[col["tau_rp"]] - prior_mu)])
         evaluations[0] += 1
@@ -326,7 +326,8 @@ def _eta_scale_start(specimens, phi0_starts, options) -> float:
             key = s.n.tobytes()
             if key not in xi_grid:
                 xi_grid[key] = xi(s.n, TAU_RP_GRID[:, None])
-            trial = p0 * g_vp_scaled(s, float(eta), options) + xi_grid[key] * s.dphi_rp
+            trial = voids_bound(p0 * g_vp_scaled(s, float(eta), options) + xi_grid[key] * s.dphi_rp,
+                                options)
             ssr += float(((trial - s.phi) ** 2).sum(axis=1).min())
         if ssr < best_ssr:
             best, best_ssr = float(eta), ssr
@@ -348,16 +349,18 @@ def _local_jacobian(s: SpecimenData, names, values: dict, phi0_fixed, dphi, opti
     eta = values.get("eta_scale", 1.0)
     tau = values["tau_rp"]
     g_vp = g_vp_scaled(s, eta, options)
+    # Chain rule through Eq. 10's air-voids bound: d phi = slope·d phi_u.
+    slope = voids_bound_slope(phi0 * g_vp + xi(s.n, tau) * dphi, options)
     cols = []
     for name in names:
         if name == "tau_rp":  # fitted as ln(tau_rp): d xi/d ln tau = -N·tau/(N + tau)²
-            cols.append(-100.0 * dphi * s.n * tau / (s.n + tau) ** 2)
+            cols.append(-100.0 * slope * dphi * s.n * tau / (s.n + tau) ** 2)
         elif name == "phi0":
-            cols.append(100.0 * g_vp)
+            cols.append(100.0 * slope * g_vp)
         else:  # ln(eta_scale), central difference
             h = 1e-5
             up, down = g_vp_scaled(s, eta * np.exp(h), options), g_vp_scaled(s, eta * np.exp(-h), options)
-            cols.append(100.0 * phi0 * (up - down) / (2 * h))
+            cols.append(100.0 * slope * phi0 * (up - down) / (2 * h))
     return np.column_stack(cols)
 
 

@@ -72,6 +72,11 @@ class MixPrediction:
         if worse:
             return ("The prediction has no demonstrated skill: predicting mixes held out of the "
                     f"calibration, it did no better than {' or '.join(worse)}." + caveat)
+        shape = o.get("rmse_mean_shape")
+        if shape is not None and h >= shape:
+            caveat = (" Its shape has not shown skill of its own: the other mixes' mean curve started "
+                      f"at the model's phi0 did as well ({shape:.2f} against {h:.2f} %Gmm RMSE)."
+                      + caveat)
         return ("Predicting mixes held out of the calibration, the model did better than the "
                 "log-linear baseline and the mean curve of the other mixes." + caveat)
 

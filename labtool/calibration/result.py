@@ -173,7 +173,8 @@ class Diagnostic:
     """Something the user must know about a calibration: never dropped silently.
 
     ``kind``: ``at_bound``, ``unidentifiable``, ``correlated``, ``outlier``,
-    ``outside_range``, ``cannot_represent``, ``poor_fit``, ``fallback``, ``excluded``.
+    ``outside_range``, ``plateau``, ``cannot_represent``, ``poor_fit``, ``fallback``, ``excluded``,
+    ``nonphysical``.
     """
 
     kind: str
@@ -216,7 +217,8 @@ class Calibration:
         """The stored model readings with the calibrated Eq. 7 parameters and tau_rp(r50)."""
         if base is None:
             # Readings added later take the value that was in force before they existed.
-            known = {"rheology": "phi_fam", "rp_time": "paper", **self.options}
+            known = {"rheology": "phi_fam", "rp_time": "paper", "voids_bound": "none",
+                     **self.options}
             for k, v in list(known.items()):
                 if isinstance(v, list):
                     known[k] = tuple(v)

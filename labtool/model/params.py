@@ -87,6 +87,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "vp_method": ("closed_form", "overdamped_ode", "second_order"),
     "rp_length": ("radius", "diameter"),
     "rp_time": ("paper", "gyrations"),
+    "voids_bound": ("soft", "none"),
     "pan_lower": ("half_finest", "quarter_finest", "tenth_finest"),
     "r50_definition": ("log_linear", "linear", "geometric_mean"),
     "ode_solver": ("LSODA", "RK45", "DOP853", "Radau", "BDF"),
@@ -119,6 +120,11 @@ class ModelOptions:
     rp_length: str = _opt("radius", "-", "Eq. 7 length scale of t*; docs/model.md")
     rp_time: str = _opt("paper", "-", "Eq. 7 time mapping: t* = t·sqrt(g/L) (paper) or t* = N "
                         "(gyrations); docs/model.md")
+    voids_bound: str = _opt("soft", "-", "Eq. 10 reading: phi held below 1 (no negative air voids) by a "
+                            "smooth minimum of width voids_bound_width (soft, default) or the paper's "
+                            "unbounded sum (none); docs/model.md")
+    voids_bound_width: float = _opt(0.01, "-", "width of the soft air-voids bound, as a volume "
+                                    "fraction (0.01 = 1 % air voids); docs/model.md")
     pan_lower: str = _opt("half_finest", "-", "pan group lower bound; docs/model.md")
     r50_definition: str = _opt("log_linear", "-", "median radius of the gradation; docs/model.md")
     sigma_kpa: float = _opt(600.0, "kPa", "SGC vertical pressure; paper §1")
@@ -142,7 +148,8 @@ class ModelOptions:
             if value not in valid:
                 raise ValueError(
                     f"option {name}={value!r} is not valid; choose one of {', '.join(valid)}")
-        positive = ("ode_rtol", "sigma_kpa", "speed_rpm", "angle_deg", "rp_tau", "eta_scale")
+        positive = ("ode_rtol", "sigma_kpa", "speed_rpm", "angle_deg", "rp_tau", "eta_scale",
+                    "voids_bound_width")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

@@ -1,8 +1,9 @@
 """Eq. 10 and the public API: mix inputs, the tau_rp-independent model terms, and a
 predicted compaction curve.
 
-phi(N) = phi_vp(N) + xi(N)·dphi_rp(N)                                   (Eq. 10)
+phi_u(N) = phi_vp(N) + xi(N)·dphi_rp(N)                                 (Eq. 10)
 phi_vp(N) = phi0·g_vp(N),  g_vp = H0/(H0 - x(N))                       (docs/model.md)
+phi(N) = 1 - w·ln(1 + exp((1 - phi_u)/w))   (voids_bound=soft, w = 0.01; docs/model.md)
 
 g_vp and dphi_rp do not depend on tau_rp or phi0, so a calibration computes them once with
 :func:`model_terms` and evaluates :func:`combine` for each trial (tau_rp, phi0).
@@ -272,14 +273,42 @@ def model_terms(mix_or_inputs, gyrations, options: ModelOptions = ModelOptions()
                       inputs=inputs, options=options)
 
 
+def voids_bound(phi_u, options: ModelOptions):
+    """Eq. 10's sum phi_u held below phi = 1 (no negative air voids) [-].
+
+    Reading ``voids_bound=soft`` (default, docs/model.md "Eq. 10 reading: the air-voids
+    bound"): phi = 1 - w·ln(1 + exp((1 - phi_u)/w)), a smooth minimum of phi_u and 1 of width
+    w = ``voids_bound_width`` (a volume fraction of air voids). It changes phi by less than
+    w·exp(-(1 - phi_u)/w): under 2e-11 at phi_u = 0.80, 5e-4 at 0.97; phi -> 1 as phi_u grows.
+    ``voids_bound=none`` is the paper's unbounded sum.
+    """
+    phi_u = np.asarray(phi_u, dtype=float)
+    if options.voids_bound == "none":
+        return phi_u
+    w = options.voids_bound_width
+    # Below phi_u = 1 the same function is written phi_u - w·ln(1 + exp((phi_u - 1)/w)), so
+    # that each side is computed without cancellation (and stays monotone in floating point).
+    z = -np.abs(phi_u - 1.0) / w
+    return np.where(phi_u <= 1.0, phi_u, 1.0) - w * np.log1p(np.exp(z))
+
+
+def voids_bound_slope(phi_u, options: ModelOptions):
+    """d phi / d phi_u of :func:`voids_bound` [-]: 1/(1 + exp(-(1 - phi_u)/w)), in (0, 1]."""
+    phi_u = np.asarray(phi_u, dtype=float)
+    if options.voids_bound == "none":
+        return np.ones_like(phi_u)
+    return 0.5 * (1.0 + np.tanh(0.5 * (1.0 - phi_u) / options.voids_bound_width))
+
+
 def combine(terms: ModelTerms, phi0, tau_rp):
-    """Eq. 10 from precomputed terms: phi = phi0·g_vp + xi(N, tau_rp)·dphi_rp [-].
+    """Eq. 10 from precomputed terms: phi = bound(phi0·g_vp + xi(N, tau_rp)·dphi_rp) [-],
+    the bound being :func:`voids_bound` with the terms' options.
 
     ``phi0`` and ``tau_rp`` broadcast against the gyrations (pass shape (k, 1) arrays to
-    evaluate k trials at once). Never clipped.
+    evaluate k trials at once).
     """
     phi0 = np.asarray(phi0, dtype=float)
-    return phi0 * terms.g_vp + xi(terms.gyration, tau_rp) * terms.dphi_rp
+    return voids_bound(phi0 * terms.g_vp + xi(terms.gyration, tau_rp) * terms.dphi_rp, terms.options)
 
 
 @dataclass(frozen=True)
@@ -337,7 +366,9 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     Returns
     -------
     Prediction
-        Arrays gyration, phi_vp, dphi_rp, xi, phi, pct_gmm = 100·phi; phi is never clipped:
+        Arrays gyration, phi_vp, dphi_rp, xi, phi, pct_gmm = 100·phi. phi is Eq. 10's sum
+        phi_vp + xi·dphi_rp held below 1 by :func:`voids_bound`; a warning says from which N
+        the sum itself passes 1. With ``voids_bound=none`` phi is the unbounded sum and
         phi > 1 is returned with a "model failure: negative air voids" warning.
     """
     where = f"mix {mix.id}"
@@ -348,14 +379,21 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     tau_rp, tau_source, tau_warnings = balancing_point(inputs.r50_mm, options, where)
     xi_n = xi(terms.gyration, tau_rp)
     phi_vp = phi0 * terms.g_vp
-    phi = phi_vp + xi_n * terms.dphi_rp
+    phi_u = phi_vp + xi_n * terms.dphi_rp
+    phi = voids_bound(phi_u, options)
     warnings = list(inputs.warnings) + tau_warnings
-    over = phi > 1.0
+    over = phi_u > 1.0
     if np.any(over):
-        first = terms.gyration[over].min()
-        warnings.append(
-            f"{where}: model failure: negative air voids (phi > 1) from N = {_number(first)} "
-            f"(max phi {phi.max():.4f}); values are returned unclipped")
+        first = _number(terms.gyration[over].min())
+        if options.voids_bound == "none":
+            warnings.append(
+                f"{where}: model failure: negative air voids (phi > 1) from N = {first} "
+                f"(max phi {phi.max():.4f}); values are returned unclipped")
+        else:
+            warnings.append(
+                f"{where}: the model's terms phi_vp + xi·dphi_rp pass phi = 1 from N = {first} "
+                f"(max {phi_u.max():.4f}); from there the curve is the air-voids bound "
+                f"(voids_bound=soft), not a prediction of the terms")
     used = inputs.as_dict()
     used["tau_rp"] = Quantity(tau_rp, "gyrations", tau_source).as_dict()
     used["phi0"] = Quantity(float(phi0), "-", phi0_source).as_dict()

@@ -367,7 +367,8 @@ def model_rung(conn, mp) -> str:
     return f"{vp}; Eq. 7 with A {a:.4g}, B {b:.4g}, tau {tau:.4g}{where}"
 
 
-DIAGNOSTIC_KINDS = {"cannot_represent": "model cannot represent", "outside_range": "r50 range",
+DIAGNOSTIC_KINDS = {"cannot_represent": "model cannot represent", "plateau": "plateau",
+                    "outside_range": "r50 range",
                     "poor_fit": "calibration fit", "at_bound": "calibration fit",
                     "unidentifiable": "calibration fit"}
 """Sheet label of each calibration diagnostic kind that concerns one mix or its specimens."""
