@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import t as student_t
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -50,6 +51,42 @@ CANDIDATES = [
 ]
 
 
+def per_mix_coverage_of_a_calibrated_band(errors, draws=200_000, seed=1):
+    """How often one mix's points N = 1..50 fall 80-99 % inside a band that is exactly right.
+
+    ``errors`` (mix, specimen, N): the held-out errors above. Their two-level structure — the
+    mix mean curves (covariance over N from the 3 mixes) and each specimen's deviation from
+    its mix (covariance from the 9 specimens) — is taken as the truth; new mixes of 3
+    specimens are drawn from it and compared with the band 1.96·(true sd) at each N, which
+    covers 95 % of all points by construction."""
+    means = errors.mean(axis=1)
+    dev = errors - means[:, None, :]
+    c_mix = means.T @ means / means.shape[0]
+    c_spec = np.einsum("msi,msj->ij", dev, dev) / (dev.shape[0] * (dev.shape[1] - 1))
+
+    def root(c):
+        w, q = np.linalg.eigh(c)
+        return q * np.sqrt(np.clip(w, 0, None))
+
+    rng = np.random.default_rng(seed)
+    n = errors.shape[2]
+    mix = rng.standard_normal((draws, n)) @ root(c_mix).T
+    spec = rng.standard_normal((draws, errors.shape[1], n)) @ root(c_spec).T
+    draw = mix[:, None, :] + spec
+    sd = np.sqrt(np.diag(c_mix + c_spec))
+    share = np.diag(c_mix) / sd ** 2
+    print(f"\nA band that is exactly right (1.96 × the true sd at each N; errors drawn {draws:,} times "
+          "from the two-level structure of the held-out errors above; mix-to-mix share of the "
+          f"variance at N = 1 / 10 / 50: {share[0]:.2f} / {share[9]:.2f} / {share[49]:.2f}):\n")
+    print("| band | all points inside | one mix: 100 % inside | one mix: 80-99 % | one mix: < 80 % | three mixes all 80-99 % |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for label, f in (("1.645 × sd (90 %)", 1.645), ("1.96 × sd (95 %)", 1.96)):
+        cover = (np.abs(draw) <= f * sd).mean(axis=(1, 2))
+        mid = np.mean((cover >= 0.80) & (cover <= 0.99))
+        print(f"| {label} | {100 * cover.mean():.1f} % | {np.mean(cover == 1.0):.2f} | {mid:.2f} "
+              f"| {np.mean(cover < 0.80):.2f} | {mid ** 3:.4f} |")
+
+
 def fmt(x):
     return "—" if x is None else f"{x:.2f}"
 
@@ -73,8 +110,10 @@ def main():
                   f"| {fmt(o['rmse_mean_shape'])} | {fmt(per['20RAP'])} | {fmt(per['40RAP-B'])} | {fmt(per['40RAP-P'])} |")
 
         print("\n## Band coverage: calibrate on two FHWA mixes, predict the third (N = 1..50)\n")
-        print("| held-out mix | points inside the 95 % band | half-width at N = 1 / 10 / 50 %Gmm | held-out RMSE %Gmm |")
-        print("|---|---:|---|---:|")
+        print("| held-out mix | points inside the 95 % band | half-width at N = 1 / 10 / 50 %Gmm "
+              "| degrees of freedom N = 1 / 10 / 50 | held-out RMSE %Gmm | inside 1.0 / 1.5 / 1.96 × sd |")
+        print("|---|---:|---|---|---:|---|")
+        errors = []
         for held in MIXES:
             copy = folder / f"cov-{held}.db"
             target = sqlite3.connect(copy)
@@ -83,20 +122,20 @@ def main():
             c = connect(copy)
             run = calibrate(c, mix_ids=[m for m in MIXES if m != held], activate_anyway=True)
             p = predict_mix(c, held, 50, calibration_version=run.calibration.version)
-            inside = total = 0
-            sq = []
-            for r in specimen_rows(c, held):
-                curve = load_curve(c, r["id"])
-                for n, pct in zip(curve.gyration, curve.pct_gmm):
-                    if 1 <= n <= 50:
-                        k = int(n) - 1
-                        total += 1
-                        inside += p.band_low_pct_gmm[k] <= pct <= p.band_high_pct_gmm[k]
-                        sq.append((pct - p.prediction.pct_gmm[k]) ** 2)
-            half = (p.band_high_pct_gmm - p.band_low_pct_gmm) / 2
-            print(f"| {held} | {inside}/{total} ({100 * inside / total:.0f} %) | "
-                  f"{half[0]:.1f} / {half[9]:.1f} / {half[49]:.1f} | {np.sqrt(np.mean(sq)):.2f} |")
+            band = run.calibration.summary["skill"]["band"]
+            meas = np.array([load_curve(c, r["id"]).pct_gmm[1:51] for r in specimen_rows(c, held)])
+            err = meas - p.prediction.pct_gmm
+            errors.append(err)
+            inside = (meas >= p.band_low_pct_gmm) & (meas <= p.band_high_pct_gmm)
+            half = np.asarray(band["half_width_pct_gmm"])
+            dof = np.asarray(band["dof"])
+            sd = half / student_t.ppf(0.975, dof)  # the band's standard deviation at each N
+            scan = " / ".join(f"{100 * np.mean(np.abs(err) <= f * sd):.0f} %" for f in (1.0, 1.5, 1.96))
+            print(f"| {held} | {inside.sum()}/{inside.size} ({100 * inside.mean():.0f} %) | "
+                  f"{half[0]:.1f} / {half[9]:.1f} / {half[49]:.1f} | {dof[0]:.1f} / {dof[9]:.1f} / {dof[49]:.1f} "
+                  f"| {np.sqrt(np.mean(err ** 2)):.2f} | {scan} |")
             c.close()
+        per_mix_coverage_of_a_calibrated_band(np.array(errors))
 
         paper = folder / "paper.db"
         pc = connect(paper)
@@ -125,8 +164,8 @@ def main():
 
         cal = calibrate(conn, mix_ids=MIXES).calibration
         print(f"\n## What each term contributes, FHWA calibration v{cal.version}, phi0 from the packing index\n")
-        print("| mix | N | phi_vp | xi·dphi_rp | phi (%Gmm) |")
-        print("|---|---:|---:|---:|---:|")
+        print("| mix | N | phi_vp | xi·dphi_rp | sum | %Gmm (bounded) |")
+        print("|---|---:|---:|---:|---:|---:|")
         for name in ("3N30", "3N50", "3N100"):
             m = load_mix(pc, name)
             from labtool.model import mix_inputs
@@ -134,7 +173,9 @@ def main():
             phi0, _, _ = cal.phi0_for(mix_inputs(m, opts))
             p = predict_curve(m, [1, 10, 50, 100, 300], opts, phi0=phi0, phi0_source="bench")
             for k, n in enumerate(p.gyration):
-                print(f"| {name} | {int(n)} | {p.phi_vp[k]:.4f} | {p.xi[k] * p.dphi_rp[k]:.4f} | {p.pct_gmm[k]:.2f} |")
+                rp = p.xi[k] * p.dphi_rp[k]
+                print(f"| {name} | {int(n)} | {p.phi_vp[k]:.4f} | {rp:.4f} | {p.phi_vp[k] + rp:.4f} "
+                      f"| {p.pct_gmm[k]:.2f} |")
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 

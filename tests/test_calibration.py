@@ -309,8 +309,35 @@ def test_cli_cross_validate_shape(calrun):
         assert any("fitted a constant in ln tau_rp instead" in n for n in r["notes"])
     assert set(table["overall"]) >= {"rmse_hybrid", "rmse_loglinear", "rmse_mean_curve", "rmse_mean_shape"}
     band = table["band"]
-    assert band["n_folds"] == 3 and band["t_factor"] == pytest.approx(3.182, abs=1e-3)
+    assert band["n_folds"] == 3 and band["n_mixes"] == 3
+    assert len(band["half_width_pct_gmm"]) == len(band["gyration"]) == len(band["dof"])
+    # Satterthwaite degrees of freedom lie between the mix part's (k - 1 = 2) and the sum of both
+    assert all(2 - 1e-9 <= d <= 2 + 3 * 2 + 1e-9 for d in band["dof"])
     assert json.loads(calrun("calibrations", "--json").stdout) == []  # CV stores nothing
+
+
+def test_prediction_band_by_hand():
+    """Two held-out mixes at N = 1, errors A: 1, 3 (mean 2) and B: -1, 1 (mean 0), each
+    predicted by a one-mix calibration; the band is for a calibration on both.
+    S = (1 + 1 + 1 + 1)/2 = 2 (2 dof); MS = (2² + 0²)/2 = 2, B = 2/(1 + 1/1) = 1 (1 dof);
+    V = 1·(1 + 1/2) + 2·(1 - 1/2) = 2.5; dof = 2.5²/(1.5²/1 + 1²/2) = 2.2727;
+    half-width = t(0.975, 2.2727)·sqrt(2.5) = 3.8438·1.5811 = 6.0777 %Gmm.
+    N = 2 has one mix only: no mix-to-mix spread, so no band there."""
+    from labtool.calibration.crossval import prediction_band
+
+    band = prediction_band({1: {"A": [1.0, 3.0], "B": [-1.0, 1.0]}, 2: {"A": [0.5, 0.7]}},
+                           n_mixes=2, n_train=1)
+    assert band["gyration"] == [1]
+    assert_allclose(band["dof"], [2.272727], rtol=1e-6)
+    assert_allclose(band["half_width_pct_gmm"], [6.077654], rtol=1e-6)
+    assert_allclose(band["sd_mix_pct_gmm"], [1.0])
+    assert_allclose(band["sd_specimen_pct_gmm"], [np.sqrt(2)])
+    assert_allclose(band["rms_error_pct_gmm"], [np.sqrt(3.0)])
+    # One specimen per mix: no specimen part; all of it is mix-to-mix with k - 1 = 2 dof.
+    one = prediction_band({1: {"A": [2.0], "B": [0.0], "C": [-1.0]}}, n_mixes=3, n_train=2)
+    b = (4 + 0 + 1) / 3 / 1.5
+    assert_allclose(one["dof"], [2.0])
+    assert_allclose(one["half_width_pct_gmm"], [4.302653 * np.sqrt(b * (1 + 1 / 3))], rtol=1e-6)
 
 
 def test_relation_without_point_errors_uses_residual_variance():
@@ -389,9 +416,11 @@ def test_relation_through_as_many_points_as_coefficients_has_unknown_error():
     assert_allclose([known.value(1.5)[1], known.value(1.6)[1]], [1.0, 2.0])
 
 
-def test_predict_band_is_the_heldout_error_times_t(store):
-    """Band half-width at N = t_0.975(folds) · RMS over the held-out specimens of the
-    held-out error at N, recomputed here from the stored per-mix held-out predictions."""
+def test_predict_band_from_the_two_level_heldout_errors(store):
+    """Band half-width at N from the held-out errors of the three FHWA mixes (3 specimens
+    each), recomputed here: S from the deviations about each mix's mean error (6 dof), B =
+    mean(mix mean²)/(1 + 1/2) (2 dof), V = B·(1 + 1/3) + S·(1 - 1/3), t with
+    Welch–Satterthwaite dof."""
     from scipy.stats import t as student_t
 
     from labtool.calibration.crossval import hybrid_pct_gmm
@@ -407,7 +436,7 @@ def test_predict_band_is_the_heldout_error_times_t(store):
     # by hand: leave each mix out, predict it, collect the errors at N = 10 and N = 50
     options = cal.model_options()
     specimens, _ = load_specimens(store, ModelOptions())
-    errors = {10: [], 50: []}
+    errors = {10: {}, 50: {}}
     for held in ("20RAP", "40RAP-B", "40RAP-P"):
         train = [s for s in specimens if s.mix_id != held]
         sub = fit_calibration(train, ModelOptions(), Settings())
@@ -415,10 +444,15 @@ def test_predict_band_is_the_heldout_error_times_t(store):
             pred, _, _ = hybrid_pct_gmm(sub, s, ModelOptions())
             for n in errors:
                 k = int(np.flatnonzero(s.n == n)[0])
-                errors[n].append(pred[k] - 100 * s.phi[k])
-    t = student_t.ppf(0.975, 3)
+                errors[n].setdefault(held, []).append(pred[k] - 100 * s.phi[k])
     for n in errors:
-        assert_allclose(half[n - 1], t * np.sqrt(np.mean(np.square(errors[n]))), rtol=1e-6)
+        e = np.array(list(errors[n].values()))  # 3 mixes x 3 specimens
+        means = e.mean(axis=1)
+        s_w = ((e - means[:, None]) ** 2).sum() / 6
+        b = np.mean(means ** 2) / 1.5
+        v = b * 4 / 3 + s_w * 2 / 3
+        dof = v ** 2 / ((b * 4 / 3) ** 2 / 2 + (s_w * 2 / 3) ** 2 / 6)
+        assert_allclose(half[n - 1], student_t.ppf(0.975, dof) * np.sqrt(v), rtol=1e-6)
     # past the last held-out gyration (50) the width is held, and a warning says so
     assert_allclose(half[59], half[49], rtol=1e-12)
     assert any("beyond N = 50" in w for w in mp.warnings)

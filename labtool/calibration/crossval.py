@@ -14,9 +14,9 @@ measurements over N = 1..Ndes. Baselines, fitted on the same training specimens:
   at the phi0 the hybrid model predicts, which separates the value of the model's *shape*
   from the value of its phi0.
 
-The band: at each gyration, the root-mean-square held-out error of the hybrid model times
-Student's t (97.5 %, one degree of freedom per fold). It is a 95 % prediction interval for
-one new specimen of a mix the calibration has not seen.
+The band (:func:`prediction_band`) is a 95 % prediction interval for one new specimen of a
+mix the calibration has not seen, from the held-out errors at each gyration split into a
+mix-to-mix and a specimen-to-specimen part (docs/calibration.md "The band").
 """
 
 from __future__ import annotations
@@ -92,6 +92,54 @@ def _rms(chunks) -> float | None:
     return float(np.sqrt(np.mean(np.concatenate(chunks) ** 2))) if chunks else None
 
 
+def prediction_band(errors: dict, n_mixes: int, n_train: float) -> dict:
+    """95 % prediction interval for one new specimen of an unseen mix, at each gyration, from
+    held-out errors ``errors[N][mix] = [predicted - measured %Gmm of each specimen]``.
+
+    Two-level error model: e = u (the mix's own error, variance B for a mix mean) + w (a
+    specimen's scatter about its mix, variance S). With k mixes held out in turn:
+
+    - S = sum of squared deviations from each mix's mean error / sum(n_m - 1), dof k·(n - 1);
+    - MS = mean over mixes of (mix mean error)²; a held-out mix is predicted by a calibration
+      on ``n_train`` mixes, whose own estimates add B/n_train, so B = MS / (1 + 1/n_train),
+      with k - 1 degrees of freedom;
+    - a new specimen of a new mix, predicted from all ``n_mixes``, has variance
+      V = B·(1 + 1/n_mixes) + S·(1 - 1/n), n the harmonic mean of the specimens per mix;
+    - half-width = Student's t(97.5 %, dof)·sqrt(V), dof by Welch–Satterthwaite.
+
+    Gyrations with errors from fewer than two mixes are left out (no mix-to-mix spread)."""
+    gyrations, half, rms, sd_mix, sd_spec, dofs = [], [], [], [], [], []
+    for n in sorted(errors):
+        by_mix = [np.asarray(v, float) for v in errors[n].values()]
+        k = len(by_mix)
+        if k < 2:
+            continue
+        means = np.array([v.mean() for v in by_mix])
+        sizes = np.array([v.size for v in by_mix])
+        dof_w = int((sizes - 1).sum())
+        s_w = float(sum(((v - v.mean()) ** 2).sum() for v in by_mix) / dof_w) if dof_w else 0.0
+        b = float(np.mean(means ** 2)) / (1.0 + 1.0 / n_train)
+        n_h = float(k / np.sum(1.0 / sizes))
+        parts = [(b * (1.0 + 1.0 / n_mixes), k - 1), (s_w * (1.0 - 1.0 / n_h), dof_w)]
+        v = sum(p for p, _ in parts)
+        if v <= 0:
+            continue
+        dof = v ** 2 / sum(p ** 2 / d for p, d in parts if d > 0 and p > 0)
+        gyrations.append(int(n))
+        half.append(float(student_t.ppf(0.975, dof) * np.sqrt(v)))
+        rms.append(float(np.sqrt(np.mean(np.concatenate(by_mix) ** 2))))
+        sd_mix.append(float(np.sqrt(b)))
+        sd_spec.append(float(np.sqrt(s_w)))
+        dofs.append(float(dof))
+    return {"gyration": gyrations, "half_width_pct_gmm": half, "rms_error_pct_gmm": rms,
+            "sd_mix_pct_gmm": sd_mix, "sd_specimen_pct_gmm": sd_spec, "dof": dofs,
+            "n_mixes": n_mixes, "level": 0.95,
+            "what": ("95 % prediction interval for one new specimen of a mix the calibration has "
+                     "not seen, from the held-out errors at each gyration: mix-to-mix and "
+                     "specimen-to-specimen parts, Student's t with Welch–Satterthwaite degrees "
+                     "of freedom")}
+
+
 def cross_validate(specimens: list[SpecimenData], options, settings, progress=None) -> dict:
     """Held-out skill per fold and overall (RMSE in %Gmm) and the band's held-out error.
 
@@ -137,7 +185,7 @@ def cross_validate(specimens: list[SpecimenData], options, settings, progress=No
                     if level is not None and hit.any():
                         at[name].append(float((pred - meas)[hit][0]))
                 for n_k, e_k in zip(s.n.astype(int), pred - meas):
-                    band_err.setdefault(int(n_k), []).append(float(e_k))
+                    band_err.setdefault(int(n_k), {}).setdefault(mix_id, []).append(float(e_k))
             for key in err:
                 err[key] += e[key]
             rows.append({
@@ -155,14 +203,9 @@ def cross_validate(specimens: list[SpecimenData], options, settings, progress=No
         if progress is not None:
             progress(k + 1)
     n_folds = len(folds(mixes))
-    factor = float(student_t.ppf(0.975, n_folds))
-    gyrations = sorted(band_err)
-    band = {"gyration": gyrations,
-            "rms_error_pct_gmm": [float(np.sqrt(np.mean(np.square(band_err[n])))) for n in gyrations],
-            "t_factor": factor, "n_folds": n_folds, "level": 0.95,
-            "what": ("95 % prediction interval for one new specimen of a mix the calibration has "
-                     "not seen: the held-out RMS error of the hybrid model at each gyration, "
-                     f"times Student's t with {n_folds} degrees of freedom ({factor:.2f})")}
+    n_train = float(np.mean([len(mixes) - len(f) for f in folds(mixes)]))
+    band = prediction_band(band_err, len(mixes), n_train)
+    band["n_folds"] = n_folds
     overall = {f"rmse_{key}": _rms(chunks) for key, chunks in err.items()}
     overall.update({"n_mixes": len(mixes), "n_specimens": len(specimens), "n_folds": n_folds})
     return {"mixes": rows, "overall": overall, "band": band,

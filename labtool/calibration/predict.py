@@ -238,17 +238,26 @@ def heldout_band(cal: Calibration, gyration, pct_gmm, *, phi0_given: bool = Fals
         return None, None, None, [f"no prediction band: {cal.label} holds no held-out errors "
                                   "(it needs specimens of at least two mixes)"]
     n_ref = np.asarray(band["gyration"], float)
-    rms = np.asarray(band["rms_error_pct_gmm"], float)
     n = np.asarray(gyration, float)
-    half = band["t_factor"] * np.interp(n, n_ref, rms)
+    if "half_width_pct_gmm" in band:
+        half = np.interp(n, n_ref, np.asarray(band["half_width_pct_gmm"], float))
+        how = (f"mix-to-mix and specimen-to-specimen error, Student's t with "
+               f"{min(band['dof']):.1f}-{max(band['dof']):.1f} degrees of freedom")
+    else:  # versions stored before the two-level band: held-out RMS error × t(folds)
+        half = band["t_factor"] * np.interp(n, n_ref, np.asarray(band["rms_error_pct_gmm"], float))
+        how = f"held-out RMS error × {band['t_factor']:.2f}"
     warnings = []
+    if "dof" in band and min(band["dof"]) < 2:
+        warnings.append(f"the prediction band rests on {band['n_mixes']} mixes: its mix-to-mix part has "
+                        f"as little as {min(band['dof']):.1f} degrees of freedom, so it is wide; it "
+                        "narrows as mixes are added to the calibration")
     if n.max() > n_ref.max():
         warnings.append(f"the prediction band beyond N = {int(n_ref.max())} holds the width of "
                         f"N = {int(n_ref.max())}: no held-out specimen was measured further")
     high = np.minimum(pct_gmm + half, 100.0)  # no specimen exceeds 100 %Gmm (no air voids)
     note = (f"95 % prediction interval for a new specimen of a mix not in calibration "
             f"{cal.label}, sized from the errors of predicting held-out mixes "
-            f"({band['n_folds']} held out in turn; held-out RMS error × {band['t_factor']:.2f})")
+            f"({band['n_folds']} held out in turn; {how})")
     if phi0_given:
         note += "; phi0 was given, so the band (which includes the error of a predicted phi0) is wide"
     if np.any(pct_gmm + half > 100.0):
