@@ -130,6 +130,8 @@ def readings_table() -> None:
         ("rp_tau=1000", ModelOptions(rp_tau=1000.0), MIX),
         ("angle_deg=1.16", ModelOptions(angle_deg=1.16), MIX),
         ("eta_scale=2", ModelOptions(eta_scale=2.0), MIX),
+        ("voids_bound=none (the paper's unbounded Eq. 10)", ModelOptions(voids_bound="none"), MIX),
+        ("voids_bound_width=0.02", ModelOptions(voids_bound_width=0.02), MIX),
         ("binder 2.5 Pa·s (x10)", ModelOptions(), _mix(binder_viscosity_pa_s=2.5)),
         ("vp_method=overdamped_ode", ModelOptions(vp_method="overdamped_ode"), MIX),
         ("vp_method=second_order", ModelOptions(vp_method="second_order"), MIX),

@@ -30,8 +30,9 @@ class MixPrediction:
 
     ``band_low_pct_gmm`` / ``band_high_pct_gmm`` are a 95 % prediction interval for one new
     specimen of a mix the calibration did not see, sized from the calibration's held-out
-    errors (:mod:`labtool.calibration.crossval`): at each gyration the held-out RMS error
-    times Student's t with one degree of freedom per held-out fold. They are None without a
+    errors (:func:`labtool.calibration.crossval.prediction_band`: mix-to-mix and
+    specimen-to-specimen parts, Student's t at Welch–Satterthwaite degrees of freedom; versions
+    stored before it: held-out RMS error × t with one degree of freedom per fold). None without a
     calibration, or when the calibration has no held-out errors (fewer than two mixes).
     ``band_note`` says what the band is in words (the sheet prints it).
     """
