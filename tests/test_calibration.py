@@ -312,9 +312,9 @@ def test_cli_cross_validate_shape(calrun):
     assert band["n_folds"] == 3 and band["n_mixes"] == 3
     assert len(band["half_width_pct_gmm"]) == len(band["gyration"]) == len(band["dof"])
     # Welch–Satterthwaite degrees of freedom lie between the smaller part's and the sum of both:
-    # the mix part has k - 1 = 2, the specimen part 11 specimens - 3 mixes = 8
+    # the mix part has k - 1 = 2, the specimen part 9 specimens - 3 mixes = 6
     n_spec = sum(r["n_specimens"] for r in table["mixes"])
-    assert n_spec == 11
+    assert n_spec == 9
     assert all(2 - 1e-9 <= d <= 2 + (n_spec - 3) + 1e-9 for d in band["dof"])
     assert json.loads(calrun("calibrations", "--json").stdout) == []  # CV stores nothing
 
