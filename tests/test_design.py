@@ -340,3 +340,21 @@ def test_report_all_in_parallel_writes_the_same_files_as_one_by_one(run, tmp_pat
     for name in names:
         assert (tmp_path / "pool" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
     assert "EXCLUDED" in _pdf_text(tmp_path / "pool" / "PAR-5.00.pdf")
+
+
+def test_model_series_refused_where_its_terms_pass_no_air_voids(run):
+    """The demo's case: calibrated on the FHWA mixes, the model's terms pass phi = 1 before
+    Ndes = 100 for every trial of the synthetic 3N50D series (over 100 %Gmm), so its Va there
+    would be the air-voids bound's; the design says so instead of fitting an optimum to it."""
+    from conftest import FHWA
+
+    run("import", SAMPLE / "design-3N50" / "trials.xlsx", FHWA)
+    run("calibrate", "--quiet", "--mix", "20RAP", "--mix", "40RAP-B", "--mix", "40RAP-P")
+    r = json.loads(run("design", "3N50D", "--json").stdout)
+    predicted = r["predicted"]
+    assert predicted["available"] is False
+    assert "no air voids left at Ndes for every trial" in predicted["reason"]
+    problems = [float(t["problem"].split()[0]) for t in predicted["trials"]]
+    assert len(problems) == 4 and min(problems) > 100.0
+    # the curve itself stays below 100 %Gmm (the bound), which is why the terms are checked
+    assert all(t["pct_gmm_ndes"] < 100.0 for t in predicted["trials"])

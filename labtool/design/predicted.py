@@ -21,24 +21,26 @@ from labtool.errors import LabtoolError
 
 def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int) -> dict:
     """The model's curve of one stored trial mix with the active calibration:
-    ``{"gyration", "pct_gmm", "band_low", "band_high", "calibration_version", "warnings"}``.
-    The one place the design code calls the model. Raises LabtoolError when the model
-    refuses the mix."""
+    ``{"gyration", "pct_gmm", "terms_pct_gmm", "band_low", "band_high", "calibration_version",
+    "warnings"}``; ``terms_pct_gmm`` is Eq. 10's sum before its air-voids bound. The one place
+    the design code calls the model. Raises LabtoolError when the model refuses the mix."""
     from labtool.calibration import predict_mix
 
     mp = predict_mix(conn, mix_id, n_max)
-    return {"gyration": mp.prediction.gyration, "pct_gmm": mp.prediction.pct_gmm,
+    p = mp.prediction
+    return {"gyration": p.gyration, "pct_gmm": p.pct_gmm,
+            "terms_pct_gmm": 100.0 * (p.phi_vp + p.xi * p.dphi_rp),
             "band_low": mp.band_low_pct_gmm, "band_high": mp.band_high_pct_gmm,
             "calibration_version": mp.calibration_version, "warnings": list(mp.warnings)}
 
 
-def _at(curve: dict, n: int | None) -> float | None:
+def _at(curve: dict, n: int | None, key: str = "pct_gmm") -> float | None:
     if n is None:
         return None
     hit = np.flatnonzero(curve["gyration"] == n)
     if not hit.size:
         return None
-    value = float(curve["pct_gmm"][hit[0]])
+    value = float(curve[key][hit[0]])
     return value if math.isfinite(value) else None
 
 
@@ -70,9 +72,11 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
                "pct_gmm_nmax": _at(curve, levels.get("nmax")),
                "va": None if pct_ndes is None else 100.0 - pct_ndes,
                "va_measured": w["row"]["va"], "problem": None}
-        if pct_ndes is not None and pct_ndes >= 100.0:
-            # no air voids left: the model has left the range where it describes the mix
-            row["problem"] = f"{pct_ndes:.1f} %Gmm"
+        terms_ndes = _at(curve, levels["ndes"], "terms_pct_gmm")
+        if terms_ndes is not None and terms_ndes >= 100.0:
+            # no air voids left: the model's terms pass phi = 1 before Ndes, so its Va there is
+            # the air-voids bound's, not the mechanisms' (docs/model.md)
+            row["problem"] = f"{terms_ndes:.1f} %Gmm"
             row["va"] = None
         rows.append(row)
     version = next(iter(curves.values()))["calibration_version"]
