@@ -161,6 +161,57 @@ def test_qc_date_range_and_text_output(production):
     assert f"va: beyond tolerance: {specimen_id(HIDDEN)} (2026-04-03)" in text
 
 
+def test_qc_leaves_out_an_excluded_specimen_and_says_so(production, tmp_path):
+    """An excluded specimen counts in no mean: not in the charts or their control limits
+    (as on the mix sheet), but listed with its reason."""
+    import shutil
+
+    from click.testing import CliRunner
+
+    from labtool.cli import cli
+
+    db = tmp_path / "copy.db"
+    shutil.copy(production, db)
+    hidden = specimen_id(HIDDEN)
+    out = CliRunner().invoke(cli, ["--db", str(db), "exclude", hidden, "--reason", "mould leaked"])
+    assert out.exit_code == 0, out.output
+    before = {x["key"]: x for x in json.loads(_qc(production, "--json").stdout)["quantities"]}
+    res = json.loads(_qc(db, "--json", "--criteria", "dot-production").stdout)
+    assert res["n_specimens"] == 47
+    assert res["left_out"] == [{"id": hidden, "kind": "excluded", "reason": "excluded: mould leaked",
+                                "by": res["left_out"][0]["by"], "at": res["left_out"][0]["at"],
+                                "date": "2026-04-03"}]
+    q = {x["key"]: x for x in res["quantities"]}
+    assert hidden not in [p["specimen"] for p in q["va"]["points"]]
+    assert not [f for f in q["va"]["flags"] if f["rule"] == "beyond tolerance"]
+    # the centre line is the mean of the 47 others
+    others = [p["value"] for p in before["va"]["points"] if p["specimen"] != hidden]
+    assert q["va"]["control"]["centre"] == pytest.approx(sum(others) / 47, rel=1e-12)
+    text = _qc(db).stdout
+    assert f"not charted (1, left out of the mix's means): {hidden} (excluded: mould leaked)" in text
+    # the export keeps every specimen and says which one the means leave out, and why
+    from openpyxl import load_workbook
+
+    xlsx = tmp_path / "plant.xlsx"
+    out = CliRunner().invoke(cli, ["--db", str(db), "export", MIX_ID, "-o", str(xlsx)], catch_exceptions=False)
+    assert out.exit_code == 0, out.output
+    rows = list(load_workbook(xlsx, read_only=True)["Specimens"].iter_rows(values_only=True))
+    assert rows[0][-1] == "left out of the means"
+    status = {r[0]: r[-1] for r in rows[1:] if r[0]}
+    assert len(status) == 48 and status[hidden] == "excluded: mould leaked"
+    assert {v for k, v in status.items() if k != hidden} == {None}  # an empty cell
+    # the summary sheet's charts leave it out too, and do not count it as undated
+    from labtool.report.sheet import mix_sheet
+    from labtool.store.db import connect
+
+    conn = connect(db)
+    qc = mix_sheet(conn, MIX_ID, date="2026-12-01").data["qc"]
+    conn.close()
+    assert qc["n_points"] == 47 and qc["left_out"] == 1 and qc["undated"] == 0
+    va = next(x for x in qc["quantities"] if x["key"] == "va")
+    assert va["control"]["centre"] == pytest.approx(q["va"]["control"]["centre"], rel=1e-12)
+
+
 def test_qc_lists_specimens_without_an_iso_date(run, tmp_path):
     # import stores dates as ISO 8601 ('30.05.2019' becomes 2019-05-30); a log without a date is undated
     log = (ROOT / "sample_data" / "paper-3N" / "3N30-4_semicolon.csv").read_bytes().decode("cp1252")

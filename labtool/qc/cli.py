@@ -61,6 +61,9 @@ def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, as_json):
     if result["undated"]:
         click.echo(f"warning: {len(result['undated'])} specimens have no ISO 8601 compaction date and are not charted",
                    err=True)
+    if result["left_out"]:
+        click.echo(f"not charted ({len(result['left_out'])}, left out of the mix's means): "
+                   + "; ".join(f"{x['id']} ({x['reason']})" for x in result["left_out"]))
     click.echo(f"{'quantity':<22} {'n':>5} {'mean':>8} {'sd':>7} {'min':>8} {'max':>8} {'target':>8} "
                f"{'tolerance':>17} {'out':>4} {'flags':>5}")
     for q in result["quantities"]:

@@ -18,6 +18,7 @@ from labtool.errors import LabtoolError
 from labtool.qc import charts
 from labtool.qc.tolerances import QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
+from labtool.store.status import absorption_by_specimen, exclusions, status_of
 from labtool.volumetrics import CriteriaError, load_criteria, mix_properties
 from labtool.volumetrics.analysis import level_volumetrics
 
@@ -75,18 +76,27 @@ def load_set(criteria):
 
 def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = None,
                       date_from: str | None = None, date_to: str | None = None):
-    """(points, undated ids): a point per dated specimen of ``mix`` in compaction order, with
-    the design-level values of ``level_volumetrics`` (the same numbers ``specimen_volumetrics``
-    gives, without its curve indices)."""
+    """(points, undated ids, left out): a point per dated specimen of ``mix`` in compaction
+    order, with the design-level values of ``level_volumetrics`` (the same numbers
+    ``specimen_volumetrics`` gives, without its curve indices). The specimens the mix's means
+    leave out (excluded with ``labtool exclude``, or flagged: no measured Gmb, SSD absorption
+    above 2 %; ``labtool.store.status``) are not charted, as on the mix sheet: they come back
+    in ``left out`` as ``{"id", "kind", "reason", "date"}``."""
     rows, undated = dated_specimens(conn, mix.id, date_from, date_to)
     gmms = log_gmm(conn, mix.id)
     by_id = {r["id"]: r for r in rows}
     levels = crit.levels(mix.traffic_mesal, mix.ndes, ndes)
-    points = []
+    excluded = exclusions(conn, mix.id)
+    absorption = absorption_by_specimen(conn, mix.id)
+    points, left_out = [], []
     for curve in iter_curves(conn, mix.id, [r["id"] for r in rows]):
+        status = status_of(curve, excluded, absorption.get(curve.id))
+        if status is not None:
+            left_out.append({**status, "date": compaction_date(by_id[curve.id]["compacted_on"])})
+            continue
         values, _, _ = level_volumetrics(curve, mix, levels)
         points.append(point(by_id[curve.id], values, gmms.get(curve.id)))
-    return points, undated
+    return points, undated, left_out
 
 
 def quantity_charts(points: list[dict], limits: dict) -> list[dict]:
@@ -128,15 +138,17 @@ def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: s
     compaction date (``date_from``..``date_to``, YYYY-MM-DD, inclusive), against the target
     and tolerance limits of the criteria set (``[[tolerance]]`` rows, else its design
     criteria), with the individuals/moving-range control limits and the run-rule flags.
-    JSON-ready."""
+    Specimens the mix's means leave out are listed in ``left_out`` with the reason, not
+    charted. JSON-ready."""
     mix = load_mix(conn, mix_id)
     crit = load_set(criteria)
     limits, levels = mix_limits(conn, mix, crit, ndes)
-    points, undated = production_points(conn, mix, crit, ndes, date_from, date_to)
+    points, undated, left_out = production_points(conn, mix, crit, ndes, date_from, date_to)
     return {"mix": mix.id, "criteria": crit.describe(), "from": date_from, "to": date_to,
             "nini": levels.nini if levels else None, "ndes": levels.ndes if levels else None,
             "n_specimens": len(points), "first_date": points[0]["date"] if points else None,
             "last_date": points[-1]["date"] if points else None, "undated": undated,
+            "left_out": left_out,
             "rules": {"run_length": charts.RUN_LENGTH, "trend_length": charts.TREND_LENGTH,
                       "sigma_limits": charts.SIGMA_LIMITS},
             "quantities": quantity_charts(points, limits)}

@@ -93,10 +93,10 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
 
     ws = wb.create_sheet("Specimens")
     _table(ws, ["specimen", "mass g", "height at Ndes mm", "N final", "Gmb", "absorption %", "Gmm",
-                "correction C", "%Gmm at Ndes", "flags"],
+                "correction C", "%Gmm at Ndes", "flags", "left out of the means"],
            [[s["id"], s["mass_g"], s["height_ndes_mm"], s["n_final"], s["gmb"], s["absorption_pct"], s["gmm"],
-             s["correction"], s["pct_gmm_ndes"], s["flags"]] for s in d["specimens"]],
-           [None, "0.0", "0.0", "0", "0.000", "0.00", "0.000", "0.0000", "0.00", None])
+             s["correction"], s["pct_gmm_ndes"], s["flags"], s["status"] or ""] for s in d["specimens"]],
+           [None, "0.0", "0.0", "0", "0.000", "0.00", "0.000", "0.0000", "0.00", None, None])
 
     ws = wb.create_sheet("Volumetrics")
     end = _quantity_table(ws, d["volumetric_rows"], checks=True)

@@ -575,7 +575,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         limits_by_key, _ = mix_limits(conn, mix, crit, ndes)
         points.sort(key=lambda p: (p["date"], p["specimen"]))
         qc = {"quantities": quantity_charts(points, limits_by_key), "n_points": len(points),
-              "undated": len(rows) - len(points), "first_date": points[0]["date"] if points else None,
+              "undated": len(rows) - len(left_out) - len(points), "left_out": len(left_out),
+              "first_date": points[0]["date"] if points else None,
               "last_date": points[-1]["date"] if points else None}
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
     data = {

@@ -109,12 +109,17 @@ def status_of(curve: SpecimenCurve, excluded: dict[str, dict], absorption_pct: f
     return None
 
 
+def absorption_by_specimen(conn: sqlite3.Connection, mix_id: str) -> dict[str, float | None]:
+    """specimen id -> SSD water absorption [%] of its Gmb result, for :func:`status_of`."""
+    return dict(conn.execute("""SELECT s.id, b.absorption_pct FROM specimens s JOIN gmb_results b
+                                ON b.specimen_id = s.id WHERE s.mix_id = ?""", (mix_id,)).fetchall())
+
+
 def split_specimens(conn: sqlite3.Connection, mix_id: str, curves: list[SpecimenCurve], *,
                     include_flagged: bool = False) -> tuple[list[SpecimenCurve], list[dict]]:
     """(curves the mix's means use, left out: [{"id", "kind", "reason"}]) in curve order."""
     excluded = exclusions(conn, mix_id)
-    absorption = dict(conn.execute("""SELECT s.id, b.absorption_pct FROM specimens s JOIN gmb_results b
-                                      ON b.specimen_id = s.id WHERE s.mix_id = ?""", (mix_id,)).fetchall())
+    absorption = absorption_by_specimen(conn, mix_id)
     used, left_out = [], []
     for c in curves:
         status = status_of(c, excluded, absorption.get(c.id), include_flagged)
