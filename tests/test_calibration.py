@@ -221,6 +221,12 @@ def test_fhwa_calibration_runs_and_is_stored(store):
     assert overall["rmse_mean_shape"] == pytest.approx(1.04, abs=0.01)
     per_mix = {r["mix"]: r["rmse_hybrid"] for r in cal.summary["skill"]["mixes"]}
     assert per_mix["40RAP-P"] == pytest.approx(0.72, abs=0.01)  # the plateau mix
+    # the band, as printed by `calibrations show` (docs/calibration.md "The band")
+    band = cal.summary["skill"]["band"]
+    assert band["half_width_pct_gmm"][0] == pytest.approx(3.88, abs=0.01)
+    assert band["half_width_pct_gmm"][-1] == pytest.approx(2.96, abs=0.01)
+    assert "95 % band for a new specimen of an unseen mix: ± 3.88 / " in cal.report()
+    assert "%Gmm at N = 1 / 26 / 50 (Student's t with 2.4-5.6 degrees of freedom, from 3 mixes)" in cal.report()
     assert run.activated and active_calibration(store).version == 1
     # phi0 of each held-out mix from the packing index, within 1.5 %Gmm of its N = 0 mean
     for row in cal.summary["skill"]["mixes"]:

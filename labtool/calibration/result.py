@@ -369,6 +369,15 @@ def skill_lines(skill: dict) -> list[str]:
                      "calibration's prediction from the mix design; log-lin = C1 + k·log10 N regressed "
                      "on r50; mean = the other mixes' mean curve; shape* = that mean curve started at "
                      "the model's phi0 (shows what the model's shape adds); --json gives each fold's notes")
+    band = skill.get("band") or {}
+    if band.get("half_width_pct_gmm"):
+        n, half, dof = band["gyration"], band["half_width_pct_gmm"], band["dof"]
+        picks = sorted({0, len(n) // 2, len(n) - 1})
+        lines.append("95 % band for a new specimen of an unseen mix: ± "
+                     + " / ".join(f"{half[k]:.2f}" for k in picks) + " %Gmm at N = "
+                     + " / ".join(str(n[k]) for k in picks)
+                     + f" (Student's t with {min(dof):.1f}-{max(dof):.1f} degrees of freedom, "
+                     f"from {band['n_mixes']} mixes)")
     lines += skill.get("notes", [])
     return lines
 
