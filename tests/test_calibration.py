@@ -536,3 +536,18 @@ def test_excluded_specimens_stay_out_of_the_calibration(store):
     assert cal.summary["n_specimens"] == 8
     said = [d for d in cal.diagnostics if d.kind == "excluded" and d.subject == "40RAP-B-R2"]
     assert said and "cracked on extraction" in said[0].message
+
+
+def test_band_of_a_version_stored_before_the_two_level_band():
+    """A version stored with the earlier band (held-out RMS error × t with one degree of
+    freedom per fold) keeps it: half-width = t_factor·RMS, interpolated between gyrations."""
+    from types import SimpleNamespace
+
+    from labtool.calibration.predict import heldout_band
+
+    old = SimpleNamespace(label="v7", summary={"skill": {"band": {
+        "gyration": [1, 3], "rms_error_pct_gmm": [1.0, 2.0], "t_factor": 3.0, "n_folds": 3}}})
+    low, high, note, warnings = heldout_band(old, [1, 2, 3], np.array([90.0, 91.0, 92.0]))
+    assert_allclose(high - np.array([90.0, 91.0, 92.0]), [3.0, 4.5, 6.0])
+    assert_allclose(np.array([90.0, 91.0, 92.0]) - low, [3.0, 4.5, 6.0])
+    assert "held-out RMS error × 3.00" in note and warnings == []
