@@ -551,3 +551,21 @@ def test_band_of_a_version_stored_before_the_two_level_band():
     assert_allclose(high - np.array([90.0, 91.0, 92.0]), [3.0, 4.5, 6.0])
     assert_allclose(np.array([90.0, 91.0, 92.0]) - low, [3.0, 4.5, 6.0])
     assert "held-out RMS error × 3.00" in note and warnings == []
+
+
+def test_a_single_plateau_specimen_is_fitted_alone(store):
+    """One plateau specimen left (the other two 40RAP-P replicates excluded): fitted on its own
+    with the pooled values held, a problem of one unknown (its tau_rp). The sparse solver's
+    2-D trust-region step failed on it with an IndexError inside scipy."""
+    from labtool.store.status import exclude
+
+    import_files(store, [FHWA])
+    exclude(store, "40RAP-P-R2", "test: one plateau specimen left")
+    exclude(store, "40RAP-P-R3", "test: one plateau specimen left")
+    cal = calibrate(store, activate_anyway=True).calibration
+    fits = {f.specimen_id: f for f in cal.specimens}
+    assert set(fits) == {f"{m}-R{k}" for m in ("20RAP", "40RAP-B") for k in (1, 2, 3)} | {"40RAP-P-R1"}
+    alone = fits["40RAP-P-R1"]
+    assert not alone.used_in_curves and alone.parameters["tau_rp"].status == "fitted"
+    assert alone.rmse_pct_gmm < 0.6
+    assert {d.subject for d in cal.diagnostics if d.kind == "plateau"} == {"40RAP-P-R1"}

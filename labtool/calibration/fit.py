@@ -39,6 +39,8 @@ GLOBAL_PARAMS = {
     "eta_scale": ("-", True, 1e-2, 1e5),
 }
 GLOBAL_OPTION = {"rp_a": "rp_a", "rp_b": "rp_b", "rp_tau": "rp_tau", "eta_scale": "eta_scale"}
+SPARSE_MIN_UNKNOWNS = 3
+"""Fits with fewer unknowns use the dense trust-region solver (see :func:`fit_joint`)."""
 TAU_RP_GRID = np.geomspace(1.0, 1000.0, 61)
 """Deterministic starting grid for tau_rp (no random starts)."""
 
@@ -238,13 +240,17 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
     r_idx, c_idx = np.concatenate(r_idx), np.concatenate(c_idx)
     sparsity = coo_matrix((np.ones(r_idx.size, dtype=np.int8), (r_idx, c_idx)),
                           shape=(n_rows, x0.size)).tocsr()
-    res = least_squares(residuals, x0, bounds=(lo, hi), jac_sparsity=sparsity,
-                        method="trf", tr_solver="lsmr",
+    # The sparse (lsmr) trust-region step needs at least two unknowns: scipy's 2-D subspace
+    # step fails on one (a single plateau specimen fitted alone). Tiny problems go dense.
+    sparse = x0.size >= SPARSE_MIN_UNKNOWNS
+    res = least_squares(residuals, x0, bounds=(lo, hi), method="trf",
+                        **({"jac_sparsity": sparsity, "tr_solver": "lsmr"} if sparse else {"tr_solver": "exact"}),
                         x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=200 * (1 + ng))
     x = res.x
     # Pooled columns from the solver's Jacobian (dense, few); each specimen's own block
     # analytically (tau_rp, phi0) or by a central difference (eta_scale).
-    jac_g = res.jac[:rows[-1], :ng].toarray() if ng else np.zeros((rows[-1], 0))
+    jac = res.jac.toarray() if sparse else np.asarray(res.jac)
+    jac_g = jac[:rows[-1], :ng] if ng else np.zeros((rows[-1], 0))
     dphi_final = dphi_all(unpack(res.x))
     # trf keeps iterates strictly inside the bounds, so "at a bound" also means within a
     # hair of one (in the fitted space).
