@@ -29,7 +29,7 @@ def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int) -> dict:
     mp = predict_mix(conn, mix_id, n_max)
     p = mp.prediction
     return {"gyration": p.gyration, "pct_gmm": p.pct_gmm,
-            "terms_pct_gmm": 100.0 * (p.phi_vp + p.xi * p.dphi_rp),
+            "terms_pct_gmm": 100.0 * p.phi_terms,
             "band_low": mp.band_low_pct_gmm, "band_high": mp.band_high_pct_gmm,
             "calibration_version": mp.calibration_version, "warnings": list(mp.warnings)}
 

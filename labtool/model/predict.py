@@ -326,6 +326,12 @@ class Prediction:
     readings: dict
     warnings: list = field(default_factory=list)
 
+    @property
+    def phi_terms(self) -> np.ndarray:
+        """Eq. 10's sum phi_vp + xi·dphi_rp before the air-voids bound [-] (phi is the bounded
+        curve; the two agree below about 0.97)."""
+        return self.phi_vp + self.xi * self.dphi_rp
+
     def to_json_dict(self) -> dict:
         """JSON-ready dict: mix, inputs (value/unit/source), readings, warnings, curve."""
         curve = {name: getattr(self, name).tolist() for name in CSV_COLUMNS}
