@@ -85,7 +85,8 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
         which = "every trial" if len(failed) == len(rows) else ", ".join(r["mix"] for r in failed)
         detail = ", ".join(f"{r['problem']} at Pb {r['pb_pct']:g} %" for r in failed)
         reason = (f"with calibration {version} the model predicts no air voids left at Ndes for {which} "
-                  f"({detail}), outside what it describes" if failed else "fewer than two trials with a predicted Va")
+                  f"(its terms reach {detail}), outside what it describes" if failed
+                  else "fewer than two trials with a predicted Va")
         return {"available": False, "calibration_version": version, "reason": reason, "trials": rows}
     va_fit = smooth_fit([r["pb_pct"] for r in rows], [r["va"] for r in rows])
     optimum, why = None, None
