@@ -22,8 +22,9 @@ from labtool.model import ModelOptions, parse_option_assignments
 
 from .data import SpecimenData, inputs_hash, load_specimens
 from .fit import GLOBAL_PARAMS, fit_joint
-from .result import PHI0_BASES, Calibration, Diagnostic, Relation, SpecimenFit, basis_value
+from .result import PHI0_BASES, Calibration, Diagnostic, Parameter, Relation, SpecimenFit, basis_value
 from .store import find_identical, load_calibration, save_calibration, activate
+from .terminal import NAMES as TERMINAL_NAMES, UNITS as TERMINAL_UNITS, fit_terminal
 
 CURVE_DEGREE = {"parabola": 2, "line": 1, "constant": 0}
 FREE_CHOICES = ("tau_rp", "phi0", "eta_scale")
@@ -380,6 +381,9 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
     if settings.phi0_basis not in PHI0_BASES:
         raise LabtoolError(f"phi0 basis {settings.phi0_basis!r} is not known; choose from {', '.join(PHI0_BASES)}")
     specimens = sorted(specimens, key=lambda s: s.id)
+    if options.compaction == "terminal":
+        return _terminal_calibration(specimens, options, settings, skipped=skipped,
+                                     other_inputs=other_inputs)
     main = [s for s in specimens if settings.include_plateau or s.plateau is None]
     aside = [s for s in specimens if not (settings.include_plateau or s.plateau is None)]
     diagnostics: list[Diagnostic] = []
@@ -491,6 +495,121 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
         version=None, created_at=datetime.now(timezone.utc).isoformat(timespec="seconds"),
         inputs_sha256=inputs_hash(specimens, setd, opts), settings=setd, options=opts,
         parameters=fit.globals_, correlations=corr, tau_rp_curve=tau_curve,
+        phi0_relation=phi0_rel, specimens=tuple(spec_fits), diagnostics=tuple(diagnostics),
+        libraries=libraries(), summary=summary, tool_version=labtool.__version__,
+        command=" ".join(["labtool", *sys.argv[1:]]) if sys.argv else "labtool calibrate")
+
+
+def _defaulted_gsb(s: SpecimenData) -> bool:
+    return s.inputs.quantities["gsb"].source == "default"
+
+
+def _terminal_calibration(specimens, options, settings, *, skipped=(), other_inputs=()) -> Calibration:
+    """The terminal reading's calibration (labtool.calibration.terminal) as a stored version:
+    pooled phi0_c, terminal_c, eta_scale, progress_weight and tau_rp; the phi0 relation
+    phi0 = phi0_c·packing index; tau_rp one value (a constant ln tau_rp).
+
+    A mix whose Gsb was not given is left out with a diagnostic: the packing index that
+    carries phi0 and the terminal density is Phi_CPM·Gsb/(Gmm·Ps), and a defaulted Gsb would
+    steer both silently. Plateau specimens stay in: a plateau is the terminal density the
+    reading is built to reach."""
+    diagnostics: list[Diagnostic] = [Diagnostic("excluded", sid, f"specimen {sid} not fitted: {why}")
+                                     for sid, why in skipped]
+    used = []
+    for s in specimens:
+        if _defaulted_gsb(s):
+            diagnostics.append(Diagnostic("excluded", s.id, (
+                f"specimen {s.id} not fitted: mix {s.mix_id} has no Gsb (the default would enter "
+                "the packing index that sets phi0 and the terminal density)")))
+        else:
+            used.append(s)
+    if not used:
+        raise LabtoolError("calibrate: no specimen has a mix with a given Gsb; the terminal reading "
+                           "needs Gsb (give it in the mix design, or use --option compaction=additive)")
+    fit = fit_terminal(used, options)
+    params = {}
+    for name in TERMINAL_NAMES:
+        value, se = fit.values[name], fit.stderr[name]
+        status = "at_bound" if name in fit.at_bound else "fitted"
+        lo = hi = None
+        if se is not None and status == "fitted":
+            if name in ("eta_scale", "tau_rp"):  # fitted in logs: a log-symmetric interval
+                lo, hi = value * math.exp(-1.96 * se / value), value * math.exp(1.96 * se / value)
+            else:
+                lo, hi = value - 1.96 * se, value + 1.96 * se
+        params[name] = Parameter(name, value, se if status == "fitted" else None, lo, hi,
+                                 TERMINAL_UNITS[name], status)
+    for name in ("rp_a", "rp_b", "rp_tau"):
+        params[name] = Parameter(name, getattr(options, name), unit="-", status="fixed")
+    for name in TERMINAL_NAMES:
+        diagnostics += _identifiability(name, "pooled fit", params[name], None, None, "terminal reading")
+    diagnostics += _correlations("pooled fit", fit.corr, list(TERMINAL_NAMES), "terminal reading")
+    if not fit.success:
+        diagnostics.append(Diagnostic("fallback", "pooled fit", f"least squares did not converge: {fit.message}"))
+
+    r50 = [s.r50_mm for s in used]
+    ln_tau = math.log(fit.values["tau_rp"])
+    se_ln = (fit.stderr["tau_rp"] / fit.values["tau_rp"]) if fit.stderr["tau_rp"] else float("nan")
+    tau_curve = Relation(quantity="ln_tau_rp", basis="r50_mm", kind="constant", requested="constant",
+                         coefficients=(ln_tau,), covariance=((se_ln ** 2,),),
+                         x_range=(float(min(r50)), float(max(r50))), n_specimens=len(used),
+                         n_distinct_x=len({round(x, 9) for x in r50}),
+                         note="terminal reading: one pooled tau_rp")
+    index = [float(s.inputs.packing_index) for s in used]
+    c0, c0_se = fit.values["phi0_c"], fit.stderr["phi0_c"]
+    measured = {}
+    for s in used:
+        if s.phi0_measured is not None:
+            measured.setdefault(s.mix_id, []).append(math.log(s.phi0_measured / s.inputs.packing_index))
+    means = [float(np.mean(v)) for v in measured.values()]
+    between = float(np.std(means, ddof=1)) if len(means) >= 2 else None
+    phi0_rel = Relation(quantity="phi0", basis="packing_index", kind="proportional", requested="proportional",
+                        coefficients=(c0, 0.0), covariance=(((c0_se or float("nan")) ** 2, 0.0), (0.0, 0.0)),
+                        x_range=(min(index), max(index)), n_specimens=len(used),
+                        n_distinct_x=len({round(x, 9) for x in index}),
+                        residual_sd=None if between is None else between * c0 * float(np.mean(index)),
+                        note=None if measured else "no N = 0 reading: phi0_c rests on the design summaries' Nini",
+                        between_sd=between, n_groups=len(means) or None)
+    spec_fits = []
+    for j, s in enumerate(used):
+        phi0 = Parameter("phi0", fit.phi0_used[j], unit="-", status="fixed")
+        tau = Parameter("tau_rp", fit.values["tau_rp"], unit="gyrations", status="fixed")
+        source = ("measured at N = 0" if s.phi0_measured is not None else
+                  f"phi0 relation ({s.curve.flags and 'design summary' or 'no N = 0 reading'})")
+        resid = fit.model_pct[j] - 100 * s.phi
+        ss_tot = float(np.sum((100 * s.phi - 100 * s.phi.mean()) ** 2))
+        spec_fits.append(SpecimenFit(
+            specimen_id=s.id, mix_id=s.mix_id, import_sha256=s.import_sha256,
+            content_sha256=s.content_sha256, r50_mm=s.r50_mm, n_points=int(s.n.size),
+            n_first=int(s.n[0]), n_last=int(s.n[-1]), parameters={"tau_rp": tau, "phi0": phi0},
+            phi0_source=source, rmse_pct_gmm=fit.rmse[j],
+            r2=None if ss_tot == 0 else 1.0 - float(resid @ resid) / ss_tot,
+            bounds_hit=(), used_in_curves=True,
+            notes=("plateau: kept (the terminal reading reaches it)",) if s.plateau else ()))
+        if fit.rmse[j] > POOR_FIT_PCT_GMM:
+            diagnostics.append(Diagnostic("poor_fit", s.id, f"specimen {s.id}: RMSE {fit.rmse[j]:.2f} %Gmm "
+                                          f"over N = {int(s.n[0])}..{int(s.n[-1])} (> {POOR_FIT_PCT_GMM:g})"))
+    for mix_id, inputs in other_inputs:
+        x = float(inputs.packing_index)
+        if not phi0_rel.inside(x):
+            diagnostics.append(Diagnostic("outside_range", mix_id, (
+                f"mix {mix_id}: packing index {x:.3f} lies outside the calibrated range "
+                f"{phi0_rel.x_range[0]:.3f}-{phi0_rel.x_range[1]:.3f}: its predictions extrapolate")))
+    diagnostics += _outliers(used)
+    rms = float(np.sqrt(np.mean(np.concatenate([fit.model_pct[j] - 100 * s.phi for j, s in enumerate(used)]) ** 2)))
+    summary = {"n_specimens": len(spec_fits), "n_mixes": len({s.mix_id for s in used}),
+               "n_pooled": len(used), "n_used_in_curves": len(used), "fit_range": "N = 1..Ndes (design summaries: Nini, Ndes, Nmax)",
+               "rmse_pct_gmm": rms, "objective_evaluations": fit.evaluations, "converged": fit.success,
+               "n_design_summaries": sum(1 for s in used if "design_summary" in s.curve.flags)}
+    corr = {"names": list(TERMINAL_NAMES), "matrix": None if fit.corr is None else
+            [[float(v) if np.isfinite(v) else None for v in row] for row in fit.corr]}
+    opts = options.readings()
+    setd = {**settings.as_dict(), "free": [], "pooled": list(TERMINAL_NAMES), "curve": "constant",
+            "include_plateau": True}
+    return Calibration(
+        version=None, created_at=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        inputs_sha256=inputs_hash(used, setd, opts), settings=setd, options=opts,
+        parameters=params, correlations=corr, tau_rp_curve=tau_curve,
         phi0_relation=phi0_rel, specimens=tuple(spec_fits), diagnostics=tuple(diagnostics),
         libraries=libraries(), summary=summary, tool_version=labtool.__version__,
         command=" ".join(["labtool", *sys.argv[1:]]) if sys.argv else "labtool calibrate")

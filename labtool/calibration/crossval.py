@@ -28,6 +28,7 @@ from labtool.model import voids_bound, xi
 
 from .data import SpecimenData
 from .fit import dphi_rp_pooled, g_vp_scaled
+from .terminal import specimen_curve
 
 LEAVE_ONE_OUT_MIXES = 10
 """Up to this many mixes, each mix is held out in turn."""
@@ -55,6 +56,9 @@ def hybrid_pct_gmm(cal, s: SpecimenData, options) -> tuple[np.ndarray, float, fl
     phi0, tau_rp). Eq. 10 with phi0 from the phi0 relation, tau_rp from the curve, and the
     pooled eta_scale (Eq. 6a) and Eq. 7 parameters; g_vp is rescaled, not re-solved."""
     g = {name: p.value for name, p in cal.parameters.items()}
+    if "terminal_c" in g:  # the terminal reading: pooled values, phi0 from the relation
+        phi, phi0, _ = specimen_curve(s, g, options, own_phi0=False)
+        return 100.0 * phi, phi0, g["tau_rp"]
     phi0, _, _ = cal.phi0_for(s.inputs)
     tau, _ = cal.tau_rp_for(s.r50_mm)
     tau = max(tau, 1e-6)
@@ -63,17 +67,32 @@ def hybrid_pct_gmm(cal, s: SpecimenData, options) -> tuple[np.ndarray, float, fl
     return 100.0 * voids_bound(phi0 * gvp + xi(s.n, tau) * dphi, options), phi0, tau
 
 
+def log_interp(n, n_ref, y_ref) -> np.ndarray:
+    """y at gyrations n from points (n_ref, y_ref), linear in log10 N, extended beyond the
+    points along the nearest segment (a design summary has only Nini, Ndes and Nmax)."""
+    x, xr, yr = np.log10(np.asarray(n, float)), np.log10(np.asarray(n_ref, float)), np.asarray(y_ref, float)
+    if xr.size == 1:
+        return np.full(x.shape, yr[0])
+    y = np.interp(x, xr, yr)
+    lo, hi = x < xr[0], x > xr[-1]
+    y[lo] = yr[0] + (x[lo] - xr[0]) * (yr[1] - yr[0]) / (xr[1] - xr[0])
+    y[hi] = yr[-1] + (x[hi] - xr[-1]) * (yr[-1] - yr[-2]) / (xr[-1] - xr[-2])
+    return y
+
+
 def mean_curve(train: list[SpecimenData]) -> tuple[np.ndarray, np.ndarray, float]:
     """(N, mean %Gmm over the mixes of their mean curves, mean %Gmm at N = 0 of those with
-    a reading) on the gyrations every training specimen has."""
-    common = sorted(set.intersection(*[set(s.n.tolist()) for s in train]))
-    n = np.asarray(common, float)
+    a reading) on every gyration any training specimen has; each mix's mean curve is taken
+    on its own gyrations and read at the others linearly in log N (:func:`log_interp`)."""
+    n = np.asarray(sorted(set().union(*[set(s.n.tolist()) for s in train])), float)
     by_mix: dict[str, list] = {}
     for s in train:
         by_mix.setdefault(s.mix_id, []).append(s)
     curves, starts = [], []
     for group in by_mix.values():
-        curves.append(np.mean([100.0 * s.phi[np.searchsorted(s.n, n)] for s in group], axis=0))
+        common = np.asarray(sorted(set.intersection(*[set(s.n.tolist()) for s in group])), float)
+        own = np.mean([100.0 * s.phi[np.searchsorted(s.n, common)] for s in group], axis=0)
+        curves.append(log_interp(n, common, own))
         zero = [100.0 * s.phi0_measured for s in group if s.phi0_measured is not None]
         if zero:
             starts.append(float(np.mean(zero)))
@@ -175,7 +194,7 @@ def cross_validate(specimens: list[SpecimenData], options, settings, progress=No
                 pred, phi0, _ = hybrid_pct_gmm(cal, s, options)
                 meas = 100.0 * s.phi
                 loglin = rel_c1.value(s.r50_mm)[0] + rel_k.value(s.r50_mm)[0] * np.log10(s.n)
-                mean = np.interp(s.n, mc_n, mc_pct)
+                mean = log_interp(s.n, mc_n, mc_pct)
                 e["hybrid"].append(pred - meas)
                 e["loglinear"].append(loglin - meas)
                 e["mean_curve"].append(mean - meas)

@@ -218,13 +218,15 @@ class Calibration:
         if base is None:
             # Readings added later take the value that was in force before they existed.
             known = {"rheology": "phi_fam", "rp_time": "paper", "voids_bound": "none",
-                     **self.options}
+                     "compaction": "additive", **self.options}
             for k, v in list(known.items()):
                 if isinstance(v, list):
                     known[k] = tuple(v)
             base = ModelOptions(**known)
         lo, hi = self.tau_rp_curve.x_range
-        return base.with_overrides(
+        terminal = {k: self.parameters[k].value for k in ("terminal_c", "progress_weight")
+                    if k in self.parameters}
+        return base.with_overrides(**terminal,
             rp_a=self.parameters["rp_a"].value, rp_b=self.parameters["rp_b"].value,
             rp_tau=self.parameters["rp_tau"].value,
             eta_scale=self.parameters["eta_scale"].value if "eta_scale" in self.parameters else base.eta_scale,
@@ -302,10 +304,16 @@ class Calibration:
             lines.append(f"  {s.get('n_specimens')} specimens of {s.get('n_mixes')} mixes, "
                          f"fit over {s.get('fit_range')}; overall RMSE "
                          f"{s.get('rmse_pct_gmm', float('nan')):.3f} %Gmm")
-        lines.append("pooled parameters (eta_scale: Eq. 6a; rp_a, rp_b, rp_tau: Eq. 7):")
+        terminal = "terminal_c" in self.parameters
+        lines.append("pooled parameters (terminal reading of Eq. 10: phi0_c, terminal_c, progress_weight, "
+                     "tau_rp; eta_scale: Eq. 6a; rp_a, rp_b, rp_tau: Eq. 7):" if terminal else
+                     "pooled parameters (eta_scale: Eq. 6a; rp_a, rp_b, rp_tau: Eq. 7):")
         lines += ["  " + p.line() for p in self.parameters.values()]
         held = [name for name, p in self.parameters.items() if p.status == "fixed"]
-        if held:
+        if held and terminal:
+            lines.append(f"  held, not fitted: {', '.join(held)} — in the terminal reading Eq. 7 sets only "
+                         "the rearrangement's share of the progress, and A cancels from it (docs/model.md)")
+        elif held:
             lines.append(f"  held, not fitted: {', '.join(held)} — the data cannot separate them: Eq. 7's "
                          "B and tau trade against A (|corr| > 0.99 when pooled together), and A against "
                          "each specimen's tau_rp through A·xi(N); each tau_rp is tied to ln tau_rp(r50) "

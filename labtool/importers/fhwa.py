@@ -25,6 +25,7 @@ from labtool.errors import Problem, column_letter
 from labtool.importers.cells import clean_text, norm_label, parse_number
 from labtool.importers.parsed import ParsedGmm, ParsedGyration, ParsedMix, ParsedSpecimen, Where
 from labtool.importers.tables import Sheet, Table
+from labtool.volumetrics.formulas import gsb_from_vma
 
 
 def mix_name(cell) -> str | None:
@@ -147,6 +148,11 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
                 setattr(mix, attr, float(value))
         mix.notes = "FHWA TFHRC PITC study (MIT licence); as-built JMF values where given"
         mix.extra = {"jmf_as_designed": designed, "jmf_as_built": built}
+        gmm, va, vma = (built.get(k, designed.get(k)) for k in ("gmm", "va at ndes pct", "vma pct"))
+        if all(isinstance(v, float) for v in (gmm, va, vma)) and mix.pb_pct is not None:
+            # The workbook gives no Gsb; its JMF's VMA and Va at Ndes imply one (docs/import-formats.md).
+            mix.gsb = gsb_from_vma(gmm, va, mix.pb_pct, vma)
+            mix.extra["gsb_source"] = "JMF: Gsb = Gmm·(1 - Va/100)·(100 - Pb)/(100 - VMA)"
         mixes[m] = mix
     gmms = []
     for m, mix in mixes.items():

@@ -49,6 +49,16 @@ for hundreds. The factor is the pooled eta_scale calibrated on the FHWA PITC cur
 (63 with Eq. 7's A pooled beside it, 49 without), rounded; a calibration refits a pooled
 multiplier eta_scale on top of it (docs/model.md, "Eq. 6a reading")."""
 
+TERMINAL_C = 1.26
+"""Uncalibrated terminal-packing coefficient of the terminal reading of Eq. 10 [-]: the value
+calibrated on the three FHWA PITC mixes (1.263, with eta_scale 2.15, progress_weight 0.62 and
+tau_rp 4.2 pooled), rounded; a calibration refits it (docs/model.md, "Eq. 10, terminal
+reading")."""
+
+PROGRESS_WEIGHT = 0.62
+"""Uncalibrated share of the terminal reading's progress carried by the visco-plastic gap
+closure [-] (FHWA PITC calibration, rounded; docs/model.md)."""
+
 TABLE1_R50_MM = (1.41, 1.54, 1.68)
 """Median radii printed in the paper's Table 1 for 3N30, 3N50, 3N100 [mm]."""
 
@@ -88,6 +98,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "rp_length": ("radius", "diameter"),
     "rp_time": ("paper", "gyrations"),
     "voids_bound": ("soft", "none"),
+    "compaction": ("terminal", "additive"),
     "pan_lower": ("half_finest", "quarter_finest", "tenth_finest"),
     "r50_definition": ("log_linear", "linear", "geometric_mean"),
     "ode_solver": ("LSODA", "RK45", "DOP853", "Radau", "BDF"),
@@ -141,6 +152,13 @@ class ModelOptions:
     tau_rp_r50_range_mm: tuple[float, float] = _opt((1.41, 1.68), "mm",
                                                     "r50 range the tau_rp curve was fitted on")
     eta_scale: float = _opt(1.0, "-", "multiplier on eta_t (ageing, RAP); docs/calibration.md")
+    compaction: str = _opt("terminal", "-", "Eq. 10 reading: the mechanisms set the rate of "
+                           "compaction toward the mix's own terminal density (terminal, default) or "
+                           "their volume fractions add (additive, the paper's); docs/model.md")
+    terminal_c: float = _opt(TERMINAL_C, "-", "terminal reading: the skeleton's terminal packing as a "
+                             "multiple of its CPM packing, phi_T = c_T·Phi_CPM·Gsb/(Gmm·Ps); docs/model.md")
+    progress_weight: float = _opt(PROGRESS_WEIGHT, "-", "terminal reading: share w of the progress "
+                                  "P(N) carried by the visco-plastic gap closure (the rest by Eqs. 7-9)")
 
     def __post_init__(self) -> None:
         for name, valid in CHOICES.items():
@@ -154,6 +172,12 @@ class ModelOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"option {name}={value!r} must be a finite number > 0")
+        if not (isinstance(self.terminal_c, (int, float)) and math.isfinite(self.terminal_c)
+                and 0.5 <= self.terminal_c <= 2.0):
+            raise ValueError(f"option terminal_c={self.terminal_c!r} must be a number in 0.5-2 "
+                             "(the terminal packing as a multiple of the CPM packing)")
+        if not (isinstance(self.progress_weight, (int, float)) and 0.0 <= self.progress_weight <= 1.0):
+            raise ValueError(f"option progress_weight={self.progress_weight!r} must be a number in 0-1")
         for name in ("rp_a", "rp_b"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):

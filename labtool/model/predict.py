@@ -25,6 +25,7 @@ from .params import (COARSE_LIMIT_MM, DEFAULT_GB, DEFAULT_GSB, DEFAULT_PB_PCT,
                      PRESSURE_IMPOSED_FACTOR, WATER_DENSITY_KG_M3, ModelOptions)
 from .rearrangement import rearrangement_total
 from .redistribution import balancing_point, xi
+from .terminal import progress, rp_progress, terminal_fraction, unbounded_curve, vp_progress
 
 CSV_COLUMNS = ("gyration", "phi_vp", "dphi_rp", "xi", "phi", "pct_gmm")
 """Columns of :meth:`Prediction.csv_rows`."""
@@ -325,11 +326,18 @@ class Prediction:
     inputs: dict
     readings: dict
     warnings: list = field(default_factory=list)
+    progress: np.ndarray | None = None
+    """Terminal reading: P(N), the share of the way from phi0 to phi_T [-] (None: additive)."""
+    phi_unbounded: np.ndarray | None = None
+    """Terminal reading: phi0 + (phi_T - phi0)·P(N) before the air-voids bound [-]."""
 
     @property
     def phi_terms(self) -> np.ndarray:
-        """Eq. 10's sum phi_vp + xi·dphi_rp before the air-voids bound [-] (phi is the bounded
-        curve; the two agree below about 0.97)."""
+        """Eq. 10 before the air-voids bound [-] (phi is the bounded curve; the two agree below
+        about 0.97): the terminal reading's phi0 + (phi_T - phi0)·P(N), or the additive sum
+        phi_vp + xi·dphi_rp."""
+        if self.phi_unbounded is not None:
+            return self.phi_unbounded
         return self.phi_vp + self.xi * self.dphi_rp
 
     def to_json_dict(self) -> dict:
@@ -385,11 +393,23 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     tau_rp, tau_source, tau_warnings = balancing_point(inputs.r50_mm, options, where)
     xi_n = xi(terms.gyration, tau_rp)
     phi_vp = phi0 * terms.g_vp
-    phi_u = phi_vp + xi_n * terms.dphi_rp
-    phi = voids_bound(phi_u, options)
     warnings = list(inputs.warnings) + tau_warnings
+    share = phi_terminal = None
+    if options.compaction == "terminal":
+        share = terminal_progress(terms, tau_rp)
+        phi_terminal = terminal_fraction(inputs.packing_index, options.terminal_c)
+        phi_u = unbounded_curve(phi0, phi_terminal, share)
+    else:
+        phi_u = phi_vp + xi_n * terms.dphi_rp
+    phi = voids_bound(phi_u, options)
     over = phi_u > 1.0
-    if np.any(over):
+    if share is not None:
+        if phi_terminal > 1.0:
+            warnings.append(
+                f"{where}: terminal density {100 * phi_terminal:.1f} %Gmm is above 100: the "
+                "aggregate's terminal voids are smaller than the effective binder volume "
+                "(over-filled), so the curve flattens at the air-voids bound")
+    elif np.any(over):
         first = _number(terms.gyration[over].min())
         if options.voids_bound == "none":
             warnings.append(
@@ -403,6 +423,22 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     used = inputs.as_dict()
     used["tau_rp"] = Quantity(tau_rp, "gyrations", tau_source).as_dict()
     used["phi0"] = Quantity(float(phi0), "-", phi0_source).as_dict()
+    if phi_terminal is not None:
+        used["phi_terminal"] = Quantity(float(phi_terminal), "-", (
+            f"c_T·Phi_CPM·Gsb/(Gmm·Ps), c_T = {options.terminal_c:.4g} (terminal reading of Eq. 10)")).as_dict()
     return Prediction(mix_id=mix.id, gyration=terms.gyration, phi_vp=phi_vp,
                       dphi_rp=terms.dphi_rp, xi=xi_n, phi=phi, pct_gmm=100.0 * phi,
-                      inputs=used, readings=options.readings(), warnings=warnings)
+                      inputs=used, readings=options.readings(), warnings=warnings,
+                      progress=share, phi_unbounded=phi_u if share is not None else None)
+
+
+def terminal_progress(terms: ModelTerms, tau_rp):
+    """P(N) of the terminal reading from precomputed terms [-]: the options' progress_weight
+    times the gap closed (Eq. 4) plus the rest times the rearrangement done (Eqs. 7-9)."""
+    opts = terms.options
+    if not opts.rp_a > 0:
+        raise ModelInputError("option rp_a must be > 0 in the terminal reading of Eq. 10 "
+                              "(the rearrangement share is dphi_rp/(1.5·A))")
+    return progress(vp_progress(terms.gap_m, terms.inputs.cell.h0_m),
+                    rp_progress(terms.gyration, tau_rp, terms.dphi_rp, opts.rp_a),
+                    opts.progress_weight)

@@ -59,6 +59,14 @@ def vma_pct(gmb: float, gsb: float, pb_pct: float) -> float:
     return 100.0 - gmb * aggregate_content_pct(pb_pct) / gsb
 
 
+def gsb_from_vma(gmm: float, va_pct: float, pb_pct: float, vma_pct: float) -> float:
+    """Aggregate bulk gravity a job-mix formula implies, Gsb = Gmm·(1 - Va/100)·(100 - Pb)/(100 - VMA)
+    [-]: :func:`vma_pct` solved for Gsb with Gmb = Gmm·(1 - Va/100) (for a JMF that gives VMA
+    and Va at Ndes but no Gsb)."""
+    gmb = gmm * (1.0 - va_pct / 100.0)
+    return gmb * aggregate_content_pct(pb_pct) / (100.0 - vma_pct)
+
+
 def vfa_pct(vma: float, va: float) -> float:
     """Voids filled with asphalt VFA = 100·(VMA - Va)/VMA [% of VMA]."""
     return 100.0 * (vma - va) / vma
