@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+
 import pytest
 from openpyxl import Workbook
 
@@ -342,19 +344,21 @@ def test_report_all_in_parallel_writes_the_same_files_as_one_by_one(run, tmp_pat
     assert "EXCLUDED" in _pdf_text(tmp_path / "pool" / "PAR-5.00.pdf")
 
 
-def test_model_series_refused_where_its_terms_pass_no_air_voids(run):
-    """The demo's case: calibrated on the FHWA mixes, the model's terms pass phi = 1 before
-    Ndes = 100 for every trial of the synthetic 3N50D series (over 100 %Gmm), so its Va there
-    would be the air-voids bound's; the design says so instead of fitting an optimum to it."""
+def test_model_series_gives_air_voids_falling_with_binder_content(run):
+    """The demo's case: calibrated on the FHWA mixes, the terminal reading predicts the
+    synthetic 3N50D trials' Va at Ndes falling 2-3 % per 1 % Pb (the rate designers see) and
+    an optimum inside the trials' range. (The additive reading predicted no air voids at
+    Ndes for every trial; each trial is predicted with the series' Gmm rule, the Gse of the
+    trial with a Rice test carried to its Pb.)"""
     from conftest import FHWA
 
     run("import", SAMPLE / "design-3N50" / "trials.xlsx", FHWA)
     run("calibrate", "--quiet", "--mix", "20RAP", "--mix", "40RAP-B", "--mix", "40RAP-P")
     r = json.loads(run("design", "3N50D", "--json").stdout)
     predicted = r["predicted"]
-    assert predicted["available"] is False
-    assert "no air voids left at Ndes for every trial" in predicted["reason"]
-    problems = [float(t["problem"].split()[0]) for t in predicted["trials"]]
-    assert len(problems) == 4 and min(problems) > 100.0
-    # the curve itself stays below 100 %Gmm (the bound), which is why the terms are checked
-    assert all(t["pct_gmm_ndes"] < 100.0 for t in predicted["trials"])
+    assert predicted["available"] is True
+    pb = np.array([t["pb_pct"] for t in predicted["trials"]])
+    va = np.array([t["va"] for t in predicted["trials"]])
+    rates = -np.diff(va) / np.diff(pb)
+    assert np.all((rates >= 2.0) & (rates <= 3.0)), rates
+    assert pb.min() < predicted["optimum_pb"] < pb.max()

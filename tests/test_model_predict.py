@@ -19,7 +19,12 @@ from labtool.records import Gradation, Mix
 from test_model_mixes import TABLE1_R50_MM, TABLE1_SIEVES_MM, TABLE1_TAU_RP, table1_mix
 
 
-def predict(mix, gyrations=300, options=ModelOptions(), phi0=0.81):
+ADDITIVE = ModelOptions(compaction="additive")
+"""Most tests here check the paper's additive Eq. 10; the terminal reading (the default) has
+its own in tests/test_model_terminal.py."""
+
+
+def predict(mix, gyrations=300, options=ADDITIVE, phi0=0.81):
     return predict_curve(mix, gyrations, options, phi0=phi0, phi0_source="test")
 
 
@@ -62,7 +67,7 @@ def test_eq8_weights_sum_to_one_with_pan():
     assert_allclose(inputs.groups.psi[-1], 0.043)
 
 
-UNBOUNDED = ModelOptions(voids_bound="none")
+UNBOUNDED = ModelOptions(voids_bound="none", compaction="additive")
 
 
 def test_phi_is_sum_of_parts_and_monotone():
@@ -119,7 +124,7 @@ def test_default_bound_says_where_the_terms_pass_one():
 def test_terms_reused_by_combine_match_predict():
     mix = table1_mix("3N50", override_r50=True)
     pred = predict(mix, 120)
-    terms = model_terms(mix, 120)
+    terms = model_terms(mix, 120, ADDITIVE)
     assert_allclose(combine(terms, 0.81, pred.inputs["tau_rp"]["value"]), pred.phi, rtol=1e-15)
     assert_allclose(terms.g_vp * 0.81, pred.phi_vp)
     # phi_vp is linear in phi0 (the unbounded sum; low phi0 keeps the bound out of the way)

@@ -19,7 +19,7 @@ from labtool.errors import LabtoolError
 from labtool.model import ModelInputError, ModelOptions, mix_inputs, model_terms
 from labtool.model.rearrangement import eq7_time
 from labtool.records import Mix, SpecimenCurve
-from labtool.store.queries import load_curve, load_mix, specimen_rows
+from labtool.store.queries import load_curve, load_mix, mix_ids as all_mix_ids, specimen_rows
 from labtool.store.status import exclusions, status_of
 from labtool.volumetrics import load_criteria
 
@@ -114,6 +114,37 @@ def specimen_data(curve: SpecimenCurve, mix: Mix, inputs, options: ModelOptions,
         plateau=plateau_reason(n, pct_all[use]))
 
 
+DESIGN_SUMMARY_FLAG = "design_summary"
+"""Flag of the sparse curve a mix's design summary becomes (never a specimen log)."""
+
+
+def summary_id(mix_id: str) -> str:
+    """The id a mix's design summary goes by in calibrations: 'MIX (design summary)'."""
+    return f"{mix_id} (design summary)"
+
+
+def design_summary_data(mix: Mix, inputs, options: ModelOptions) -> SpecimenData | None:
+    """A mix's design summary (its design specimens' %Gmm at Nini, Ndes, Nmax, from the mix
+    design; docs/import-formats.md) as a sparse curve to fit, or None when it has fewer than
+    two points. It has no N = 0 reading: phi0 comes from the calibration's phi0 relation."""
+    points = ((mix.extra or {}).get("design_summary") or {}).get("points") or []
+    if len(points) < 2:
+        return None
+    n = np.asarray([p[0] for p in points], dtype=float)
+    pct = np.asarray([p[1] for p in points], dtype=float)
+    curve = SpecimenCurve(id=summary_id(mix.id), mix_id=mix.id, gyration=n, pct_gmm=pct,
+                          gmm=mix.gmm, flags=(DESIGN_SUMMARY_FLAG,))
+    terms = model_terms(inputs, n, options)
+    t_star, psi = eq7_time(terms.time_s, inputs.groups, options.rp_length, options.rp_time, n)
+    digest = hashlib.sha256(json.dumps(points).encode("utf-8")).hexdigest()
+    levels = (mix.extra or {})["design_summary"]
+    return SpecimenData(
+        curve=curve, mix=mix, inputs=inputs, n=n, phi=pct / 100.0, g_vp=terms.g_vp,
+        dphi_rp=terms.dphi_rp, t_star=t_star, psi=psi, phi0_measured=None,
+        phi0_first=float(pct[0] / 100.0), nini=levels.get("nini"), ndes=int(mix.ndes or n[-1]),
+        import_sha256=digest, content_sha256=digest, plateau=None)
+
+
 def specimen_options(options: ModelOptions, pressure_kpa, angle_deg) -> ModelOptions:
     """The options with a specimen's recorded vertical pressure [kPa] and angle [deg] (None
     or non-positive: not recorded, the options' value stands)."""
@@ -169,6 +200,24 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
             skipped.append((r["id"], prepared))
         else:
             out.append(prepared)
+    # Design summaries are calibration data too (one sparse curve per mix that has one).
+    for mix_id in (sorted(set(mix_ids)) if mix_ids else all_mix_ids(conn)):
+        mix = mixes.get(mix_id) or load_mix(conn, mix_id)
+        if not (mix.extra or {}).get("design_summary"):
+            continue
+        if options.compaction != "terminal":
+            skipped.append((summary_id(mix_id), "design summaries calibrate the terminal reading of "
+                            "Eq. 10 only (compaction=terminal)"))
+            continue
+        try:
+            inputs = mix_inputs(mix, options)
+        except (ModelInputError, ValueError) as exc:
+            skipped.append((summary_id(mix_id), f"model cannot use mix {mix_id}: {exc}"))
+            continue
+        prepared = design_summary_data(mix, inputs, options)
+        if prepared is not None:
+            out.append(prepared)
+    out.sort(key=lambda s: s.id)
     if not out:
         what = f"mixes {', '.join(sorted(set(mix_ids)))}" if mix_ids else "the store"
         reasons = "; ".join(f"{s}: {why}" for s, why in skipped[:5])

@@ -26,6 +26,14 @@ MIX_ID = re.compile(r"^(mix|mix id|mix design|mixture|job mix|jmf)( id| name)?$"
 SIEVE = re.compile(r"^sieve( size)?( mm)?$|^sieve opening( mm)?$")
 
 PROPERTIES: list[tuple[str, re.Pattern, str]] = [
+    # The design summary (design specimens' averages, as DOT design forms report them):
+    # first, so that 'Gmm at Nini (%)' is not read as the Gmm row.
+    ("summary_pct_gmm_nini", re.compile(r"^(pct )?gmm (at |@ )?n ?ini(tial)?\b"), "summary_pct"),
+    ("summary_pct_gmm_ndes", re.compile(r"^(pct )?gmm (at |@ )?n ?des(ign)?\b"), "summary_pct"),
+    ("summary_pct_gmm_nmax", re.compile(r"^(pct )?gmm (at |@ )?n ?max(imum)?\b"), "summary_pct"),
+    ("summary_va_ndes_pct", re.compile(r"^(va|air voids) (at |@ )?n ?des(ign)?\b"), "summary_pct"),
+    ("summary_nini", re.compile(r"^(n ?ini(tial)?|initial gyrations)$"), "integer"),
+    ("summary_nmax", re.compile(r"^(n ?max(imum)?|maximum gyrations)$"), "integer"),
     ("design_id", re.compile(r"^(design|trial series)( id| name| no)?$"), "text"),
     ("nmas_mm", re.compile(r"^(nmas|nominal maximum (aggregate )?size)\b"), "number"),
     ("pb_pct", re.compile(r"^(pb|binder content|asphalt content|ac)\b"), "number"),
@@ -93,6 +101,42 @@ def missing_gradation(sheet: Sheet, file: str):
         "then one row per sieve with % passing", mix_row + 1, "A")
 
 
+def _check_summary(mix: ParsedMix, at: dict, where: Where) -> list:
+    """Check a mix's design summary and store it as points (gyration, %Gmm): each %Gmm needs
+    its gyration level (Nini, Ndes, Nmax rows), Va at Ndes stands for %Gmm = 100 - Va, and
+    density must rise with the gyrations (docs/import-formats.md, "Design summaries")."""
+    d = mix.extra["design_summary"]
+    problems = []
+    if "va_ndes_pct" in d:
+        pct = 100.0 - d["va_ndes_pct"]
+        if "pct_gmm_ndes" in d and abs(d["pct_gmm_ndes"] - pct) > 0.05:
+            problems.append(where.problem(
+                f"mix {mix.id}: %Gmm at Ndes {d['pct_gmm_ndes']:g} and Va at Ndes {d['va_ndes_pct']:g} % "
+                "disagree; expected %Gmm = 100 - Va", *at["va_ndes_pct"]))
+        d.setdefault("pct_gmm_ndes", pct)
+    levels = {"nini": d.get("nini"), "ndes": mix.ndes, "nmax": d.get("nmax")}
+    points = []
+    for level, name in (("nini", "Nini"), ("ndes", "Ndes"), ("nmax", "Nmax")):
+        key = f"pct_gmm_{level}"
+        if key not in d:
+            continue
+        where_at = at.get(key) or at.get("va_ndes_pct")
+        if levels[level] is None:
+            problems.append(where.problem(f"mix {mix.id}: %Gmm at {name} given without an '{name}' row; "
+                                          f"expected the gyration count {name}", *where_at))
+            continue
+        points.append((int(levels[level]), float(d[key]), where_at))
+    for (n1, p1, _), (n2, p2, w2) in zip(points, points[1:]):
+        if not n2 > n1:
+            problems.append(where.problem(f"mix {mix.id}: design summary gyrations {n1} then {n2}; "
+                                          "expected Nini < Ndes < Nmax", *w2))
+        elif not p2 > p1:
+            problems.append(where.problem(f"mix {mix.id}: %Gmm {p2:g} at N = {n2} is not above {p1:g} at "
+                                          f"N = {n1}; expected density to rise with gyrations", *w2))
+    d["points"] = [[n, p] for n, p, _ in points]
+    return problems
+
+
 def sieve_size_mm(cell) -> float | None:
     """Sieve opening in mm from '12.5', 12.5, '12.5 mm', 'No. 4', 'No.4', '#4', '3/8 in', '3/8"'."""
     try:
@@ -141,6 +185,7 @@ def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[Par
         seen[mix_id] = i
     mixes = {i: ParsedMix(id=mix_id, where=Where(file, sheet.name, mix_row + 1, column_letter(i))) for i, mix_id in columns}
     gmms: list[ParsedGmm] = []
+    summary_rows: dict[int, dict] = {}
 
     for r in range(mix_row + 1, sieve_row):
         row = rows[r]
@@ -192,6 +237,12 @@ def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[Par
                 continue
             if key == "gmm":
                 gmms.append(ParsedGmm(mix.id, "mix design", "value", x, Where(file, sheet.name, *at)))
+            elif key.startswith("summary_"):
+                if kind == "summary_pct" and not 0 < x <= 100:
+                    problems.append(where.problem(f"{row[0]} {x:g} is outside 0–100; expected a percentage", *at))
+                    continue
+                mix.extra.setdefault("design_summary", {})[key[len("summary_"):]] = x
+                summary_rows.setdefault(i, {})[key[len("summary_"):]] = at
             else:
                 setattr(mix, key, x)
 
@@ -227,6 +278,8 @@ def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[Par
                     continue
             mix.sieves.append((size, p))
     for i, mix in mixes.items():
+        if "design_summary" in mix.extra:
+            problems += _check_summary(mix, summary_rows.get(i, {}), where)
         if len(mix.sieves) < 2:
             problems.append(where.problem(f"mix {mix.id} has {len(mix.sieves)} sieve rows; expected a gradation with at least two sieves", sieve_row + 1, column_letter(i)))
     return list(mixes.values()), gmms, problems, warnings

@@ -302,13 +302,17 @@ def voids_bound_slope(phi_u, options: ModelOptions):
 
 
 def combine(terms: ModelTerms, phi0, tau_rp):
-    """Eq. 10 from precomputed terms: phi = bound(phi0·g_vp + xi(N, tau_rp)·dphi_rp) [-],
-    the bound being :func:`voids_bound` with the terms' options.
+    """Eq. 10 from precomputed terms [-], held below 1 by :func:`voids_bound`, in the terms'
+    reading: terminal, bound(phi0 + (phi_T - phi0)·P(N)); additive,
+    bound(phi0·g_vp + xi(N, tau_rp)·dphi_rp).
 
     ``phi0`` and ``tau_rp`` broadcast against the gyrations (pass shape (k, 1) arrays to
     evaluate k trials at once).
     """
     phi0 = np.asarray(phi0, dtype=float)
+    if terms.options.compaction == "terminal":
+        phi_t = terminal_fraction(terms.inputs.packing_index, terms.options.terminal_c)
+        return voids_bound(unbounded_curve(phi0, phi_t, terminal_progress(terms, tau_rp)), terms.options)
     return voids_bound(phi0 * terms.g_vp + xi(terms.gyration, tau_rp) * terms.dphi_rp, terms.options)
 
 
