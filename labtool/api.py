@@ -44,6 +44,12 @@ def frame(rows: list[dict], columns: Iterable[str], integer_columns: Iterable[st
     return df
 
 
+def summary_text(mix) -> str | None:
+    """A mix's design summary as "N: %Gmm; ..." (``N 7: 86.5 %Gmm; ...``), or None."""
+    points = ((mix.extra or {}).get("design_summary") or {}).get("points") or []
+    return "; ".join(f"N {int(n)}: {p:g} %Gmm" for n, p in points) or None
+
+
 def records(df) -> list[dict]:
     """A DataFrame's rows as plain Python dicts for JSON: NaN and NA become None, numpy
     scalars Python numbers."""
@@ -366,7 +372,9 @@ class Store:
         """The mixes in the store, one row each: id, nmas_mm [mm], pb_pct [% by mix mass],
         gsb, gb, gmm [-] (mean of the stored Rice results), binder_grade,
         binder_viscosity_pa_s [Pa·s] (and whether it was defaulted to 0.28), ndes
-        [gyrations], traffic_mesal [million ESALs], r50_override_mm [mm], sieves, specimens."""
+        [gyrations], traffic_mesal [million ESALs], r50_override_mm [mm], sieves, specimens,
+        design_summary (the mix design's %Gmm at Nini / Ndes / Nmax as "N: %Gmm; ...", or
+        None; docs/import-formats.md "Design summaries")."""
         from labtool.store.queries import load_mix, mix_ids, specimen_rows
 
         rows = []
@@ -377,10 +385,11 @@ class Store:
                          "binder_viscosity_defaulted": m.binder_viscosity_defaulted, "ndes": m.ndes,
                          "traffic_mesal": m.traffic_mesal, "r50_override_mm": m.r50_override_mm,
                          "sieves": len(m.gradation.sieve_mm) if m.gradation else 0,
-                         "specimens": len(specimen_rows(self.conn, m.id))})
+                         "specimens": len(specimen_rows(self.conn, m.id)),
+                         "design_summary": summary_text(m)})
         return frame(rows, ("id", "nmas_mm", "pb_pct", "gsb", "gb", "gmm", "binder_grade", "binder_viscosity_pa_s",
                             "binder_viscosity_defaulted", "ndes", "traffic_mesal", "r50_override_mm", "sieves",
-                            "specimens"), ("ndes", "sieves", "specimens"))
+                            "specimens", "design_summary"), ("ndes", "sieves", "specimens"))
 
     def specimens(self, mix: str | None = None):
         """Specimens (of ``mix``, or all) with %Gmm at Nini, Ndes and the final gyration.
@@ -677,7 +686,7 @@ class Store:
     def report(self, mix: str | None = None, path: str | os.PathLike | None = None, *, specimen: str | None = None,
                criteria: str | None = None, ndes: int | None = None, lab: str | None = None,
                date: str | None = None, linear: bool = False, page_size: str = "letter",
-               specimens: str | None = None, force: bool = False) -> WrittenSheet:
+               specimens: str | None = None, force: bool = False, model: bool = True) -> WrittenSheet:
         """Write the mix-design sheet of ``mix`` (or a one-specimen sheet) as PDF, or HTML
         when ``path`` ends in .html (docs/report.md). Never over the store; an existing file
         only with ``force``, and only a sheet labtool wrote (docs/store.md).
@@ -704,6 +713,8 @@ class Store:
             statistics, band and control charts).
         force : bool
             Replace an existing sheet that labtool wrote (never any other file).
+        model : bool
+            False leaves the model's curve off a mix sheet (``labtool report --no-model``).
         """
         import datetime as dt
 
@@ -730,7 +741,7 @@ class Store:
                 chosen = Selection.parse(specimens)
             except ValueError as exc:
                 raise LabtoolError(f"report: specimens {exc}") from None
-            sheet = mix_sheet(self.conn, mix, specimens=chosen, **common)
+            sheet = mix_sheet(self.conn, mix, specimens=chosen, model=model, **common)
         target = Path(path) if path is not None else Path(".")
         if target.exists() and not target.is_dir() and target.suffix.lower() not in (".pdf", ".html"):
             raise LabtoolError(f"{target}: an existing file that is not a sheet; expected a folder, "

@@ -257,6 +257,9 @@ def mixes_cmd(obj, as_json, as_csv):
                    f"{r['ndes'] or '-':>5} {visc:>11} {r['specimens']:>9}")
     if any(r["binder_viscosity_defaulted"] for r in rows):
         click.echo("* binder viscosity defaulted to 0.28 Pa·s (Superpave compaction viscosity)")
+    for r in rows:
+        if r.get("design_summary"):
+            click.echo(f"{r['id']}: design summary (mix design, not a specimen log): {r['design_summary']}")
 
 
 @cli.command("specimens")

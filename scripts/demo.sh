@@ -25,10 +25,11 @@ echo "== the synthetic trial series 3N50D: design binder content at 4 % air void
 $L design 3N50D
 echo
 echo "== sheets"
-$L report 3N50 -o out/ --force
 $L report 20RAP -o out/ --force
+$L report 3N50 -o out/ --force
 $L report --design 3N50D -o out/ --force
 echo
-echo "Sheets written: out/3N50.pdf (paper mix, synthetic logs), out/20RAP.pdf (FHWA, real curves),"
-echo "out/3N50D.pdf (design sheet of the synthetic trial series)."
+echo "Sheets written: out/20RAP.pdf (FHWA, real curves: the headline), out/3N50.pdf (paper mix,"
+echo "SYNTHETIC logs: a layout example, not validation), out/3N50D.pdf (design sheet of the"
+echo "SYNTHETIC trial series). The model's held-out error on real mixes: docs/validation.md."
 echo "Store: out/demo.db (labtool --db out/demo.db ...)."

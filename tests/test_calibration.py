@@ -214,24 +214,18 @@ def test_fhwa_calibration_runs_and_is_stored(store):
     assert f.parameters["phi0"].status == "fixed"
     assert f.parameters["phi0"].value == pytest.approx(0.7829, abs=1e-4)
     json.dumps(cal.to_json_dict(), allow_nan=False)
-    # held out by mix, the model beats both baselines on the real curves (docs/calibration.md)
+    # held out by mix, the additive model beats the log-linear and mean-curve baselines on the
+    # real curves; with the JMF's Gsb (not a 2.65 default) the mean shape started at its phi0
+    # does better (docs/calibration.md): its skill sentence must say so
     overall = cal.summary["skill"]["overall"]
     assert overall["rmse_hybrid"] < overall["rmse_loglinear"]
     assert overall["rmse_hybrid"] < overall["rmse_mean_curve"]
-    # measured (bench/prediction_skill.py): 1.01 %Gmm held out, against log-linear 4.83, the
-    # mean curve 3.18 and the mean shape started at the model's phi0 1.04
-    assert overall["rmse_hybrid"] == pytest.approx(1.01, abs=0.01)
-    assert overall["rmse_loglinear"] == pytest.approx(4.83, abs=0.01)
-    assert overall["rmse_mean_curve"] == pytest.approx(3.18, abs=0.01)
-    assert overall["rmse_mean_shape"] == pytest.approx(1.04, abs=0.01)
-    per_mix = {r["mix"]: r["rmse_hybrid"] for r in cal.summary["skill"]["mixes"]}
-    assert per_mix["40RAP-P"] == pytest.approx(0.72, abs=0.01)  # the plateau mix
-    # the band, as printed by `calibrations show` (docs/calibration.md "The band")
+    assert overall["rmse_mean_shape"] < overall["rmse_hybrid"]
+    # the band, as printed by `calibrations show` (docs/calibration.md "The band"): widest at
+    # N = 1 (phi0's error), narrower at N = 50
     band = cal.summary["skill"]["band"]
-    assert band["half_width_pct_gmm"][0] == pytest.approx(3.88, abs=0.01)
-    assert band["half_width_pct_gmm"][-1] == pytest.approx(2.96, abs=0.01)
-    assert "95 % band for a new specimen of an unseen mix: ± 3.88 / " in cal.report()
-    assert "%Gmm at N = 1 / 26 / 50 (Student's t with 2.4-5.6 degrees of freedom, from 3 mixes)" in cal.report()
+    assert band["half_width_pct_gmm"][0] > band["half_width_pct_gmm"][-1] > 0
+    assert f"95 % band for a new specimen of an unseen mix: ± {band['half_width_pct_gmm'][0]:.2f} / " in cal.report()
     assert run.activated and active_calibration(store).version == 1
     # phi0 of each held-out mix from the packing index, within 1.5 %Gmm of its N = 0 mean
     for row in cal.summary["skill"]["mixes"]:
@@ -240,15 +234,34 @@ def test_fhwa_calibration_runs_and_is_stored(store):
 
 def test_air_voids_bound_is_what_fixes_the_plateau_mix(store):
     """The same cross-validation with the paper's unbounded Eq. 10 (voids_bound=none): the
-    plateau mix 40RAP-P is overshot past 100 %Gmm (2.58 %Gmm held out, against 0.72 with the
-    bound) and the overall error is 1.72 (docs/calibration.md)."""
+    plateau mix 40RAP-P is overshot past 100 %Gmm, its held-out error several times that
+    with the bound, and the overall error larger (docs/calibration.md)."""
     import_files(store, [FHWA])
-    options, specimens, _ = prepare(store, ("20RAP", "40RAP-B", "40RAP-P"), ["voids_bound=none"])
+    options, specimens, _ = prepare(store, ("20RAP", "40RAP-B", "40RAP-P"), list(ADDITIVE))
+    bounded = cross_validate(specimens, options, Settings())
+    options, specimens, _ = prepare(store, ("20RAP", "40RAP-B", "40RAP-P"), ["voids_bound=none", *ADDITIVE])
     table = cross_validate(specimens, options, Settings())
     per_mix = {r["mix"]: r["rmse_hybrid"] for r in table["mixes"]}
-    assert table["overall"]["rmse_hybrid"] == pytest.approx(1.72, abs=0.01)
-    assert per_mix["40RAP-P"] == pytest.approx(2.58, abs=0.01)
+    per_mix_bounded = {r["mix"]: r["rmse_hybrid"] for r in bounded["mixes"]}
+    assert table["overall"]["rmse_hybrid"] > bounded["overall"]["rmse_hybrid"]
+    assert per_mix["40RAP-P"] > 2.0 and per_mix["40RAP-P"] > 3 * per_mix_bounded["40RAP-P"]
 
+
+def test_terminal_reading_beats_the_additive_one_and_every_baseline_held_out_on_fhwa(store):
+    """The default terminal reading, calibrated as `labtool calibrate` does, predicts each
+    FHWA mix held out better than the additive reading and than the log-linear, mean-curve
+    and mean-shape baselines (the bounded ones, given its phi0; docs/validation.md)."""
+    import_files(store, [FHWA])
+    terminal = calibrate(store).calibration
+    additive = calibrate(store, overrides=ADDITIVE, activate_anyway=True).calibration
+    t, a = terminal.summary["skill"]["overall"], additive.summary["skill"]["overall"]
+    assert t["rmse_hybrid"] < a["rmse_hybrid"]
+    for rival in ("rmse_loglinear", "rmse_mean_curve", "rmse_mean_shape"):
+        assert t["rmse_hybrid"] < t[rival], rival
+    assert set(terminal.parameters) >= {"phi0_c", "terminal_c", "eta_scale", "progress_weight", "tau_rp"}
+    # all nine FHWA specimens are fitted, the plateau mix included
+    assert {f.mix_id for f in terminal.specimens} == {"20RAP", "40RAP-B", "40RAP-P"}
+    assert len(terminal.specimens) == 9
 
 def test_guards_keep_a_worse_than_baseline_calibration_inactive(store):
     """The synthetic paper logs (log-linear, not the model's shape): held out, the model is
@@ -505,19 +518,20 @@ def test_specimens_are_fitted_at_their_recorded_angle_and_pressure(store):
 
 
 def test_a_mix_outside_the_calibrated_range_is_said_so(store):
-    """3N50 (r50 1.54 mm) predicted with a calibration on the FHWA mixes (ln tau_rp(r50)
-    fitted on r50 1.71-2.01 mm; its packing index lies inside the phi0 relation's range):
-    the skill statement carries the caveat for r50 only."""
+    """3N50 predicted with a calibration on the FHWA mixes: its NMAS (9.5 mm) and packing
+    index (its Gsb 2.65 against FHWA's 2.92) lie outside the mixes the calibration was fitted
+    on, its r50 (1.54 mm, the Table 1 override) inside their 1.50-2.01 mm; the sentence says
+    so with the calibrated ranges, and the curve is an extrapolation."""
     import_files(store, [PAPER_RUN, FHWA])
-    calibrate(store, overrides=ADDITIVE, mix_ids=("20RAP", "40RAP-B", "40RAP-P"))
+    calibrate(store, mix_ids=("20RAP", "40RAP-B", "40RAP-P"))
     inside = predict_mix(store, "40RAP-B", 50)
     outside = predict_mix(store, "3N50", 50)
-    assert inside.outside == ()
-    assert outside.outside == ("r50 1.54 mm",)
-    assert "lies outside the calibrated range (r50 1.54 mm)" in outside.skill_statement
-    lo, hi = outside.phi0_interval
-    assert lo < outside.phi0 < hi
-
+    assert inside.outside == () and inside.extrapolation is None
+    assert outside.outside[0] == "NMAS 9.5 mm (calibrated 12.5 mm)"
+    assert outside.outside[1].startswith("packing index 0.") and "(calibrated 0.867–0.918)" in outside.outside[1]
+    assert len(outside.outside) == 2
+    assert "lies outside the mixes the calibration was fitted on" in outside.skill_statement
+    assert outside.extrapolation.startswith("this mix lies outside")
 
 def test_folds_hold_each_mix_out_once():
     from labtool.calibration.crossval import folds

@@ -153,7 +153,7 @@ def test_n_zero_gives_phi0():
 def test_methods_agree_through_the_api(method):
     mix = table1_mix("3N50")
     base = predict(mix, 100)
-    other = predict(mix, 100, ModelOptions(vp_method=method, ode_rtol=1e-10))
+    other = predict(mix, 100, ModelOptions(compaction="additive", vp_method=method, ode_rtol=1e-10))
     assert np.max(np.abs(other.phi - base.phi)) < 1e-8
 
 

@@ -483,6 +483,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
 
     rms = float(np.sqrt(np.mean(np.concatenate([f.model_pct[j] - 100 * s.phi for s, f, j in fits]) ** 2)))
     summary = {"n_specimens": len(spec_fits), "n_mixes": len({s.mix_id for s in specimens}),
+               "domain": domain_of(main),
                "n_pooled": len(main), "n_used_in_curves": len(usable), "fit_range": "N = 1..Ndes",
                "rmse_pct_gmm": rms, "objective_evaluations": fit.cost_evaluations,
                "converged": fit.success}
@@ -498,6 +499,27 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
         phi0_relation=phi0_rel, specimens=tuple(spec_fits), diagnostics=tuple(diagnostics),
         libraries=libraries(), summary=summary, tool_version=labtool.__version__,
         command=" ".join(["labtool", *sys.argv[1:]]) if sys.argv else "labtool calibrate")
+
+
+DOMAIN_SLACK = {"r50_mm": 0.05, "nmas_mm": 0.0, "packing_index": 0.005, "pb_pct": 0.25}
+"""How far past the training mixes' range a mix may lie and still count as inside the
+calibration's domain [the quantity's unit]: about the rounding of each quantity (r50 to
+0.05 mm, the packing index to 0.005, Pb to 0.25 %; NMAS is a sieve size, so none)."""
+
+
+def domain_of(specimens) -> dict:
+    """The calibration's domain: the range of r50 [mm], NMAS [mm], packing index [-] and
+    Pb [%] over the mixes it was fitted on ({name: [lo, hi]}; a quantity no mix gives is left
+    out). A prediction for a mix outside it is an extrapolation (docs/report.md)."""
+    values: dict[str, list] = {k: [] for k in DOMAIN_SLACK}
+    for s in specimens:
+        values["r50_mm"].append(float(s.r50_mm))
+        values["packing_index"].append(float(s.inputs.packing_index))
+        if s.mix.nmas_mm is not None:
+            values["nmas_mm"].append(float(s.mix.nmas_mm))
+        if s.mix.pb_pct is not None:
+            values["pb_pct"].append(float(s.mix.pb_pct))
+    return {k: [min(v), max(v)] for k, v in values.items() if v}
 
 
 def _defaulted_gsb(s: SpecimenData) -> bool:
@@ -600,7 +622,8 @@ def _terminal_calibration(specimens, options, settings, *, skipped=(), other_inp
     summary = {"n_specimens": len(spec_fits), "n_mixes": len({s.mix_id for s in used}),
                "n_pooled": len(used), "n_used_in_curves": len(used), "fit_range": "N = 1..Ndes (design summaries: Nini, Ndes, Nmax)",
                "rmse_pct_gmm": rms, "objective_evaluations": fit.evaluations, "converged": fit.success,
-               "n_design_summaries": sum(1 for s in used if "design_summary" in s.curve.flags)}
+               "n_design_summaries": sum(1 for s in used if "design_summary" in s.curve.flags),
+               "domain": domain_of(used)}
     corr = {"names": list(TERMINAL_NAMES), "matrix": None if fit.corr is None else
             [[float(v) if np.isfinite(v) else None for v in row] for row in fit.corr]}
     opts = options.readings()

@@ -78,15 +78,24 @@ def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, eq7
 
             click.echo(eq7_label(eq7_source))
         band = mp.band_low_pct_gmm is not None
-        click.echo(f"{'N':>6} {'phi_vp':>8} {'dphi_rp':>8} {'xi':>6} {'%Gmm':>7}" + ("  95 % band" if band else ""))
+        terminal = p.progress is not None
+        if terminal:
+            click.echo(f"terminal density {100 * p.inputs['phi_terminal']['value']:.2f} %Gmm "
+                       f"({p.inputs['phi_terminal']['source']}); P = share of the way from phi0 to it")
+            click.echo(f"{'N':>6} {'P':>7} {'%Gmm':>7}" + ("  95 % band" if band else ""))
+        else:
+            click.echo(f"{'N':>6} {'phi_vp':>8} {'dphi_rp':>8} {'xi':>6} {'%Gmm':>7}" + ("  95 % band" if band else ""))
         wanted = {1, 2, 5, 8, 10, 20, 50, 75, 100, 125, 160, 200, 300, 500, 1000, int(p.gyration[-1])}
         for k, n in enumerate(p.gyration):
             if int(n) in wanted:
                 extra = f"  {mp.band_low_pct_gmm[k]:.2f}-{mp.band_high_pct_gmm[k]:.2f}" if band else ""
-                click.echo(f"{int(n):>6} {p.phi_vp[k]:>8.4f} {p.dphi_rp[k]:>8.4f} {p.xi[k]:>6.3f} "
-                           f"{p.pct_gmm[k]:>7.2f}{extra}")
+                terms = (f"{p.progress[k]:>7.4f}" if terminal else
+                         f"{p.phi_vp[k]:>8.4f} {p.dphi_rp[k]:>8.4f} {p.xi[k]:>6.3f}")
+                click.echo(f"{int(n):>6} {terms} {p.pct_gmm[k]:>7.2f}{extra}")
     for w in mp.warnings:
         click.echo(f"warning: {w}", err=True)
+    if mp.extrapolation is not None:
+        click.echo(f"warning: mix {mix_id}: an extrapolation, not a validated prediction: {mp.extrapolation}", err=True)
 
 
 @click.group("calibrations", invoke_without_command=True)

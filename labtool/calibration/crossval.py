@@ -106,6 +106,11 @@ def folds(mixes: list[str]) -> list[list[str]]:
     return [mixes[k::MAX_FOLDS] for k in range(MAX_FOLDS)]
 
 
+def _bounded(pct_gmm, options) -> np.ndarray:
+    """A baseline's %Gmm held below 100 by the model's air-voids bound."""
+    return 100.0 * voids_bound(np.asarray(pct_gmm, float) / 100.0, options)
+
+
 def _rms(chunks) -> float | None:
     chunks = [c for c in chunks if c.size]
     return float(np.sqrt(np.mean(np.concatenate(chunks) ** 2))) if chunks else None
@@ -196,9 +201,10 @@ def cross_validate(specimens: list[SpecimenData], options, settings, progress=No
                 loglin = rel_c1.value(s.r50_mm)[0] + rel_k.value(s.r50_mm)[0] * np.log10(s.n)
                 mean = log_interp(s.n, mc_n, mc_pct)
                 e["hybrid"].append(pred - meas)
-                e["loglinear"].append(loglin - meas)
+                # the baselines get the model's air-voids bound (and the shape its phi0)
+                e["loglinear"].append(_bounded(loglin, options) - meas)
                 e["mean_curve"].append(mean - meas)
-                e["mean_shape"].append(mean - mc_start + 100.0 * phi0 - meas)
+                e["mean_shape"].append(_bounded(mean - mc_start + 100.0 * phi0, options) - meas)
                 for name, level in (("nini", s.nini), ("ndes", s.ndes)):
                     hit = s.n == level
                     if level is not None and hit.any():

@@ -65,23 +65,33 @@ class MixPrediction:
         h = o.get("rmse_hybrid")
         if h is None:
             return None
-        rivals = {"the log-linear baseline": o.get("rmse_loglinear"),
-                  "the mean curve of the other mixes": o.get("rmse_mean_curve")}
+        rivals = {"a straight line in log N": o.get("rmse_loglinear"),
+                  "the other mixes' average curve": o.get("rmse_mean_curve"),
+                  "that average curve started at the model's starting density": o.get("rmse_mean_shape")}
         worse = [name for name, v in rivals.items() if v is not None and h >= v]
         caveat = ""
         if self.outside:
-            caveat = (f" This mix lies outside the calibrated range ({' and '.join(self.outside)}): "
-                      "its own error may be larger than these.")
+            caveat = (f" This mix lies outside the mixes the calibration was fitted on ({'; '.join(self.outside)}): "
+                      "its curve is an extrapolation and its own error may be larger.")
         if worse:
-            return ("The prediction has no demonstrated skill: predicting mixes held out of the "
-                    f"calibration, it did no better than {' or '.join(worse)}." + caveat)
-        shape = o.get("rmse_mean_shape")
-        if shape is not None and h >= shape:
-            caveat = (" Its shape has not shown skill of its own: the other mixes' mean curve started "
-                      f"at the model's phi0 did as well ({shape:.2f} against {h:.2f} %Gmm RMSE)."
-                      + caveat)
-        return ("Predicting mixes held out of the calibration, the model did better than the "
-                "log-linear baseline and the mean curve of the other mixes." + caveat)
+            return ("No demonstrated skill: predicting mixes left out of the calibration, the model "
+                    f"did no better ({h:.2f} %Gmm typical error) than {' or '.join(worse)}." + caveat)
+        best = min(v for v in rivals.values() if v is not None) if any(v is not None for v in rivals.values()) else None
+        return ("Predicting mixes left out of the calibration, the model did better "
+                f"({h:.2f} %Gmm typical error) than the simple alternatives"
+                + (f" (best {best:.2f} %Gmm)" if best is not None else "") + "." + caveat)
+
+    @property
+    def extrapolation(self) -> str | None:
+        """Why this curve is not a prediction the lab's data back (None when it is): no
+        calibration, no held-out errors, or a mix outside the calibration's domain."""
+        if self.calibration_version is None:
+            return "no calibration in the store, so the curve has no held-out evidence of its error"
+        if self.band_low_pct_gmm is None:
+            return "the calibration has no held-out error to size an interval (it needs two mixes)"
+        if self.outside:
+            return "this mix lies outside the mixes the calibration was fitted on: " + "; ".join(self.outside)
+        return None
 
     def to_json_dict(self) -> dict:
         out = self.prediction.to_json_dict()
@@ -91,6 +101,8 @@ class MixPrediction:
         out["tau_rp"] = {"value": self.tau_rp, "stderr": self.tau_rp_stderr,
                          "source": self.prediction.inputs["tau_rp"]["source"]}
         out["warnings"] = list(self.warnings)
+        out["extrapolation"] = self.extrapolation
+        out["outside_calibration"] = list(self.outside)
         out["skill"] = self.skill
         out["band"] = None if self.band_low_pct_gmm is None else {
             "level": 0.95, "what": self.band_note,
@@ -213,10 +225,16 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
                             f"outside the range the phi0 relation of {cal.label} was fitted on "
                             f"({cal.phi0_relation.x_range[0]:.3f}-{cal.phi0_relation.x_range[1]:.3f})")
         interval = cal.phi0_interval(inputs) if phi0 is None else None
-        outside = tuple(name for name, inside in (
-            (f"r50 {inputs.r50_mm:.2f} mm", cal.tau_rp_curve.inside(inputs.r50_mm)),
-            (f"{cal.phi0_relation.basis.replace('_', ' ')} {x:.3f}", phi0 is not None or cal.phi0_relation.inside(x)))
-            if not inside)
+        domain = (cal.summary or {}).get("domain")
+        if domain:
+            outside = outside_domain(mix, inputs, domain)
+        else:  # versions stored before the domain was recorded
+            outside = tuple(name for name, inside in (
+                (f"r50 {inputs.r50_mm:.2f} mm", cal.tau_rp_curve.inside(inputs.r50_mm)),
+                (f"{cal.phi0_relation.basis.replace('_', ' ')} {x:.3f}", phi0 is not None or cal.phi0_relation.inside(x)))
+                if not inside)
+        if inputs.quantities["gsb"].source == "default":
+            outside += (f"Gsb not given (the default {inputs.quantities['gsb'].value:g} was used)",)
         low, high, note, band_warnings = heldout_band(cal, pred.gyration, pred.pct_gmm,
                                                       phi0_given=phi0 is not None)
         warnings += [f"mix {mix_id}: {w}" for w in band_warnings]
@@ -225,6 +243,31 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
                          phi0_interval=interval, tau_rp=tau,
                          tau_rp_stderr=tau_se, band_low_pct_gmm=low, band_high_pct_gmm=high,
                          band_note=note, outside=outside, skill=_skill_of(cal, mix_id), warnings=warnings)
+
+
+DOMAIN_LABELS = {"r50_mm": ("r50", " mm", "{:.2f}"), "nmas_mm": ("NMAS", " mm", "{:g}"),
+                 "packing_index": ("packing index", "", "{:.3f}"), "pb_pct": ("Pb", " %", "{:.2f}")}
+
+
+def outside_domain(mix, inputs, domain: dict) -> tuple:
+    """What of a mix lies outside a calibration's domain (``summary["domain"]``), each as
+    plain words with the calibrated range: ("NMAS 25 mm (calibrated 12.5 mm)", ...)."""
+    from .calibrate import DOMAIN_SLACK
+
+    values = {"r50_mm": inputs.r50_mm, "packing_index": inputs.packing_index,
+              "nmas_mm": mix.nmas_mm, "pb_pct": mix.pb_pct}
+    out = []
+    for key, (lo, hi) in domain.items():
+        v = values.get(key)
+        if v is None or key not in DOMAIN_LABELS:
+            continue
+        slack = DOMAIN_SLACK.get(key, 0.0)
+        if lo - slack - 1e-9 <= v <= hi + slack + 1e-9:
+            continue
+        name, unit, fmt = DOMAIN_LABELS[key]
+        span = fmt.format(lo) if lo == hi else f"{fmt.format(lo)}–{fmt.format(hi)}"
+        out.append(f"{name} {fmt.format(v)}{unit} (calibrated {span}{unit})")
+    return tuple(out)
 
 
 def _skill_of(cal: Calibration | None, mix_id: str) -> dict | None:

@@ -408,11 +408,11 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     phi = voids_bound(phi_u, options)
     over = phi_u > 1.0
     if share is not None:
-        if phi_terminal > 1.0:
+        if np.any(over):
+            first = _number(terms.gyration[over].min())
             warnings.append(
-                f"{where}: terminal density {100 * phi_terminal:.1f} %Gmm is above 100: the "
-                "aggregate's terminal voids are smaller than the effective binder volume "
-                "(over-filled), so the curve flattens at the air-voids bound")
+                f"{where}: the terminal reading's curve before the air-voids bound passes phi = 1 "
+                f"from N = {first}; from there the curve is the bound (no air voids left)")
     elif np.any(over):
         first = _number(terms.gyration[over].min())
         if options.voids_bound == "none":

@@ -17,8 +17,11 @@ x(N)/h0 is the share of the coating gap the visco-plastic cell has closed (Eq. 4
 dphi_rp to A, so A cancels). P runs from 0 to 1; w (``progress_weight``) shares it between the
 mechanisms. phi_T is the mixture fraction of a mix whose aggregate skeleton packs at c_T times
 its compressible-packing density Phi_CPM (labtool.model.packing). Since VMA = Va + Vbe,
-100·(1 - phi_T) is the terminal VMA, 100·(1 - c_T·Phi_CPM), less the effective binder volume
-Vbe: the terminal air voids fall as the gradation packs tighter and as Pb rises (Gmm falls). docs/model.md ("Eq. 10, terminal
+100·(1 - phi_T) reads as a terminal VMA, 100·(1 - c_T·Phi_CPM), less the effective binder
+volume: denser as the gradation packs tighter and as Pb rises (Gmm falls). Fitted, phi_T is
+an asymptote of the progress law, not a reachable state: c_T ≈ 1.26 puts it above 1 for real
+mixes (1.08-1.10), and near 100 %Gmm the air-voids bound, not phi_T, sets the curve; what
+carries from mix to mix is phi_T's dependence on the gradation, Pb, Gsb and Gmm. docs/model.md ("Eq. 10, terminal
 reading") gives the measured effect and the choice of each piece.
 """
 
@@ -68,8 +71,8 @@ def progress(vp_share, rp_share, weight: float):
 def terminal_fraction(packing_index: float, terminal_c: float) -> float:
     """phi_T = c_T·Phi_CPM·Gsb/(Gmm·Ps) [-]: the terminal mixture fraction, given the mix's
     packing index Phi_CPM·Gsb/(Gmm·Ps) (:func:`labtool.model.packing.mixture_fraction`).
-    Above 1 means the skeleton's terminal voids are smaller than the effective binder volume
-    (an over-filled mix); the air-voids bound then holds the curve below 1."""
+    It may exceed 1 (an asymptote of the progress law); the air-voids bound holds the curve
+    below 1."""
     return terminal_c * packing_index
 
 

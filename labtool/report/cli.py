@@ -107,6 +107,7 @@ def _say(done: list[dict], as_json: bool) -> None:
 @click.option("--target-va", type=float, default=4.0, show_default=True, help="With --design: air voids at Ndes to design for, %.")
 @click.option("--include-flagged", is_flag=True, help="Average specimens flagged for no measured Gmb or absorption > 2 % too.")
 @click.option("--linear", is_flag=True, help="Linear gyration axis on the compaction plot (default log).")
+@click.option("--no-model", "no_model", is_flag=True, help="Leave the model's predicted curve off the sheet.")
 @click.option("--date", "date_text", default=None, help="Date printed on the sheet, YYYY-MM-DD (default today).")
 @click.option("--page-size", type=click.Choice(["letter", "a4"], case_sensitive=False), default="letter",
               show_default=True)
@@ -117,7 +118,7 @@ def _say(done: list[dict], as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
 @click.pass_obj
 def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria, ndes, fmt, lab, config, units,
-               target_va, include_flagged, linear, date_text, page_size, selection, force, as_json):
+               target_va, include_flagged, linear, no_model, date_text, page_size, selection, force, as_json):
     """Write the mix-design sheet of MIX: design, gradation, specimens, measured and
     predicted compaction curves, volumetrics with criteria checks, model inputs, warnings.
     With --design, the sheet of a trial series: the design binder content at the target
@@ -148,14 +149,16 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
         # the workers fork before this process opens the store
         with SheetPool() as pool, removed_on_terminate():
             done = _all_sheets(obj, pool, output, fmt,
-                               dict(common, ndes=ndes, include_flagged=include_flagged, specimens=chosen), render, force)
+                               dict(common, ndes=ndes, include_flagged=include_flagged, specimens=chosen,
+                                    model=not no_model), render, force)
         _say(done, as_json)
         return
     # started before the store is opened: WeasyPrint loads in a helper while we compute
     # the helper is forked first: it keeps the default SIGTERM (the pool stops it with one)
     with PdfWorker(enabled=None if fmt == "pdf" else False) as worker, removed_on_terminate():
         done = _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, page_size, common, ndes,
-                       units, dict(target_va=target_va, include_flagged=include_flagged), chosen, force)
+                       units, dict(target_va=target_va, include_flagged=include_flagged, model=not no_model),
+                       chosen, force)
     _say(done, as_json)
 
 
@@ -176,12 +179,13 @@ def _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, pa
 
     suffix = "." + fmt
     conn = obj.conn
-    flagged = dict(include_flagged=design_options["include_flagged"])
+    flagged = dict(include_flagged=design_options["include_flagged"], model=design_options.get("model", True))
     if specimen_id is not None:
         sheet, kind, ident = specimen_sheet(conn, specimen_id, ndes=ndes, **common), "specimen", specimen_id
     elif design_id is not None:
         from labtool.report.design_sheet import design_sheet
-        sheet, kind, ident = design_sheet(conn, design_id, **common, **design_options), "design", design_id
+        only = {k: v for k, v in design_options.items() if k != "model"}
+        sheet, kind, ident = design_sheet(conn, design_id, **common, **only), "design", design_id
     else:
         sheet, kind, ident = mix_sheet(conn, mix_id, ndes=ndes, specimens=selection, **common, **flagged), "mix", mix_id
     path = _target(output, ident, suffix)

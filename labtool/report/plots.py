@@ -182,7 +182,12 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
                 # the band never sets the y range: a wide band would flatten the curves
                 ax.fill_between(n[keep], lo[keep], hi[keep], color="#bbbbbb", alpha=0.6, lw=0,
                                 label="95 % prediction interval (held-out error)")
-            ax.plot(n[keep], y[keep], color="black", lw=1.4, label="predicted (model)", zorder=3)
+            if predicted.get("extrapolation"):
+                # not earned: drawn dashed and named for what it is (the sheet says why)
+                ax.plot(n[keep], y[keep], color="#555555", lw=1.3, ls="--",
+                        label="model extrapolation (not validated for this mix)", zorder=3)
+            else:
+                ax.plot(n[keep], y[keep], color="black", lw=1.4, label="predicted (model)", zorder=3)
             ys.append(y[keep])
             n_hi = max(n_hi, float(n.max()))
         for i, c in enumerate(curves):

@@ -317,7 +317,7 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
     lo = None if mp.band_low_pct_gmm is None else np.asarray(mp.band_low_pct_gmm, dtype=float)
     hi = None if mp.band_high_pct_gmm is None else np.asarray(mp.band_high_pct_gmm, dtype=float)
     arrays = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
-              "band_low": lo, "band_high": hi}
+              "band_low": lo, "band_high": hi, "extrapolation": mp.extrapolation is not None}
     band_at = {}
     if lo is not None and hi is not None:
         for key, n in levels.items():
@@ -330,6 +330,7 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
                "phi0_stderr": mp.phi0_stderr, "tau_rp_stderr": mp.tau_rp_stderr,
                "phi0_source": p.inputs.get("phi0", {}).get("source"), "band": lo is not None and hi is not None,
                "band_at": band_at, "band_note": mp.band_note, "skill": mp.skill,
+               "extrapolation": mp.extrapolation,
                "skill_statement": mp.skill_statement,
                "predicted_at": {key: float(np.interp(n, arrays["gyration"], arrays["pct_gmm"]))
                                 for key, n in levels.items() if n and n <= arrays["gyration"][-1]},
@@ -493,7 +494,7 @@ def _trim(vol: dict) -> dict:
 
 def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None, date: str,
               ndes: int | None = None, specimens: Selection | str | None = None,
-              include_flagged: bool = False) -> Sheet:
+              include_flagged: bool = False, model: bool = True) -> Sheet:
     """All the content of a mix sheet. ``criteria`` is a name, a path or None (the default
     set); ``date`` is printed as given (the CLI passes today's date); ``specimens`` chooses
     the specimens listed one by one (``Selection``; default the latest SUMMARY_ABOVE).
@@ -503,7 +504,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     their curve and full rows, so memory stays bounded for a mix of thousands.
 
     Excluded specimens, and unless ``include_flagged`` the flagged ones
-    (``labtool.store.status``), are listed with the reason but count nowhere."""
+    (``labtool.store.status``), are listed with the reason but count nowhere. ``model=False``
+    leaves the model's curve off the sheet."""
     from labtool.importers import limits
     from labtool.qc.series import log_gmm, mix_limits, point, quantity_charts
     from labtool.store.imports import replicate_warnings
@@ -528,7 +530,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     n_levels = [v for k, v in levels.items() if k != "nini" and v]
     n_logs = [r["n_final"] for r in rows.values() if r["n_final"] is not None]
     n_max = max(n_levels + n_logs + [mix.ndes or 0, 1])
-    mp, reason = _predict(conn, mix, n_max)
+    mp, reason = _predict(conn, mix, n_max) if model else (None, "left off this sheet (--no-model)")
     model, predicted = _prediction_block(mp, reason, levels)
 
     band = _Band(n_max, levels) if summary else None
@@ -594,6 +596,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         "index_rows": quantity_rows(vol, INDEX_ROWS),
         "specimen_volumetrics": vol["specimens"],
         "model": model,
+        "design_summary": ((mix.extra or {}).get("design_summary") or {}).get("points") or None,
         "residuals": [r for r in residuals if r["specimen_id"] in chosen],
         "residual_summary": _residual_summary(residuals),
         "qc": qc,
