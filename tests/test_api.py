@@ -129,9 +129,15 @@ def test_predict_frame_and_phi0_from_a_specimen(store):
     df = p.to_frame()
     assert list(df["gyration"]) == list(range(1, 51)) and set(df["mix"]) == {"3N50"}
     assert np.allclose(df["pct_gmm"], 100 * df["phi"], rtol=1e-12)
-    # Eq. 10 and its air-voids bound (w = 0.01), written out
-    total = df["phi_vp"] + df["xi"] * df["dphi_rp"]
-    assert np.allclose(df["phi"], 1 - 0.01 * np.logaddexp(0, (1 - total) / 0.01), rtol=1e-12)
+    # Eq. 10, terminal reading (the default), and its air-voids bound (w = 0.01), written out
+    t = p.prediction.prediction
+    phi0, phi_t = t.inputs["phi0"]["value"], t.inputs["phi_terminal"]["value"]
+    unbounded = phi0 + (phi_t - phi0) * t.progress
+    assert np.allclose(df["phi"], 1 - 0.01 * np.logaddexp(0, (1 - unbounded) / 0.01), rtol=1e-12)
+    # the paper's additive reading: the sum of the parts under the same bound
+    a = store.predict("3N50", gyrations=50, options=["compaction=additive"]).to_frame()
+    total = a["phi_vp"] + a["xi"] * a["dphi_rp"]
+    assert np.allclose(a["phi"], 1 - 0.01 * np.logaddexp(0, (1 - total) / 0.01), rtol=1e-12)
     measured = store.curves(specimen="3N50-1")
     first = measured.iloc[0]
     q = store.predict(specimen="3N50-1", gyrations=10)

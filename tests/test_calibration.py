@@ -518,8 +518,8 @@ def test_specimens_are_fitted_at_their_recorded_angle_and_pressure(store):
 
 
 def test_a_mix_outside_the_calibrated_range_is_said_so(store):
-    """3N50 predicted with a calibration on the FHWA mixes: its NMAS (9.5 mm) and packing
-    index (its Gsb 2.65 against FHWA's 2.92) lie outside the mixes the calibration was fitted
+    """3N50 predicted with a calibration on the FHWA mixes: its NMAS (9.5 mm), packing
+    index (its Gsb 2.65 against FHWA's 2.92) and Pb (5.3 %) lie outside the mixes the calibration was fitted
     on, its r50 (1.54 mm, the Table 1 override) inside their 1.50-2.01 mm; the sentence says
     so with the calibrated ranges, and the curve is an extrapolation."""
     import_files(store, [PAPER_RUN, FHWA])
@@ -529,7 +529,8 @@ def test_a_mix_outside_the_calibrated_range_is_said_so(store):
     assert inside.outside == () and inside.extrapolation is None
     assert outside.outside[0] == "NMAS 9.5 mm (calibrated 12.5 mm)"
     assert outside.outside[1].startswith("packing index 0.") and "(calibrated 0.867–0.918)" in outside.outside[1]
-    assert len(outside.outside) == 2
+    assert outside.outside[2] == "Pb 5.30 % (calibrated 5.55–5.98 %)"
+    assert len(outside.outside) == 3
     assert "lies outside the mixes the calibration was fitted on" in outside.skill_statement
     assert outside.extrapolation.startswith("this mix lies outside")
 

@@ -275,7 +275,8 @@ def _model_inputs(inputs: dict) -> list[dict]:
 def _mix_design(mix: Mix, vol: dict) -> dict:
     return {"id": mix.id, "binder_grade": mix.binder_grade, "binder_viscosity_pa_s": mix.binder_viscosity_pa_s,
             "binder_viscosity_defaulted": mix.binder_viscosity_defaulted, "pb_pct": mix.pb_pct,
-            "gsb": mix.gsb, "gb": mix.gb, "gse": vol.get("gse"), "gse_source": vol.get("gse_source"),
+            "gsb": mix.gsb, "gsb_source": (mix.extra or {}).get("gsb_source"),
+            "gb": mix.gb, "gse": vol.get("gse"), "gse_source": vol.get("gse_source"),
             "gmm": mix.gmm, "nmas_mm": vol.get("nmas_mm"), "nmas_source": vol.get("nmas_source"),
             "nmas_stated_mm": mix.nmas_mm, "ndes": mix.ndes, "traffic_mesal": mix.traffic_mesal,
             "r50_override_mm": mix.r50_override_mm, "notes": mix.notes}
