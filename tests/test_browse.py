@@ -25,7 +25,7 @@ def served(tmp_path_factory):
         columns = store_columns(store.conn)
         expected = {"curve": store.curves(specimen="3N50-1"), "specimens": store.specimens(mix="3N50"),
                     "volumetrics": store.volumetrics("3N50")}
-    ds = datasette_app(path, columns)
+    ds = datasette_app(path, columns, allow_sql=True)  # the read-only guard holds for a visitor's own SQL too
     asyncio.run(ds.invoke_startup())
     return path, ds, columns, expected
 

@@ -284,8 +284,11 @@ def test_an_installation_without_schemas_fails_loudly_and_makes_no_store(tmp_pat
     assert not (tmp_path / "new.db").exists()
 
 
-def test_check_finds_a_view_that_disagrees_with_the_python_computation(sample_store, db_path):
-    """A curves view without the correction factor C (uncorrected %Gmm = 100·Gmb_est/Gmm)."""
+def test_check_finds_a_view_that_disagrees_with_the_python_computation(sample_store, db_path, monkeypatch):
+    """A curves view without the correction factor C (uncorrected %Gmm = 100·Gmb_est/Gmm), as
+    a schema file that disagrees with the Python computation would make it (the comparison of
+    schema objects, which reports the edited view, is left out here)."""
+    monkeypatch.setattr("labtool.store.maintenance.schema_differences", lambda conn, version: [])
     conn = sqlite3.connect(db_path)
     sql = conn.execute("SELECT sql FROM sqlite_master WHERE name = 'curves'").fetchone()[0]
     assert "100.0 * correction * gmb_est / gmm" in sql

@@ -4,7 +4,8 @@ Every table, view and column gets a title, a unit and a description (Datasette m
 the canned queries a lab asks for are ready: the specimens of a mix, %Gmm at Ndes, one
 specimen's curve, the audit trail. The results come from the store's own views (``curves``,
 ``specimen_summary``, ``mix_gmm``; docs/store.md), so what the browser shows is what labtool
-computes. Datasette reads the file through read-only connections; no query can write.
+computes. Datasette reads the file through read-only connections; no query can write. A
+visitor's own SQL is refused unless ``--allow-sql``; SQLite's memory in the server is bounded.
 """
 
 from __future__ import annotations
@@ -249,8 +250,10 @@ def store_columns(conn) -> dict[str, list[str]]:
     return {name: [c.name for c in db[name].columns] for name in db.table_names() + db.view_names()}
 
 
-def datasette_app(path: Path, columns_of: dict[str, list[str]]):
-    """A Datasette instance over the store file, read-only, with labtool's metadata."""
+def datasette_app(path: Path, columns_of: dict[str, list[str]], *, allow_sql: bool = False):
+    """A Datasette instance over the store file, read-only, with labtool's metadata. Tables,
+    views and the canned queries only; queries of the visitor's own SQL only with
+    ``allow_sql``."""
     try:
         from datasette.app import Datasette
     except ImportError as exc:  # the optional extra is not installed
@@ -260,15 +263,58 @@ def datasette_app(path: Path, columns_of: dict[str, list[str]]):
                            "(pip install 'labtool[browse]', or bash scripts/setup.sh)") from exc
     path = Path(path)
     return Datasette([str(path)], metadata=metadata(path.stem, columns_of),
-                     settings={"allow_download": False, "default_page_size": 120})
+                     settings={"allow_download": False, "default_page_size": 120, "default_allow_sql": allow_sql})
 
 
-def serve(path: Path, columns_of: dict[str, list[str]], host: str = "127.0.0.1", port: int = DEFAULT_PORT) -> None:
-    """Serve the store with Datasette until interrupted."""
+LOOPBACK_NAMES = ("localhost",)
+SQLITE_HEAP_LIMIT_BYTES = 256 * 1024 * 1024
+"""What SQLite may allocate in the browse server at most (``PRAGMA hard_heap_limit``, for the
+whole process): a query asking for more (``randomblob(450000000)``) fails instead of taking
+the machine's memory."""
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is this computer only (127.0.0.0/8, ::1, localhost)."""
+    import ipaddress
+
+    if host.lower() in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def exposure_warning(path: Path, host: str, port: int, allow_sql: bool) -> str | None:
+    """The warning ``labtool browse`` prints for a host other than loopback (None for loopback)."""
+    if is_loopback(host):
+        return None
+    sql = (" and anyone there can run their own SQL on it (--allow-sql)" if allow_sql else "")
+    return (f"warning: --host {host} makes the store {path} reachable from other computers on port {port}, without "
+            f"a password: every mix, specimen and gravity, the audit trail with user names and command lines, "
+            f"and the canned queries{sql}; use --host 127.0.0.1 to keep it on this computer")
+
+
+def limit_sqlite_memory(limit_bytes: int = SQLITE_HEAP_LIMIT_BYTES) -> None:
+    """Bound what SQLite may allocate in this process (it can only be lowered afterwards)."""
+    import sqlite3
+
+    conn = sqlite3.connect(":memory:")
+    try:
+        conn.execute(f"PRAGMA hard_heap_limit = {int(limit_bytes)}").fetchone()
+    finally:
+        conn.close()
+
+
+def serve(path: Path, columns_of: dict[str, list[str]], host: str = "127.0.0.1", port: int = DEFAULT_PORT,
+          *, allow_sql: bool = False) -> None:
+    """Serve the store with Datasette until interrupted (SQLite's memory bounded by
+    :data:`SQLITE_HEAP_LIMIT_BYTES`)."""
     import asyncio
 
     import uvicorn
 
-    ds = datasette_app(path, columns_of)
+    limit_sqlite_memory()
+    ds = datasette_app(path, columns_of, allow_sql=allow_sql)
     asyncio.run(ds.invoke_startup())
     uvicorn.run(ds.app(), host=host, port=port, log_level="warning")

@@ -102,25 +102,31 @@ def check(obj, as_json):
 @click.command("browse")
 @click.option("--port", type=click.IntRange(0, 65535), default=8001, show_default=True, help="Port to serve on.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address to listen on (127.0.0.1: this computer only).")
+@click.option("--allow-sql", is_flag=True, help="Let visitors run their own (read-only) SQL, not only the canned queries.")
 @click.pass_obj
-def browse(obj, port, host):
+def browse(obj, port, host, allow_sql):
     """Browse the store read-only in a web browser (Datasette): tables, the curves view with
     %Gmm per gyration, and ready queries (specimens of a mix, %Gmm at Ndes, audit trail).
 
-    Every table, view and column carries its title, unit and description. Stop with Ctrl-C.
+    Every table, view and column carries its title, unit and description. A visitor's own
+    SQL is refused unless --allow-sql; a --host other than 127.0.0.1 (or ::1) prints a
+    warning naming what becomes reachable. Stop with Ctrl-C.
 
     \b
     Example:
       labtool browse                 # then open http://127.0.0.1:8001/labtool/curves
       labtool --db lab.db browse --port 8002
     """
-    from labtool.store.browse import serve, store_columns
+    from labtool.store.browse import exposure_warning, serve, store_columns
 
     store = obj.store  # an existing store, migrated: the views are there
     columns = store_columns(store.conn)
     store.close()
+    warning = exposure_warning(store.path, host, port, allow_sql)
+    if warning:
+        click.echo(warning, err=True)
     click.echo(f"serving {store.path} read-only on http://{host}:{port}/{store.path.stem} (Ctrl-C stops)", err=True)
-    serve(store.path, columns, host=host, port=port)
+    serve(store.path, columns, host=host, port=port, allow_sql=allow_sql)
 
 
 @click.command("restore")
@@ -160,9 +166,10 @@ def restore(obj, record_id, superseded_id, as_json):
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def restore_backup(obj, backup_file, as_json):
-    """Make the store a copy of BACKUP_FILE (written by 'labtool backup'). The backup is
-    checked first; the store it replaces is saved beside it as STORE.replaced-UTCTIME.db
-    (nothing is lost); the restore is recorded in the history; 'labtool check' runs after.
+    """Make the store a copy of BACKUP_FILE (written by 'labtool backup'). A copy of the
+    backup is migrated and checked first ('labtool check', and its schema objects against
+    labtool's own); only a good one replaces the store, which is saved beside it as
+    STORE.replaced-UTCTIME.db (nothing is lost); the restore is recorded in the history.
 
     \b
     Example:
@@ -181,10 +188,6 @@ def restore_backup(obj, backup_file, as_json):
         rows = result["rows"]
         click.echo(f"{result['store']}: restored from {backup_file} ({rows.get('mixes', 0)} mixes, "
                    f"{rows.get('specimens', 0)} specimens){saved}")
-    if not result["check_ok"]:
-        raise LabtoolError(result["problems"] + ["the restored store has problems ('labtool check'); the store it "
-                                                  "replaced is kept"])
-
 
 
 @click.command("exclude")

@@ -9,10 +9,12 @@ connection runs in autocommit mode so that nothing commits behind our back.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import os
 import random
 import re
+import signal
 import sqlite3
 import time
 from contextlib import contextmanager
@@ -27,6 +29,14 @@ BUSY_TIMEOUT_MS = 30_000
 BUSY_RETRY_SECONDS = 120.0
 """How long ``begin_immediate`` keeps retrying a busy store (on top of each attempt's busy
 timeout) before telling the user which store is busy."""
+QUERY_TIME_LIMIT_S = 120.0
+"""The longest one statement may run under :func:`query_time_limit` (``check`` and
+``restore-backup``): labtool's own queries over a store of a million gyration rows take
+seconds; a file whose SQL does not end is stopped here."""
+LABTOOL_TABLES = frozenset({"imports", "mixes", "specimens", "gyrations", "gradations", "gmm_results", "gmb_results"})
+"""The tables of ``schemas/001_initial.sql``: a file holding none of them is not a labtool store."""
+SQLITE_STAT_TABLES = frozenset({"sqlite_stat1", "sqlite_stat2", "sqlite_stat3", "sqlite_stat4"})
+"""Tables SQLite's ANALYZE makes (planner statistics, no SQL of their own): not compared."""
 
 
 def schema_files():
@@ -109,6 +119,7 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True, c
         conn.row_factory = sqlite3.Row
         conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
         conn.execute("PRAGMA foreign_keys = ON")
+        _refuse_foreign(conn, path)  # before the first write: another program's file stays as it was
         _retry_busy(lambda: conn.execute("PRAGMA journal_mode = WAL").fetchone())
         # FULL: a commit is on disk before the command reports it (a power cut, not only a
         # killed process, keeps every committed import).
@@ -125,6 +136,21 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True, c
             conn.close()
             raise
     return conn
+
+
+def _refuse_foreign(conn: sqlite3.Connection, path: Path) -> None:
+    """Refuse a file that holds tables, views or triggers but none of labtool's tables (another
+    program's SQLite file); an empty or new file becomes a store. Reads only."""
+    names = _retry_busy(lambda: [r[0] for r in conn.execute("SELECT name FROM sqlite_master ORDER BY rowid")])
+    if names and not LABTOOL_TABLES & set(names):
+        shown = ", ".join(_short(n) for n in names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        raise LabtoolError([Problem(str(path), f"is an SQLite file of another program ({shown}; none of labtool's "
+                                    "tables); expected a labtool store or a new file (nothing was changed)")])
+
+
+def _short(name: str, n: int = 60) -> str:
+    """A schema object's name for a message: at most ``n`` characters."""
+    return name if len(name) <= n else name[:n] + "..."
 
 
 def utils_db(conn: sqlite3.Connection):
@@ -324,3 +350,94 @@ def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     except BaseException:
         rollback_quietly(conn)
         raise
+
+
+# ------------------------------------------------------------------ schema objects and time limit
+
+@functools.lru_cache(maxsize=None)
+def schema_objects(version: int) -> dict[tuple[str, str], tuple[str, str | None]]:
+    """What ``schemas/001`` .. ``NNN`` (``version``) create: (type, name) -> (table, SQL text),
+    read from an in-memory store migrated to that version."""
+    conn = sqlite3.connect(":memory:", isolation_level=None)
+    try:
+        migrate_schema(conn, "reference store", upto=version)
+        return _objects_of(conn)
+    finally:
+        conn.close()
+
+
+def _objects_of(conn: sqlite3.Connection) -> dict[tuple[str, str], tuple[str, str | None]]:
+    rows = conn.execute("SELECT type, name, tbl_name, sql FROM sqlite_master").fetchall()
+    return {(r[0], r[1]): (r[2], r[3]) for r in rows if not (r[0] == "table" and r[1] in SQLITE_STAT_TABLES)}
+
+
+def schema_differences(conn: sqlite3.Connection, version: int) -> list[tuple[str, str, str]]:
+    """Tables, views, triggers and indexes of the store that differ from what the schema files
+    up to ``version`` create: (what, type, name) with what 'extra', 'missing' or 'changed'.
+    Anything extra or changed is SQL labtool did not write (a planted trigger, an endless view)."""
+    expected, present = schema_objects(version), _objects_of(conn)
+    found = [("extra", *k) for k in present.keys() - expected.keys()]
+    found += [("missing", *k) for k in expected.keys() - present.keys()]
+    found += [("changed", *k) for k in present.keys() & expected.keys() if present[k] != expected[k]]
+    return sorted(found, key=lambda d: (d[0], d[1], d[2]))
+
+
+def describe_difference(what: str, kind: str, name: str, version: int) -> str:
+    """One line for a :func:`schema_differences` entry."""
+    files = f"schemas 001-{version:03d}"
+    if what == "extra":
+        return f"{kind} {_short(name)!r} is not one labtool makes; expected only the objects of {files}"
+    if what == "missing":
+        return f"{kind} {_short(name)!r} is missing; expected every object of {files}"
+    return f"{kind} {_short(name)!r} differs from the one {files} create; expected labtool's own SQL"
+
+
+def _raise_for_signal(signum: int):
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise SystemExit(128 + signum)
+
+
+@contextmanager
+def query_time_limit(conn: sqlite3.Connection, what: str, seconds: float | None = None) -> Iterator[None]:
+    """Inside the block, each statement on ``conn`` may run ``seconds`` (default
+    :data:`QUERY_TIME_LIMIT_S`) from its start; a longer one is stopped (SQLite's progress
+    handler) and becomes a LabtoolError naming ``what``. Ctrl-C, SIGTERM and SIGHUP stop a
+    running statement too (Python alone would wait for it to return) and end the command as
+    they would anywhere else (KeyboardInterrupt, or SystemExit 128 + signal)."""
+    limit = QUERY_TIME_LIMIT_S if seconds is None else float(seconds)
+    state = {"deadline": time.monotonic() + limit, "signal": None}
+
+    def started(_statement):
+        state["deadline"] = time.monotonic() + limit
+
+    def progress():
+        return 1 if state["signal"] is not None or time.monotonic() > state["deadline"] else 0
+
+    def on_signal(signum, frame):
+        state["signal"] = signum
+        _raise_for_signal(signum)  # in Python code this ends the command; inside SQLite, progress() does
+
+    saved = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                saved[sig] = signal.signal(sig, on_signal)
+    except (ValueError, AttributeError):  # not the main thread, or no such signal here
+        pass
+    conn.set_trace_callback(started)
+    conn.set_progress_handler(progress, 10_000)
+    try:
+        yield
+    except sqlite3.OperationalError as exc:
+        if "interrupted" not in str(exc):
+            raise
+        if state["signal"] is not None:
+            _raise_for_signal(state["signal"])
+        raise LabtoolError([Problem(what, f"a query ran longer than {limit:g} s and was stopped; expected the SQL of "
+                                    "a labtool store, which ends in seconds (nothing was changed)")]) from exc
+    finally:
+        conn.set_progress_handler(None, 0)
+        conn.set_trace_callback(None)
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)

@@ -23,9 +23,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from labtool.errors import LabtoolError, Problem
-from labtool.files import OutputFile, write_error
+from labtool.files import SQLITE_HEADER, OutputFile, write_error
 from labtool.importers.parsed import OPTIONAL_MIX_FIELDS, OPTIONAL_SPECIMEN_FIELDS, content_hash
-from labtool.store.db import latest_schema_version, schema_files, store_errors, transaction, utils_db as _introspect
+from labtool.store.db import (describe_difference, store_error, latest_schema_version, query_time_limit, rollback_quietly, schema_differences,
+                              schema_files, schema_objects, store_errors, transaction, utils_db as _introspect)
 from labtool.volumetrics.density import gmb_ssd, gmm_bowl, gmm_flask, ssd_absorption_pct
 
 GRAVITY_TOLERANCE = 5e-4
@@ -47,11 +48,18 @@ APPEND_ONLY_TRIGGERS = ("audit_log_no_update", "audit_log_no_delete", "supersede
 
 def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> dict:
     """Copy the store to ``target`` (a single self-contained SQLite file). Refuses the store
-    itself or its -wal/-shm files, and an existing ``target`` unless ``force`` and it is an
-    SQLite file (labtool.files). Returns what was copied (schema version, row counts)."""
+    itself or its -wal/-shm files, an existing ``target`` unless ``force`` and it is an
+    SQLite file (labtool.files), and one with a -wal, hot -journal or -shm beside it (another
+    store in use: SQLite would replay them onto the copy). Returns what was copied (schema
+    version, row counts)."""
     target = Path(target)
     source = _main_file(conn)
     out = OutputFile(target, "backup", force=force, store=source)
+    pending = _side_files(target) if target.exists() else []
+    if pending:  # a live store: its -wal would be replayed onto the copy, its users' writes lost
+        raise LabtoolError([Problem(str(target), f"is an SQLite file in use or not closed cleanly ({pending[0].name} beside "
+                                    "it, which SQLite would replay onto the new backup); expected a backup no program "
+                                    "holds open (labtool never writes over a live store, even with --force)")])
     try:
         with store_errors(target, "cannot write the backup"):
             dest = sqlite3.connect(out.tmp, isolation_level=None)
@@ -76,69 +84,148 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
 
 def restore_backup(store: Path, backup_file: Path, *, command: str | None = None) -> dict:
     """Make the store at ``store`` a copy of ``backup_file`` (a file ``labtool backup``
-    wrote). The backup is checked first (SQLite integrity, a labtool store, not newer than
-    this labtool); the store it replaces is saved beside it as ``STORE.replaced-UTCTIME.db``
-    (never overwritten); the copy goes through SQLite's backup API into the live store, so
-    other processes holding it open see either the old or the restored store, never a mix;
-    the restore is recorded in the restored store's audit trail."""
-    from labtool.files import store_file_role
+    wrote). Nothing of the live store changes until the backup has passed every check:
+
+    1. the backup's bytes are copied, and hashed, to a temporary file beside the store
+       (nothing is opened or made beside the backup; one with changes in a -wal or hot
+       -journal beside it is refused, as its hash would not cover them);
+    2. that copy must be intact, a labtool store of a known schema version whose tables,
+       views, triggers and indexes are exactly what the schema files create (SQL labtool did
+       not write is never run), then it is migrated, passes :func:`check` and gets the audit
+       row of the restore; every statement runs under a time limit;
+    3. the store it replaces is saved beside it as ``STORE.replaced-UTCTIME.db`` (never
+       overwritten), and the copy goes through SQLite's backup API into the live store, so
+       other processes holding it open see either the old or the restored store.
+
+    The sha256 recorded in the audit row is that of exactly the bytes restored."""
+    from labtool.files import partial_name, store_file_role, sweep_partials
     from labtool.store import audit
-    from labtool.store.db import connect, latest_schema_version
+    from labtool.store.db import connect
 
     store, backup_file = Path(store), Path(backup_file)
     if not backup_file.is_file():
         raise LabtoolError(f"{backup_file}: no such file; expected a backup written by 'labtool backup'")
     if store_file_role(backup_file, store) is not None:
         raise LabtoolError(f"{backup_file}: is the store itself or one of its -wal/-shm files; expected a backup file")
-    with open(backup_file, "rb") as f:
-        head = f.read(16)
-        f.seek(0)
-        digest = hashlib.file_digest(f, "sha256").hexdigest()
-    if head != b"SQLite format 3\x00":
-        raise LabtoolError(f"{backup_file}: is not an SQLite file; expected a backup written by 'labtool backup'")
-    source = sqlite3.connect(f"file:{backup_file}?mode=ro", uri=True, isolation_level=None)
+    pending = _pending_changes(backup_file)
+    if pending:
+        raise LabtoolError(f"{backup_file}: has {pending[0].name} beside it with changes not yet in the file (the backup "
+                           "is open, or was not closed cleanly: its hash would not cover what is restored); expected a "
+                           "single-file backup as 'labtool backup' writes (close what holds it open)")
+    saved = None
+    if store.exists():
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        saved = store.with_name(f"{store.name}.replaced-{stamp}.db")
+    sweep_partials(store)
+    tmp = partial_name(store)
     try:
-        with store_errors(backup_file, "cannot read the backup"):
-            ok = [r[0] for r in source.execute("PRAGMA integrity_check")]
-            if ok != ["ok"]:
-                raise LabtoolError(f"{backup_file}: the backup is damaged ({ok[0]}); expected an intact backup (try an older one)")
-            tables = {r[0] for r in source.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-            version = source.execute("PRAGMA user_version").fetchone()[0]
-        if not {"imports", "mixes", "specimens"} <= tables:
-            raise LabtoolError(f"{backup_file}: is an SQLite file but not a labtool store; expected a backup written by 'labtool backup'")
-        if version > latest_schema_version():
-            raise LabtoolError(f"{backup_file}: schema version {version} is newer than this labtool knows "
-                               f"({latest_schema_version()}); expected a backup made by this or an older version")
-        saved = None
-        if store.exists():
-            stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-            saved = store.with_name(f"{store.name}.replaced-{stamp}.db")
-            current = connect(store, migrate=False)
+        digest = _copy_hashed(backup_file, tmp)  # the hash covers exactly the bytes restored
+        version = _checked_copy_version(backup_file, tmp)
+        conn = connect(tmp)  # migrates a backup made by an older labtool (its schema is labtool's own)
+        try:
+            report = check(conn, name=str(backup_file))  # its schema objects again, after the migration
+            if not report.ok:
+                raise LabtoolError(report.problems + [Problem(str(backup_file), f"the backup fails 'labtool check' "
+                                                      f"({len(report.problems)} problems); expected a good backup "
+                                                      f"(the store {store} was not changed)")])
+            with transaction(conn):
+                audit.record(conn, "restore", "store", "backup", file_sha256=digest, command=command,
+                             details={"backup": str(backup_file), "sha256": digest,
+                                      "previous_saved_as": str(saved) if saved else None, "backup_schema_version": version})
+            rows = _row_counts(conn)
+            conn.execute("PRAGMA journal_mode = DELETE")  # the copy is one file again
+        finally:
+            conn.close()
+        if saved is not None:
+            current = sqlite3.connect(store, isolation_level=None, timeout=30)
             try:
                 backup(current, saved)  # refuses an existing name: never overwrites
             finally:
                 current.close()
-        target = connect(store, migrate=False)
+        _swap_in(tmp, store, saved)
+    finally:
+        for leftover in [tmp, *_side_files(tmp)]:
+            leftover.unlink(missing_ok=True)
+    return {"store": str(store), "backup": str(backup_file), "sha256": digest, "previous_saved_as": None if saved is None else str(saved),
+            "schema_version_of_backup": version, "rows": rows, "check_ok": True, "problems": []}
+
+
+def _pending_changes(path: Path) -> list[Path]:
+    """The -wal and -journal files beside an SQLite file that hold something SQLite would
+    replay onto it."""
+    found = [Path(f"{path}{suffix}") for suffix in ("-wal", "-journal")]
+    return [f for f in found if f.exists() and f.stat().st_size > 0]
+
+
+def _side_files(path: Path) -> list[Path]:
+    """The -wal, -journal and -shm files beside an SQLite file that exist."""
+    return [f for f in (Path(f"{path}{suffix}") for suffix in ("-wal", "-journal", "-shm")) if f.exists()]
+
+
+def _copy_hashed(backup_file: Path, tmp: Path) -> str:
+    """Copy the bytes of ``backup_file`` to ``tmp`` (nothing is opened or created beside the
+    backup). Returns their sha256; refuses a file that is not SQLite."""
+    digest, size = hashlib.sha256(), 0
+    with open(backup_file, "rb") as f, open(tmp, "wb") as out:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            if size == 0 and not chunk.startswith(SQLITE_HEADER):
+                break
+            digest.update(chunk)
+            out.write(chunk)
+            size += len(chunk)
+    if size == 0:
+        raise LabtoolError(f"{backup_file}: is not an SQLite file; expected a backup written by 'labtool backup'")
+    return digest.hexdigest()
+
+
+def _checked_copy_version(backup_file: Path, tmp: Path) -> int:
+    """Check the copy ``tmp`` of ``backup_file`` before anything runs its SQL: intact, a
+    labtool schema version, and exactly the schema objects of that version. Returns the
+    version."""
+    with store_errors(backup_file, "cannot read the backup"):
+        dest = sqlite3.connect(tmp, isolation_level=None)
         try:
-            with store_errors(store, "cannot write the restored store"):
-                source.backup(target)  # page by page under SQLite's locks: readers see old or new
+            with query_time_limit(dest, str(backup_file)):
+                dest.execute("PRAGMA journal_mode = DELETE")  # one file, whatever mode the backup was in
+                ok = [r[0] for r in dest.execute("PRAGMA integrity_check")]
+                if ok != ["ok"]:
+                    raise LabtoolError(f"{backup_file}: the backup is damaged ({ok[0]}); expected an intact backup "
+                                       "(try an older one)")
+                version = dest.execute("PRAGMA user_version").fetchone()[0]
+                latest = latest_schema_version()
+                tables = {r[0] for r in dest.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+                if version == 0 or not tables:
+                    raise LabtoolError(f"{backup_file}: is an SQLite file but not a labtool store (schema version "
+                                       f"{version}); expected a backup written by 'labtool backup'")
+                if version > latest:
+                    raise LabtoolError(f"{backup_file}: schema version {version} is newer than this labtool knows "
+                                       f"({latest}); expected a backup made by this or an older version")
+                differences = schema_differences(dest, version)
+        finally:
+            dest.close()
+    if differences:
+        raise LabtoolError([Problem(str(backup_file), describe_difference(*d, version)) for d in differences[:20]]
+                           + [Problem(str(backup_file), f"is not a store labtool made ({len(differences)} schema objects "
+                                      f"differ from schema version {version}); expected a backup written by 'labtool backup' "
+                                      "(nothing was changed)")])
+    return version
+
+
+def _swap_in(tmp: Path, store: Path, saved: Path | None) -> None:
+    """Copy the checked ``tmp`` into the live ``store`` (SQLite's backup API, one write
+    transaction: readers see the old or the new store). A failure names the saved store."""
+    source = sqlite3.connect(f"file:{tmp}?mode=ro", uri=True, isolation_level=None)
+    try:
+        target = sqlite3.connect(store, isolation_level=None, timeout=30)
+        try:
+            source.backup(target)
         finally:
             target.close()
+    except sqlite3.Error as exc:
+        kept = f"; the store before the restore is saved as {saved}" if saved else ""
+        raise store_error(store, exc, f"cannot write the restored store{kept}") from exc
     finally:
         source.close()
-    conn = connect(store)  # migrates a backup made by an older labtool
-    try:
-        with transaction(conn):
-            audit.record(conn, "restore", "store", "backup", file_sha256=digest, command=command,
-                         details={"backup": str(backup_file), "sha256": digest, "previous_saved_as": str(saved) if saved else None,
-                                  "backup_schema_version": version})
-        report = check(conn)
-        rows = _row_counts(conn)
-    finally:
-        conn.close()
-    return {"store": str(store), "backup": str(backup_file), "sha256": digest, "previous_saved_as": None if saved is None else str(saved),
-            "schema_version_of_backup": version, "rows": rows, "check_ok": report.ok,
-            "problems": [str(p) for p in report.problems]}
 
 
 def _main_file(conn: sqlite3.Connection) -> str:
@@ -178,23 +265,27 @@ class CheckReport:
         return {"store": self.store, "ok": self.ok, "checked": self.checked, "problems": [str(p) for p in self.problems]}
 
 
-def check(conn: sqlite3.Connection) -> CheckReport:
-    """Every check; problems are collected, not raised."""
-    report = CheckReport(_main_file(conn) or "store")
+def check(conn: sqlite3.Connection, *, name: str | None = None) -> CheckReport:
+    """Every check; problems are collected, not raised. Each statement runs under the time
+    limit of :func:`labtool.store.db.query_time_limit`; when the store holds tables, views,
+    triggers or indexes labtool's schema does not make (or made otherwise), that is reported
+    and the checks that would run them are skipped. ``name``: how problems name the store
+    (default its file)."""
+    report = CheckReport(name or _main_file(conn) or "store")
     row_factory, conn.row_factory = conn.row_factory, sqlite3.Row
     try:
-        with store_errors(conn, "cannot read the store"):
+        with store_errors(conn, "cannot read the store"), query_time_limit(conn, report.store):
             conn.execute("BEGIN")  # one read snapshot: an import committing meanwhile is not half seen
             try:
-                if _check_sqlite(conn, report):  # a damaged file makes the other checks meaningless
-                    _check_schema(conn, report)
+                # a damaged file, or SQL labtool did not write, makes the other checks meaningless or unsafe
+                if _check_sqlite(conn, report) and _check_schema(conn, report):
                     _check_gravities(conn, report)
                     _check_records(conn, report)
                     _check_orphans(conn, report)
                     _check_audit(conn, report)
                     _check_views(conn, report)
             finally:
-                conn.execute("ROLLBACK")
+                rollback_quietly(conn)
     finally:
         conn.row_factory = row_factory
     return report
@@ -215,15 +306,29 @@ def _check_sqlite(conn, report: CheckReport) -> bool:
     return True
 
 
-def _check_schema(conn, report: CheckReport) -> None:
+def _check_schema(conn, report: CheckReport) -> bool:
+    """The schema version and every schema object against what the schema files create.
+    False (the data checks are skipped) when an object is extra or changed, or a table is
+    missing: the data checks would run SQL labtool did not write, or fail on it."""
     version = conn.execute("PRAGMA user_version").fetchone()[0]
-    if version != latest_schema_version():
-        report.add(f"schema version {version}; expected {latest_schema_version()} (open the store with this labtool to migrate)")
-    present = {t.name for t in _introspect(conn).triggers}
-    for name in APPEND_ONLY_TRIGGERS:
-        if version >= 3 and name not in present:
-            report.add(f"trigger {name} is missing; expected the append-only triggers of schema 003 (the audit trail can be altered)")
+    latest = latest_schema_version()
+    if version != latest:
+        report.add(f"schema version {version}; expected {latest} (open the store with this labtool to migrate)")
     report.count("schema")
+    if not 1 <= version <= latest:
+        return False
+    safe = True
+    for what, kind, name in schema_differences(conn, version):
+        if what == "missing" and kind == "trigger" and name in APPEND_ONLY_TRIGGERS:
+            report.add(f"trigger {name} is missing; expected the append-only triggers of schema 003 (the audit trail can be altered)")
+            continue
+        report.add(describe_difference(what, kind, name, version))
+        safe = safe and what == "missing" and kind != "table"
+    report.count("schema_objects", len(schema_objects(version)))
+    if not safe:
+        report.add("the checks of the data were skipped: they would run SQL that labtool's schema does not make; "
+                   "expected a store made by labtool (restore the last 'labtool backup')")
+    return safe
 
 
 def _differs(a: float | None, b: float | None, tol: float) -> bool:
