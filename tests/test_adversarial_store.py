@@ -148,6 +148,22 @@ def test_a_backup_in_wal_mode_restores_and_nothing_is_left_beside_it(run, seeded
     assert entries[-1]["action"] == "restore" and entries[-1]["file_sha256"] == digest
 
 
+def test_a_backup_of_another_page_size_restores_into_a_store_in_wal_mode(run, seeded, tmp_path):
+    """SQLite's backup API copies no other page size into a store in WAL mode: the restore
+    used to fail after the store was saved, with a message blaming a read-only folder."""
+    backup = tmp_path / "b.db"
+    run("backup", backup)
+    conn = sqlite3.connect(backup)
+    conn.execute("PRAGMA page_size = 8192")
+    conn.execute("VACUUM")
+    conn.close()
+    at_backup = {k: v for k, v in dump_store(backup).items() if k != "audit_log"}
+    run("import", "--replace", SAMPLE / "paper-3N")
+    run("restore-backup", backup)
+    assert {k: v for k, v in dump_store(seeded).items() if k != "audit_log"} == at_backup
+    assert sqlite3.connect(seeded).execute("PRAGMA page_size").fetchone()[0] == 4096
+
+
 def test_restore_backup_refuses_a_backup_with_changes_in_its_wal(run, seeded, tmp_path):
     """The audited sha256 covers the backup file only: a backup whose -wal holds changes is
     refused (they would be restored without being in the hash)."""

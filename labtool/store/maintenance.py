@@ -120,7 +120,7 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
     tmp = partial_name(store)
     try:
         digest = _copy_hashed(backup_file, tmp)  # the hash covers exactly the bytes restored
-        version = _checked_copy_version(backup_file, tmp)
+        version = _checked_copy_version(backup_file, tmp, _page_size(store))
         conn = connect(tmp)  # migrates a backup made by an older labtool (its schema is labtool's own)
         try:
             report = check(conn, name=str(backup_file))  # its schema objects again, after the migration
@@ -178,10 +178,24 @@ def _copy_hashed(backup_file: Path, tmp: Path) -> str:
     return digest.hexdigest()
 
 
-def _checked_copy_version(backup_file: Path, tmp: Path) -> int:
+def _page_size(path: Path) -> int | None:
+    """The page size in an SQLite file's header [bytes] (None: no such file, or not SQLite)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(18)
+    except OSError:
+        return None
+    if len(head) < 18 or not head.startswith(SQLITE_HEADER):
+        return None
+    size = int.from_bytes(head[16:18], "big")
+    return 65536 if size == 1 else size
+
+
+def _checked_copy_version(backup_file: Path, tmp: Path, page_size: int | None) -> int:
     """Check the copy ``tmp`` of ``backup_file`` before anything runs its SQL: intact, a
-    labtool schema version, and exactly the schema objects of that version. Returns the
-    version."""
+    labtool schema version, and exactly the schema objects of that version; then give it
+    ``page_size`` (the live store's: SQLite copies no other size into a store in WAL mode).
+    Returns the version."""
     with store_errors(backup_file, "cannot read the backup"):
         dest = sqlite3.connect(tmp, isolation_level=None)
         try:
@@ -201,6 +215,9 @@ def _checked_copy_version(backup_file: Path, tmp: Path) -> int:
                     raise LabtoolError(f"{backup_file}: schema version {version} is newer than this labtool knows "
                                        f"({latest}); expected a backup made by this or an older version")
                 differences = schema_differences(dest, version)
+                if not differences and page_size and dest.execute("PRAGMA page_size").fetchone()[0] != page_size:
+                    dest.execute(f"PRAGMA page_size = {int(page_size)}")
+                    dest.execute("VACUUM")
         finally:
             dest.close()
     if differences:
