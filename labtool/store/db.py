@@ -429,11 +429,11 @@ def query_time_limit(conn: sqlite3.Connection, what: str, seconds: float | None 
     conn.set_progress_handler(progress, 10_000)
     try:
         yield
-    except sqlite3.OperationalError as exc:
-        if "interrupted" not in str(exc):
-            raise
-        if state["signal"] is not None:
+    except sqlite3.Error as exc:
+        if state["signal"] is not None:  # stopped by the signal (inside SQLite or a Python callback of it)
             _raise_for_signal(state["signal"])
+        if not isinstance(exc, sqlite3.OperationalError) or "interrupted" not in str(exc):
+            raise
         raise LabtoolError([Problem(what, f"a query ran longer than {limit:g} s and was stopped; expected the SQL of "
                                     "a labtool store, which ends in seconds (nothing was changed)")]) from exc
     finally:

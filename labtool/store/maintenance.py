@@ -25,8 +25,8 @@ from pathlib import Path
 from labtool.errors import LabtoolError, Problem
 from labtool.files import SQLITE_HEADER, OutputFile, write_error
 from labtool.importers.parsed import OPTIONAL_MIX_FIELDS, OPTIONAL_SPECIMEN_FIELDS, content_hash
-from labtool.store.db import (describe_difference, store_error, latest_schema_version, query_time_limit, rollback_quietly, schema_differences,
-                              schema_files, schema_objects, store_errors, transaction, utils_db as _introspect)
+from labtool.store.db import (describe_difference, latest_schema_version, query_time_limit, rollback_quietly, schema_differences,
+                              schema_files, schema_objects, store_error, store_errors, transaction, utils_db as _introspect)
 from labtool.volumetrics.density import gmb_ssd, gmm_bowl, gmm_flask, ssd_absorption_pct
 
 GRAVITY_TOLERANCE = 5e-4
@@ -166,13 +166,16 @@ def _copy_hashed(backup_file: Path, tmp: Path) -> str:
     """Copy the bytes of ``backup_file`` to ``tmp`` (nothing is opened or created beside the
     backup). Returns their sha256; refuses a file that is not SQLite."""
     digest, size = hashlib.sha256(), 0
-    with open(backup_file, "rb") as f, open(tmp, "wb") as out:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            if size == 0 and not chunk.startswith(SQLITE_HEADER):
-                break
-            digest.update(chunk)
-            out.write(chunk)
-            size += len(chunk)
+    try:
+        with open(backup_file, "rb") as f, open(tmp, "wb") as out:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                if size == 0 and not chunk.startswith(SQLITE_HEADER):
+                    break
+                digest.update(chunk)
+                out.write(chunk)
+                size += len(chunk)
+    except OSError as exc:
+        raise write_error(tmp, exc, f"copy of {backup_file} (the store was not changed)") from exc
     if size == 0:
         raise LabtoolError(f"{backup_file}: is not an SQLite file; expected a backup written by 'labtool backup'")
     return digest.hexdigest()
