@@ -16,8 +16,8 @@ from pathlib import Path
 import click
 
 from labtool import __version__
-from labtool.errors import MAX_PROBLEMS, LabtoolError
-from labtool.output import echo_json
+from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
+from labtool.output import echo_csv, echo_json
 
 
 CREATING_COMMANDS = {"import", "dem run", "dem resume", "dem import"}
@@ -145,13 +145,17 @@ def cli(ctx, db):
 @click.option("--gmb-d2s", type=click.FloatRange(min=0), default=None, help="Acceptable range of replicate Gmb (default 0.02).")
 @click.option("--watch", "watch_dir", type=click.Path(exists=True, file_okay=False, path_type=Path), default=None,
               help="Keep importing each new or changed file of this folder, one transaction per file, until stopped.")
-@click.option("--interval", type=click.FloatRange(min=0.05), default=2.0, show_default=True,
-              help="With --watch: seconds between looks at the folder.")
+@click.option("--interval", type=float, default=2.0, show_default=True, callback=lambda c, p, v: _seconds(v, "interval"),
+              help="With --watch: seconds between looks at the folder (0.05–3600).")
+@click.option("--quiet-period", "quiet_s", type=float, default=30.0, show_default=True,
+              callback=lambda c, p, v: _seconds(v, "quiet"),
+              help="With --watch: seconds a file must stay unchanged (size, time, content) before it is read (0–86400).")
 @click.option("--date-format", default=None,
               help="How the logs write dates: DMY, MDY, YMD or a strftime pattern such as %d/%m/%Y "
                    "(needed only when a date such as 05/06/2024 can be read two ways).")
 @click.pass_obj
-def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb_d2s, watch_dir, interval, date_format):
+def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb_d2s, watch_dir, interval, quiet_s,
+               date_format):
     """Import SGC height logs, gravities, mix designs or run workbooks.
 
     All files of one command go in one transaction: on any problem nothing is written (and
@@ -173,7 +177,7 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
     if watch_dir is not None:
         if paths or dry_run or as_json:
             raise click.UsageError("--watch takes a folder and no files, --dry-run or --json")
-        _watch(obj, watch_dir, interval, options)
+        _watch(obj, watch_dir, interval, quiet_s, options)
         return
     if not paths:
         raise click.UsageError("give the files or folders to import (or --watch FOLDER)")
@@ -192,14 +196,21 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
     else:
         for o in outcomes:
             click.echo(outcome_line(o))
-    for o in outcomes:
-        for w in o.warnings:
-            click.echo(f"warning: {w}", err=True)
-    for w in flags:
-        click.echo(f"warning: {w}", err=True)
+    for w in [w for o in outcomes for w in o.warnings] + flags:
+        click.echo(terminal_safe(f"warning: {w}"), err=True)
 
 
-def _watch(obj, folder: Path, interval: float, options: dict) -> None:
+def _seconds(value: float, which: str) -> float:
+    """--interval and --quiet-period: finite, within the watch's range (usage error otherwise)."""
+    from labtool.store import watch
+
+    bounds = watch.INTERVAL_RANGE_S if which == "interval" else watch.QUIET_RANGE_S
+    if (msg := watch.seconds_problem(value, bounds)) is not None:
+        raise click.BadParameter(msg)
+    return value
+
+
+def _watch(obj, folder: Path, interval: float, quiet_s: float, options: dict) -> None:
     import signal
     import threading
 
@@ -209,23 +220,10 @@ def _watch(obj, folder: Path, interval: float, options: dict) -> None:
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         watch_folder(folder, lambda: obj.conn, obj.store_exists, log=lambda line: click.echo(line), stop=stop,
-                     interval_s=interval, command=f"labtool import --watch {folder}", **options)
+                     interval_s=interval, quiet_s=quiet_s, command=f"labtool import --watch {folder}", **options)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def _echo_csv(df) -> None:
-    """A DataFrame as CSV on stdout: a header, numbers as they are (full precision), empty for
-    missing, lists joined by '; ', true/false as 1/0."""
-    out = df.copy()
-    for name in out.columns:
-        if out[name].dtype == bool:
-            out[name] = out[name].astype(int)
-        elif out[name].dtype == object:
-            out[name] = [("; ".join(map(str, v)) if isinstance(v, list) else int(v) if isinstance(v, bool) else v)
-                         for v in out[name]]
-    out.to_csv(sys.stdout, index=False, lineterminator="\n", na_rep="")
 
 
 @cli.command("mixes")
@@ -248,7 +246,7 @@ def mixes_cmd(obj, as_json, as_csv):
         echo_json(rows)
         return
     if as_csv:
-        _echo_csv(df)
+        echo_csv(df)
         return
     click.echo(f"{'mix':<12} {'NMAS mm':>8} {'Pb %':>6} {'Gmm':>7} {'Ndes':>5} {'eta_b Pa·s':>11} {'specimens':>9}")
     for r in rows:
@@ -273,6 +271,7 @@ def specimens_cmd(obj, mix_id, as_json, as_csv):
       labtool specimens --csv > specimens.csv
     """
     from labtool.api import records
+    from labtool.records import INCOMPLETE_FLAG
 
     df = obj.store.specimens(mix_id)
     rows = records(df)
@@ -280,21 +279,22 @@ def specimens_cmd(obj, mix_id, as_json, as_csv):
         echo_json(rows)
         return
     if as_csv:
-        _echo_csv(df.drop(columns="metadata"))
+        echo_csv(df.drop(columns="metadata"))
         return
     click.echo(f"{'specimen':<14} {'mix':<10} {'Nini':>4} {'%Gmm':>6} {'Ndes':>4} {'%Gmm':>6} {'Nfin':>4} {'%Gmm':>6}  C")
     for r in rows:
         click.echo(f"{r['id']:<14} {r['mix']:<10} {r['nini'] or '-':>4} {_fmt(r['pct_gmm_nini']):>6} "
                    f"{r['ndes'] or '-':>4} {_fmt(r['pct_gmm_ndes']):>6} {r['n_final'] or '-':>4} "
                    f"{_fmt(r['pct_gmm_final']):>6}  {_fmt(r['correction'], 4)}"
-                   + (f"  EXCLUDED: {r['excluded']}" if r["excluded"] else ""))
+                   + (f"  EXCLUDED: {r['excluded']}" if r["excluded"] else "")
+                   + "".join(f"  FLAGGED {f}" for f in r["flags"] if f.startswith(INCOMPLETE_FLAG)))
 
 
 @cli.command("volumetrics")
 @click.argument("target")
 @click.option("--ndes", type=click.IntRange(1, 1000), default=None, help="Design gyrations instead of the mix's (Nini and Nmax follow from the criteria set).")
 @click.option("--criteria", "criteria_name", default=None, help="Criteria set name or TOML path (default: AASHTO M 323).")
-@click.option("--include-flagged", is_flag=True, help="Average specimens flagged for no measured Gmb or absorption > 2 % too.")
+@click.option("--include-flagged", is_flag=True, help="Average specimens flagged for an incomplete log, no measured Gmb or absorption > 2 % too.")
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def volumetrics_cmd(obj, target, ndes, criteria_name, include_flagged, as_json):
@@ -346,7 +346,7 @@ def curve_cmd(obj, specimen, as_csv, as_json):
         echo_json(curve.to_json_dict())
         return
     if as_csv:
-        df.to_csv(sys.stdout, index=False, lineterminator="\n", na_rep="")
+        echo_csv(df)
         return
     click.echo(f"specimen {c.id} (mix {c.mix_id}); Gmb {_fmt(c.gmb, 3)}, Gmm {_fmt(c.gmm, 3)}, C {_fmt(c.correction, 4)}")
     for f in c.flags:

@@ -104,6 +104,18 @@ class SpecimenCurve:
         return self.pct_gmm / 100.0
 
 
+INCOMPLETE_FLAG = "incomplete:"
+"""How the flag of a log that ends before its gyration target starts."""
+
+
+def incomplete_sentence(last_gyration: int | None, target: int | None) -> str | None:
+    """'incomplete: the log ends at gyration 59 before its target of 160' when a log stops
+    short of its gyration target, else None (also when the log gives no target)."""
+    if target is None or last_gyration is None or last_gyration >= target:
+        return None
+    return f"{INCOMPLETE_FLAG} the log ends at gyration {last_gyration} before its target of {target}"
+
+
 def natural_key(text) -> list:
     """Sort key that reads digit runs as numbers: LAB12-2 before LAB12-10 (ids everywhere).
     A tuple of ids (mix, specimen) sorts by each in turn."""

@@ -32,7 +32,7 @@ class Watcher:
     def __init__(self, folder, db):
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen([sys.executable, "-m", "labtool.cli", "--db", str(db), "import", "--watch", str(folder),
-                                      "--interval", "0.1"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                      "--interval", "0.1", "--quiet-period", "0.3"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []

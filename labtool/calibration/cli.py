@@ -10,7 +10,7 @@ import sys
 import click
 
 from labtool.errors import LabtoolError
-from labtool.output import echo_json
+from labtool.output import echo_csv, echo_json
 
 
 def _progress_wanted(quiet: bool, as_json: bool) -> bool:
@@ -64,7 +64,7 @@ def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, eq7
         return
     if as_csv:
         # the columns of the model's CSV (the mix is named on the command line)
-        result.to_frame().drop(columns="mix").to_csv(sys.stdout, index=False, lineterminator="\n")
+        echo_csv(result.to_frame().drop(columns="mix"))
     else:
         p = mp.prediction
         used = "model defaults (no calibration)" if mp.calibration_version is None else \

@@ -16,7 +16,7 @@ def _f(x, digits=2) -> str:
 @click.option("--target-va", type=float, default=4.0, show_default=True, help="Air voids at Ndes to design for, %.")
 @click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
 @click.option("--extrapolate", is_flag=True, help="Read the optimum from the fit beyond the trials when they do not bracket the target.")
-@click.option("--include-flagged", is_flag=True, help="Average specimens flagged for no measured Gmb or absorption > 2 % too.")
+@click.option("--include-flagged", is_flag=True, help="Average specimens flagged for an incomplete log, no measured Gmb or absorption > 2 % too.")
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def design_cmd(obj, design_id, target_va, criteria, extrapolate, include_flagged, as_json):

@@ -6,12 +6,18 @@ dashes. The last is read only when it cannot mean two dates: 13/06/2024 is 13 Ju
 month 13), 06/13/2024 is 13 June too, but 05/06/2024 is 5 June or 6 May and is refused;
 ``--date-format`` (a strftime pattern such as ``%d/%m/%Y``, or ``DMY`` / ``MDY`` / ``YMD``)
 says how the file writes the dates that do not start with the year.
+
+A compaction date must be plausible: from ``limits.EARLIEST_COMPACTION_DATE`` (1950-01-01)
+to tomorrow (a day of slack for time zones); year 1 or 9999 is a typo or an unfilled
+template cell, and is refused.
 """
 
 from __future__ import annotations
 
 import re
-from datetime import date, datetime
+from datetime import date, datetime, timedelta
+
+from labtool.importers.limits import EARLIEST_COMPACTION_DATE
 
 SHORTHANDS = {"dmy": "%d/%m/%Y", "mdy": "%m/%d/%Y", "ymd": "%Y/%m/%d"}
 NAMED_MONTH_FORMATS = ("%d %b %Y", "%d %B %Y", "%b %d %Y", "%B %d %Y", "%d-%b-%Y", "%d-%B-%Y")
@@ -48,7 +54,20 @@ def _with_format(text: str, date_format: str) -> str:
 
 def normalise_date(value, date_format: str | None = None) -> str | None:
     """The ISO 8601 date a cell stands for (None for an empty cell). Raises DateError with
-    the reason and a hint when the text is no date or is ambiguous."""
+    the reason and a hint when the text is no date, is ambiguous, or is outside
+    EARLIEST_COMPACTION_DATE..tomorrow."""
+    iso = _read_date(value, date_format)
+    if iso is not None:
+        latest = date.today() + timedelta(days=1)
+        if not EARLIEST_COMPACTION_DATE <= iso <= latest.isoformat():
+            typed = " ".join(str(value).split())
+            read = "" if typed.split(" ")[0] == iso else f" ({iso})"
+            raise DateError(f"date '{typed}'{read} is not a plausible compaction date; "
+                            f"expected a date from {EARLIEST_COMPACTION_DATE} to {latest.isoformat()}")
+    return iso
+
+
+def _read_date(value, date_format: str | None) -> str | None:
     if value is None:
         return None
     if isinstance(value, datetime):

@@ -24,6 +24,7 @@ import unicodedata
 from labtool.errors import Problem
 from labtool.importers import limits
 from labtool.importers.parsed import ParsedFile, Where
+from labtool.records import incomplete_sentence
 
 MAX_ID_CHARS = 64
 """A specimen or mix id longer than this is a pasted paragraph, not an id."""
@@ -208,6 +209,18 @@ def skeleton(text: str) -> str:
     easily mistaken for each other."""
     folded = unicodedata.normalize("NFKC", text).casefold().translate(_LOOKALIKE)
     return "".join(c for c in unicodedata.normalize("NFKD", folded) if not unicodedata.combining(c) and not c.isspace())
+
+
+def incomplete_warnings(parsed: ParsedFile) -> list[Problem]:
+    """A warning for each specimen whose log ends before its gyration target: it is stored,
+    flagged, and left out of means and calibration (``labtool.store.status``)."""
+    out = []
+    for s in parsed.specimens:
+        last = max((g.n for g in s.gyrations), default=None)
+        if (short := incomplete_sentence(last, s.gyration_target)) is not None:
+            out.append(s.where.problem(f"specimen {shown(s.id)}: {short}; stored flagged as incomplete: left out of "
+                                       "the means (unless --include-flagged) and of calibration"))
+    return out
 
 
 def lookalike_warnings(files: list[ParsedFile], stored: dict[str, list[str]]) -> None:

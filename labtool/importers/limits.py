@@ -20,6 +20,9 @@ COMPACTION_TEMPERATURE_RANGE_C = (80.0, 220.0)
 """Hot and warm mixes compact between about 100 and 180 °C; outside this range the value is
 surely in °F or mistyped."""
 MASS_RANGE_G = (500.0, 15000.0)
+EARLIEST_COMPACTION_DATE = "1950-01-01"
+"""No compaction date is earlier (gyratory compactors came after); the latest plausible one
+is tomorrow (a day of slack for time zones): year 1 or 9999 is a typo or an unfilled cell."""
 MAX_GYRATIONS = 10_000
 BINDER_CONTENT_RANGE_PCT = (0.5, 15.0)
 BINDER_VISCOSITY_RANGE_PA_S = (0.001, 1000.0)

@@ -105,7 +105,7 @@ def _say(done: list[dict], as_json: bool) -> None:
 @click.option("--units", type=click.Choice(["si", "us"]), default="si", show_default=True,
               help="Sieves in mm (si) or in US designations (us).")
 @click.option("--target-va", type=float, default=4.0, show_default=True, help="With --design: air voids at Ndes to design for, %.")
-@click.option("--include-flagged", is_flag=True, help="Average specimens flagged for no measured Gmb or absorption > 2 % too.")
+@click.option("--include-flagged", is_flag=True, help="Average specimens flagged for an incomplete log, no measured Gmb or absorption > 2 % too.")
 @click.option("--linear", is_flag=True, help="Linear gyration axis on the compaction plot (default log).")
 @click.option("--date", "date_text", default=None, help="Date printed on the sheet, YYYY-MM-DD (default today).")
 @click.option("--page-size", type=click.Choice(["letter", "a4"], case_sensitive=False), default="letter",

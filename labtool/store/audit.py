@@ -221,6 +221,8 @@ def describe(entry: dict) -> str:
     details = entry.get("details") or {}
     if "reason" in details:
         bits.append(f"reason: {details['reason']}")
+    if "flag" in details:
+        bits.append(f"flagged {details['flag']}")
     if "from_version" in details:
         bits.append(f"schema {details['from_version']} -> {details['to_version']}")
     if "restored_superseded_id" in details:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from labtool.errors import LabtoolError, Problem
+from labtool.errors import LabtoolError, Problem, terminal_safe
 from labtool.output import echo_json
 
 
@@ -37,7 +37,7 @@ def history(obj, target, as_json):
         echo_json(entries)
         return
     for e in entries:
-        click.echo(describe(e))
+        click.echo(terminal_safe(describe(e)))
 
 
 @click.command("backup")

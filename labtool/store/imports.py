@@ -21,10 +21,10 @@ from pathlib import Path
 from labtool import __version__
 from labtool.errors import ImportFailed, Problem
 from labtool.importers import limits, read_file
-from labtool.importers.guards import check_records, lookalike_warnings
+from labtool.importers.guards import check_records, incomplete_warnings, lookalike_warnings
 from labtool.importers.tables import size_problem
 from labtool.importers.parsed import ParsedFile, content_hash
-from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S
+from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S, incomplete_sentence
 from labtool.store import audit
 from labtool.records import natural_sorted
 from labtool.store.db import begin_immediate, connect, rollback_quietly, store_errors, utils_db
@@ -56,6 +56,7 @@ def read_files(paths: list[Path], date_format: str | None = None) -> list[Parsed
     parsed = [read_file(Path(p), date_format=date_format) for p in paths]  # each checks its size before reading anything
     for f in parsed:
         f.problems += check_records(f)  # id rules and ranges, whatever reader made the records
+        f.warnings += incomplete_warnings(f)
     problems = [p for f in parsed for p in f.problems]
     if problems:
         raise ImportFailed(problems)
@@ -320,9 +321,12 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
             continue
         audit.record(conn, "import", "file", Path(f.file).name, file_sha256=f.sha256, import_id=o.import_id,
                      command=command, details={"kind": f.kind, "path": f.file, "added": o.added, "replaced": o.replaced})
+        flagged = {sp.id: short for sp in f.specimens
+                   if (short := incomplete_sentence(max((g.n for g in sp.gyrations), default=None), sp.gyration_target))}
         for action, entity, key, replaced in events.get(o.import_id, []):
+            flag = flagged.get(key) if entity == "specimen" else None
             audit.record(conn, action, entity, key, file_sha256=f.sha256, import_id=o.import_id, command=command,
-                         replaced=replaced)
+                         replaced=replaced, details={"flag": flag} if flag else None)
     return outcomes
 
 

@@ -10,7 +10,7 @@ import sqlite3
 import numpy as np
 
 from labtool.errors import LabtoolError
-from labtool.records import Gradation, Mix, SpecimenCurve, natural_sorted
+from labtool.records import Gradation, Mix, SpecimenCurve, incomplete_sentence, natural_sorted
 from labtool.volumetrics.density import density_curve
 
 
@@ -116,6 +116,8 @@ def _curve(row, g: list, gmm: float | None) -> SpecimenCurve:
     (n, height_mm, pct_gmm_reported)."""
     n = np.array([r[0] for r in g], dtype=int)
     flags = []
+    if (short := incomplete_sentence(int(n[-1]) if len(n) else None, row["gyration_target"])) is not None:
+        flags.append(short)
     if row["absorption_pct"] is not None and row["absorption_pct"] > 2.0:
         flags.append(f"water absorption {row['absorption_pct']:.2f} % > 2.0 %: SSD Gmb not valid")
     common = dict(id=row["id"], mix_id=row["mix_id"], gyration=n, gmb=row["gmb"], gmm=gmm, mass_g=row["mass_g"],

@@ -5,9 +5,12 @@ a mix's means by default.
   transaction (actions ``exclude`` and ``include``; the reason is kept in both the status
   table and the audit row). Nothing about the specimen itself changes.
 - ``split_specimens`` divides a mix's curves into those its means use and those left out,
-  with the reason for each: excluded by a user, no measured Gmb on a height log (%Gmm not
-  corrected, C = 1), or SSD water absorption above 2 % (the SSD Gmb is not valid). Flagged
-  specimens come back in with ``include_flagged=True``; excluded ones never do.
+  with the reason for each: excluded by a user, a log that ends before its gyration target
+  (an interrupted compaction or a file read before it was written in full: its correction
+  and its %Gmm at the last gyrations are not those of the specimen), no measured Gmb on a
+  height log (%Gmm not corrected, C = 1), or SSD water absorption above 2 % (the SSD Gmb is
+  not valid). Flagged specimens come back in with ``include_flagged=True``; excluded ones
+  never do.
 """
 
 from __future__ import annotations
@@ -16,11 +19,11 @@ import sqlite3
 
 from labtool.errors import LabtoolError
 from labtool.importers.limits import SSD_ABSORPTION_LIMIT_PCT
-from labtool.records import SpecimenCurve
+from labtool.records import SpecimenCurve, incomplete_sentence
 from labtool.store import audit
 from labtool.store.db import begin_immediate, rollback_quietly, store_errors
 
-EXCLUDED, NO_GMB, ABSORPTION = "excluded", "no measured Gmb", "absorption"
+EXCLUDED, INCOMPLETE, NO_GMB, ABSORPTION = "excluded", "incomplete", "no measured Gmb", "absorption"
 
 
 def _specimen_mix(conn: sqlite3.Connection, specimen_id: str) -> str:
@@ -87,6 +90,9 @@ def include(conn: sqlite3.Connection, specimen_id: str) -> dict:
 
 def flag_of(curve: SpecimenCurve, absorption_pct: float | None) -> tuple[str, str] | None:
     """(kind, sentence) when a specimen is flagged out of means by default, else None."""
+    last = int(curve.gyration[-1]) if len(curve.gyration) else None
+    if (short := incomplete_sentence(last, curve.gyration_target)) is not None:
+        return INCOMPLETE, short
     if curve.height_mm is not None and curve.gmb is None:
         return NO_GMB, "no measured Gmb: %Gmm not corrected (C = 1)"
     if absorption_pct is not None and absorption_pct > SSD_ABSORPTION_LIMIT_PCT:
