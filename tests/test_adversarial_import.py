@@ -311,6 +311,25 @@ def test_implausible_dates_are_refused_at_their_cell(run, tmp_path, db_path, dat
     assert not db_path.exists()
 
 
+def test_an_implausible_excel_date_is_refused_at_its_sheet_and_cell(run, tmp_path, db_path):
+    import datetime
+
+    import openpyxl
+
+    wb = openpyxl.Workbook()
+    ws = wb.active
+    ws.title = "Log"
+    for line in log_text("D-1").splitlines():
+        ws.append([float(c) if c.replace(".", "").isdigit() else c for c in line.split(",")] if line else [])
+    ws["B6"] = datetime.datetime(9999, 12, 31)
+    path = tmp_path / "log.xlsx"
+    wb.save(path)
+    result = run("import", MIX, path, expect=1)
+    assert result.stderr.splitlines()[0].startswith(f"{path}:Log:6:B: date '9999-12-31' is not a plausible "
+                                                    "compaction date; expected a date from 1950-01-01 to ")
+    assert not db_path.exists()
+
+
 def test_a_plausible_date_is_kept(run, tmp_path, db_path):
     path = tmp_path / "log.csv"
     path.write_text(log_text("D-1", date="1950-01-01"))
