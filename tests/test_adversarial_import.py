@@ -66,6 +66,15 @@ def test_an_incomplete_log_is_left_out_of_the_mix_means_unless_included(short_st
         assert store.volumetrics("LAY", 8, include_flagged=True).result["left_out"] == []
 
 
+def test_include_of_an_incomplete_log_says_how_to_count_it(short_store):
+    run, _ = short_store
+    result = run("include", "S-SHORT", expect=1)
+    assert result.stderr.strip() == ("labtool: include S-SHORT: the specimen is not excluded (it is flagged, incomplete: "
+                                     "the log ends at gyration 5 before its target of 8: --include-flagged counts it in "
+                                     "the means of volumetrics, report and design); expected a specimen excluded with "
+                                     "'labtool exclude'")
+
+
 def test_an_incomplete_log_is_left_out_of_calibration(short_store, db_path):
     from labtool.calibration.data import load_specimens
     from labtool.model import ModelOptions

@@ -74,7 +74,13 @@ def include(conn: sqlite3.Connection, specimen_id: str) -> dict:
     mix_id = _specimen_mix(conn, specimen_id)
     previous = exclusions(conn, mix_id).get(specimen_id)
     if previous is None:
-        raise LabtoolError(f"include {specimen_id}: the specimen is not excluded; expected a specimen excluded with 'labtool exclude'")
+        from labtool.store.queries import load_curve
+
+        flag = flag_of(load_curve(conn, specimen_id), absorption_by_specimen(conn, mix_id).get(specimen_id))
+        why = (f" (it is flagged, {flag[1]}: --include-flagged counts it in the means of volumetrics, report and "
+               "design)") if flag else ""
+        raise LabtoolError(f"include {specimen_id}: the specimen is not excluded{why}; expected a specimen excluded "
+                           "with 'labtool exclude'")
     begin_immediate(conn)
     try:
         with store_errors(conn, "cannot record the inclusion"):
