@@ -4,8 +4,9 @@ state of ``labtool import --watch``), for folders of 500 to 5,000 logs in 10 sub
 Two ways of looking are timed in the same process: the one the watch used before
 (``Path.rglob`` with ``is_file`` and a second ``stat`` per file) and ``FolderWatch.poll``
 (one ``os.scandir`` walk, one ``stat`` per file; a file handled before with the same size and
-time is skipped without being read or hashed). The median of ``--runs`` polls is reported,
-with the share of one core it takes at the default interval of 2 s.
+time is skipped without being read or hashed). The median CPU time of ``--runs`` polls is
+reported (user and system, ``time.process_time``, so that other load on the machine does not
+count), with the share of one core it takes at the default interval of 2 s.
 
     .venv/bin/python bench/watch_poll.py [--runs 21]
 """
@@ -49,9 +50,9 @@ def rglob_poll(folder: Path, handled: dict) -> int:
 def median_ms(fn, runs: int) -> float:
     times = []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return 1000 * statistics.median(times)
 
 
@@ -59,7 +60,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=21)
     args = ap.parse_args()
-    print(f"{'files':>6} {'rglob poll ms':>14} {'scandir poll ms':>16} {'core % at 2 s (before)':>23} {'core % at 2 s (now)':>20}")
+    print(f"{'files':>6} {'rglob CPU ms':>13} {'scandir CPU ms':>15} {'core % at 2 s (before)':>23} {'core % at 2 s (now)':>20}")
     for n_files in (500, 2000, 5000):
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
@@ -72,7 +73,7 @@ def main() -> None:
             assert len(watch.handled) == n_files
             before = median_ms(lambda: rglob_poll(folder, handled), args.runs)
             now = median_ms(watch.poll, args.runs)
-        print(f"{n_files:>6} {before:>14.1f} {now:>16.1f} {100 * before / 1000 / DEFAULT_INTERVAL_S:>23.2f} "
+        print(f"{n_files:>6} {before:>13.1f} {now:>15.1f} {100 * before / 1000 / DEFAULT_INTERVAL_S:>23.2f} "
               f"{100 * now / 1000 / DEFAULT_INTERVAL_S:>20.2f}")
 
 
