@@ -148,7 +148,8 @@ def test_3n50_sheet_lists_model_inputs_and_warnings(sheet_3n50):
     for label in ("d50c", "r50", "δc", "τrp", "φ0"):
         assert label in text
     assert "override" in text  # r50 source for the paper mixes
-    assert "pass phi = 1 from N =" in text  # Eq. 10's terms alone would exceed 100 %Gmm
+    # uncalibrated, the curve is shown as an extrapolation and says why
+    assert "no calibration in the store" in " ".join(text.split())
     assert "exceeds d2s" not in text or "Gmb of specimens" in text
 
 
@@ -163,13 +164,16 @@ def test_20rap_sheet_names_calibration_band_and_missing_inputs(calibrated_db, sh
     assert f"calibration {version}" in text
     flat = " ".join(text.split())
     assert "95 % prediction interval for a new specimen of a mix not in calibration" in flat
-    assert "held-out RMSE" in flat and "did better than the log-linear baseline" in flat
+    assert "held-out RMSE" in flat and "the model did better" in flat and "than the simple alternatives" in flat
     assert f"{vol['pct_gmm_ndes']:.2f}" in text
-    assert "not available: mix has no Gsb" in text
     assert "not checked" in text and "PASS" in text
     assert "JMF target" in text  # the FHWA target gradation beside the as-built one
-    assert "Gsb not given; default 2.65 used" in text
-    assert "outside" in text or "r50" in text
+    # the workbook gives no Gsb: the one its JMF implies is used and said so
+    assert "implied by the JMF's VMA and air voids" in flat
+    assert f"{vol['vma']:.2f}" in text
+    # inside the calibration's domain: drawn as a prediction, not an extrapolation
+    assert "Line: the hybrid model's prediction for this mix design" in flat
+    assert "shown as an extrapolation" not in flat
 
 
 def test_page_one_is_not_blank(sheet_3n50):
