@@ -389,10 +389,14 @@ class Store:
         correction C [-], n_final, nini, ndes [gyrations] (levels from the default criteria
         set, AASHTO M 323), pct_gmm_nini, pct_gmm_ndes, pct_gmm_final [% of Gmm], flags
         (list of notes), metadata (the log's other label/value rows, a dict), excluded (the
-        reason given to ``exclude``, or None). Raises LabtoolError for an unknown mix.
+        reason given to ``exclude``, or None), qc_gmm [-] and qc_gmm_source: the Gmm the
+        specimen is judged against in production QC and where it comes from (``own``,
+        ``day``, ``earlier``, ``design``; ``labtool.qc.gmm``, default window), while gmm and
+        the %Gmm columns use the mix's Gmm. Raises LabtoolError for an unknown mix.
         """
         import json
 
+        from labtool.qc.gmm import specimen_gmms
         from labtool.store.queries import load_curve, load_mix, specimen_rows
         from labtool.store.status import exclusions
         from labtool.volumetrics import load_criteria
@@ -408,8 +412,11 @@ class Store:
             load_mix(self.conn, mix)  # clear error for an unknown mix
         criteria = load_criteria(None)
         excluded = exclusions(self.conn, mix)
-        rows, levels_of = [], {}
+        rows, levels_of, qc_gmm_of = [], {}, {}
         for r in specimen_rows(self.conn, mix):
+            if r["mix_id"] not in qc_gmm_of:
+                qc_gmm_of[r["mix_id"]] = specimen_gmms(self.conn, r["mix_id"])
+            qc_gmm = qc_gmm_of[r["mix_id"]][r["id"]]
             curve = load_curve(self.conn, r["id"])
             if r["mix_id"] not in levels_of:
                 m = load_mix(self.conn, r["mix_id"])
@@ -424,10 +431,11 @@ class Store:
                          "pct_gmm_nini": at(curve, nini), "pct_gmm_ndes": at(curve, ndes),
                          "pct_gmm_final": at(curve, n_final), "flags": list(curve.flags),
                          "metadata": json.loads(r["metadata"]),
-                         "excluded": excluded[r["id"]]["reason"] if r["id"] in excluded else None})
+                         "excluded": excluded[r["id"]]["reason"] if r["id"] in excluded else None,
+                         "qc_gmm": qc_gmm.gmm, "qc_gmm_source": qc_gmm.kind})
         return frame(rows, ("id", "mix", "curve_kind", "mass_g", "diameter_mm", "gmb", "gmm", "correction", "n_final",
                             "nini", "ndes", "pct_gmm_nini", "pct_gmm_ndes", "pct_gmm_final", "flags", "metadata",
-                            "excluded"),
+                            "excluded", "qc_gmm", "qc_gmm_source"),
                      ("n_final", "nini", "ndes"))
 
     def curve(self, specimen: str) -> Curve:

@@ -282,11 +282,12 @@ def specimens_cmd(obj, mix_id, as_json, as_csv):
     if as_csv:
         _echo_csv(df.drop(columns="metadata"))
         return
-    click.echo(f"{'specimen':<14} {'mix':<10} {'Nini':>4} {'%Gmm':>6} {'Ndes':>4} {'%Gmm':>6} {'Nfin':>4} {'%Gmm':>6}  C")
+    click.echo(f"{'specimen':<14} {'mix':<10} {'Nini':>4} {'%Gmm':>6} {'Ndes':>4} {'%Gmm':>6} {'Nfin':>4} {'%Gmm':>6}  {'C':<6} {'QC Gmm':>6}")
     for r in rows:
         click.echo(f"{r['id']:<14} {r['mix']:<10} {r['nini'] or '-':>4} {_fmt(r['pct_gmm_nini']):>6} "
                    f"{r['ndes'] or '-':>4} {_fmt(r['pct_gmm_ndes']):>6} {r['n_final'] or '-':>4} "
-                   f"{_fmt(r['pct_gmm_final']):>6}  {_fmt(r['correction'], 4)}"
+                   f"{_fmt(r['pct_gmm_final']):>6}  {_fmt(r['correction'], 4):<6} {_fmt(r['qc_gmm'], 3):>6} "
+                   f"{r['qc_gmm_source'] or ''}"
                    + (f"  EXCLUDED: {r['excluded']}" if r["excluded"] else ""))
 
 

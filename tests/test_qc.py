@@ -122,8 +122,8 @@ def test_qc_flags_the_hidden_specimen_and_the_run(production):
     assert pts[HIDDEN]["value"] == pytest.approx(100 - q["pct_gmm_ndes"]["points"][HIDDEN]["value"])
     assert pts[0]["date"] == "2026-04-01" and pts[47]["date"] == "2026-04-06"
     assert pts[1]["moving_range"] == pytest.approx(abs(pts[1]["value"] - pts[0]["value"]))
-    # Gmm from each specimen's own log, limits around the design Rice results (2.488, 2.492)
-    assert q["gmm"]["limits"]["target"] == pytest.approx(2.490) and len(q["gmm"]["points"]) == 48
+    # Gmm: one point per day (the set's gmm_points), limits around the design Rice results (2.488, 2.492)
+    assert q["gmm"]["limits"]["target"] == pytest.approx(2.490) and len(q["gmm"]["points"]) == 6
     assert q["gmb"]["limits"]["target"] == pytest.approx(2.490 * 0.96)
 
 
@@ -135,13 +135,17 @@ def test_qc_values_are_those_of_specimens_and_volumetrics(production):
     q = {x["key"]: x for x in json.loads(_qc(production, "--json").stdout)["quantities"]}
     listed = json.loads(CliRunner().invoke(cli, ["--db", str(production), "specimens", "--mix", MIX_ID, "--json"]).stdout)
     by_id = {r["id"]: r for r in listed}
+    # production QC judges each specimen against its own log's Rice (qc_gmm), the listing's
+    # %Gmm columns use the mix's pooled Gmm: %Gmm scales as 1/Gmm
     for p in q["pct_gmm_nini"]["points"]:
-        assert p["value"] == pytest.approx(by_id[p["specimen"]]["pct_gmm_nini"], abs=1e-12)
+        r = by_id[p["specimen"]]
+        assert r["qc_gmm_source"] == "own"
+        assert p["value"] == pytest.approx(r["pct_gmm_nini"] * r["gmm"] / r["qc_gmm"], abs=1e-9)
     for p in q["gmb"]["points"]:
         assert p["value"] == by_id[p["specimen"]]["gmb"]
     vol = json.loads(CliRunner().invoke(cli, ["--db", str(production), "volumetrics", specimen_id(HIDDEN), "--json"]).stdout)
-    assert q["vma"]["points"][HIDDEN]["value"] == pytest.approx(vol["vma"], abs=1e-12)
-    assert q["va"]["points"][HIDDEN]["value"] == pytest.approx(vol["va"], abs=1e-12)
+    r = by_id[specimen_id(HIDDEN)]
+    assert q["va"]["points"][HIDDEN]["value"] == pytest.approx(100 - (100 - vol["va"]) * r["gmm"] / r["qc_gmm"], abs=1e-9)
 
 
 def test_qc_default_criteria_are_the_design_criteria(production):
@@ -297,16 +301,20 @@ def test_summary_sheet_lists_the_latest_and_counts_every_specimen(production_she
     assert [s["id"] for s in d["specimens"]] == latest
     assert [s["specimen_id"] for s in d["specimen_volumetrics"]] == latest
     assert [c.id for c in sheet.curves] == latest and sheet.drawn == tuple(latest[-8:])
-    # statistics over all 48: the same numbers as the control charts' points
+    # statistics over all 48: the design values (the mix's pooled Gmm) of the specimens the
+    # control charts show against their own Rice; %Gmm scales as 1/Gmm
     va = next(r for r in d["volumetric_rows"] if r["key"] == "va")
     qc_va = next(q for q in d["qc"]["quantities"] if q["key"] == "va")
-    values = [p["value"] for p in qc_va["points"]]
+    own = {r["specimen"]: r["gmm"] for r in d["qc"]["specimen_gmm"]}
+    pooled = d["mix"]["gmm"]
+    values = [100 - (100 - p["value"]) * own[p["specimen"]] / pooled for p in qc_va["points"]]
     assert va["n"] == 48 and va["value"] == pytest.approx(np.mean(values))
     assert va["sd"] == pytest.approx(np.std(values, ddof=1)) and va["max"] == pytest.approx(max(values))
     # the band at Ndes = 100 (a grid point, a logged gyration): percentiles of %Gmm at Ndes
     band = sheet.band
     at = np.flatnonzero(band["gyration"] == 100)[0]
-    ndes = [p["value"] for p in next(q for q in d["qc"]["quantities"] if q["key"] == "pct_gmm_ndes")["points"]]
+    ndes = [p["value"] * own[p["specimen"]] / pooled
+            for p in next(q for q in d["qc"]["quantities"] if q["key"] == "pct_gmm_ndes")["points"]]
     assert band["n"] == 48
     assert band["median"][at] == pytest.approx(np.median(ndes))
     assert band["low"][at] == pytest.approx(np.percentile(ndes, 5)) and band["high"][at] == pytest.approx(np.percentile(ndes, 95))

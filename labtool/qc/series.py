@@ -3,53 +3,42 @@ compaction order, with the control charts and run rules of each quantity.
 
 ``production_points`` reads the specimens one at a time (``iter_curves``), so a mix of
 thousands of specimens never has all its curves in memory; each point keeps a handful of
-numbers. Values are the ones every other command shows: %Gmm at Nini and Ndes, Va and VMA
-from ``level_volumetrics`` (the corrected curve, the mix's Gmm), Gmb as measured, and Gmm
-from the Rice result that came with the specimen's own log (the importer stores it as
-sample ``log <specimen id>``); Rice results imported without a specimen carry no date and
-are not charted.
+numbers. %Gmm at Nini and Ndes, Va and VMA come from ``level_volumetrics`` (the corrected
+curve) against the specimen's production Gmm (``labtool.qc.gmm``: its own Rice, else its
+day's, else the nearest earlier day's within the window, else the design's), Gmb as
+measured. The Gmm chart has one point per dated Rice test (or per day); Rice results of no
+specimen (the design's) carry no date and are not charted.
 """
 
 from __future__ import annotations
 
 import sqlite3
+import statistics
 
 from labtool.errors import LabtoolError
 from labtool.qc import charts
+from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
 from labtool.qc.tolerances import QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
 from labtool.store.status import absorption_by_specimen, exclusions, status_of
 from labtool.volumetrics import CriteriaError, load_criteria, mix_properties
 from labtool.volumetrics.analysis import level_volumetrics
 
-LOG_SAMPLE_PREFIX = "log "
-"""Sample name the importer gives a Gmm found in a specimen's log (``log <specimen id>``)."""
-
-
-def log_gmm(conn: sqlite3.Connection, mix_id: str) -> dict[str, float]:
-    """specimen id -> the Gmm its own log carried."""
-    n = len(LOG_SAMPLE_PREFIX)
-    return {sample[n:]: gmm for sample, gmm in conn.execute(
-        "SELECT sample, gmm FROM gmm_results WHERE mix_id = ? AND substr(sample, 1, ?) = ?",
-        (mix_id, n, LOG_SAMPLE_PREFIX))}
-
-
 def design_gmm(conn: sqlite3.Connection, mix_id: str) -> float | None:
-    """Mean of the mix's Rice results that did not come with a specimen's log (the design's);
-    all of them when every result came with a log."""
-    n = len(LOG_SAMPLE_PREFIX)
-    own = conn.execute("SELECT avg(gmm) FROM gmm_results WHERE mix_id = ? AND substr(sample, 1, ?) <> ?",
-                       (mix_id, n, LOG_SAMPLE_PREFIX)).fetchone()[0]
-    if own is not None:
-        return own
-    return conn.execute("SELECT avg(gmm) FROM gmm_results WHERE mix_id = ?", (mix_id,)).fetchone()[0]
+    """Mean of the mix's Rice results that belong to no specimen (the design's); all of
+    them when every result belongs to a specimen."""
+    tests = rice_tests(conn, mix_id)
+    design = [t.gmm for t in tests if not t.specimens] or [t.gmm for t in tests]
+    return statistics.fmean(design) if design else None
 
 
-def point(row, vol: dict, gmm_of_log: float | None) -> dict:
-    """One specimen's values of the charted quantities (None where not available)."""
+def point(row, vol: dict, gmm: SpecimenGmm) -> dict:
+    """One specimen's values of the charted quantities (None where not available), with the
+    production Gmm its %Gmm, Va and VMA were computed against."""
     return {"specimen": row["id"], "date": compaction_date(row["compacted_on"]),
             "va": vol.get("va"), "pct_gmm_nini": vol.get("pct_gmm_nini"), "pct_gmm_ndes": vol.get("pct_gmm_ndes"),
-            "gmb": row["gmb"], "gmm": gmm_of_log, "vma": vol.get("vma")}
+            "gmb": row["gmb"], "vma": vol.get("vma"), "gmm_used": gmm.gmm, "gmm_source": gmm.kind,
+            "gmm_source_text": gmm.source}
 
 
 def load_set(criteria):
@@ -77,33 +66,61 @@ def load_set(criteria):
 def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = None,
                       date_from: str | None = None, date_to: str | None = None):
     """(points, undated ids, left out): a point per dated specimen of ``mix`` in compaction
-    order, with the design-level values of ``level_volumetrics`` (the same numbers
-    ``specimen_volumetrics`` gives, without its curve indices). The specimens the mix's means
-    leave out (excluded with ``labtool exclude``, or flagged: no measured Gmb, SSD absorption
-    above 2 %; ``labtool.store.status``) are not charted, as on the mix sheet: they come back
-    in ``left out`` as ``{"id", "kind", "reason", "date"}``."""
+    order, with the design-level values of ``level_volumetrics`` computed against the
+    specimen's production Gmm (``labtool.qc.gmm.specimen_gmms``, window from the set's
+    ``[production]`` table). The specimens the mix's means leave out (excluded with
+    ``labtool exclude``, or flagged: no measured Gmb, SSD absorption above 2 %;
+    ``labtool.store.status``) are not charted, as on the mix sheet: they come back in
+    ``left out`` as ``{"id", "kind", "reason", "date"}``."""
     rows, undated = dated_specimens(conn, mix.id, date_from, date_to)
-    gmms = log_gmm(conn, mix.id)
+    window, _ = settings(crit)
+    gmms = specimen_gmms(conn, mix.id, window)
     by_id = {r["id"]: r for r in rows}
     levels = crit.levels(mix.traffic_mesal, mix.ndes, ndes)
     excluded = exclusions(conn, mix.id)
     absorption = absorption_by_specimen(conn, mix.id)
     points, left_out = [], []
-    for curve in iter_curves(conn, mix.id, [r["id"] for r in rows]):
+    gmm_of = {sid: g.gmm for sid, g in gmms.items()}
+    for curve in iter_curves(conn, mix.id, [r["id"] for r in rows], gmm_of):
         status = status_of(curve, excluded, absorption.get(curve.id))
         if status is not None:
             left_out.append({**status, "date": compaction_date(by_id[curve.id]["compacted_on"])})
             continue
         values, _, _ = level_volumetrics(curve, mix, levels)
-        points.append(point(by_id[curve.id], values, gmms.get(curve.id)))
+        points.append(point(by_id[curve.id], values, gmms[curve.id]))
     return points, undated, left_out
 
 
-def quantity_charts(points: list[dict], limits: dict) -> list[dict]:
-    """Per quantity: the points that have it, limits, control limits and run-rule flags."""
+def specimen_gmm_rows(points: list[dict]) -> list[dict]:
+    """Per charted specimen: the production Gmm it was judged against and its source."""
+    return [{"specimen": p["specimen"], "date": p["date"], "gmm": p["gmm_used"], "gmm_source": p["gmm_source"],
+             "gmm_source_text": p["gmm_source_text"]} for p in points]
+
+
+def settings(crit) -> tuple[int, str]:
+    """``production_settings`` with a bad value as a LabtoolError."""
+    try:
+        return production_settings(crit)
+    except ValueError as exc:
+        raise LabtoolError(str(exc)) from None
+
+
+def gmm_points(conn: sqlite3.Connection, mix, crit, date_from: str | None = None,
+               date_to: str | None = None) -> list[dict]:
+    """The Gmm chart's points: one per Rice test or per day (the set's ``gmm_points``),
+    keyed like the specimens' points (``specimen`` is the test's sample or the day)."""
+    _, per = settings(crit)
+    return [{"specimen": p["specimen"], "date": p["date"], "gmm": p["gmm"], "tests": p["tests"]}
+            for p in rice_points(rice_tests(conn, mix.id), per, date_from, date_to)]
+
+
+def quantity_charts(points: list[dict], limits: dict, rice: list[dict]) -> list[dict]:
+    """Per quantity: the points that have it, limits, control limits and run-rule flags.
+    The specimens' ``points`` give every quantity but Gmm; ``rice`` (``gmm_points``) gives
+    the Gmm chart, one point per Rice test (or day), not one per specimen."""
     out = []
     for key, label, unit, digits in QC_QUANTITIES:
-        have = [p for p in points if charts.is_number(p[key])]
+        have = [p for p in (rice if key == "gmm" else points) if charts.is_number(p[key])]
         values = [float(p[key]) for p in have]
         ids = [p["specimen"] for p in have]
         lim = limits.get(key)
@@ -116,7 +133,7 @@ def quantity_charts(points: list[dict], limits: dict) -> list[dict]:
                     "limits": lim.to_dict() if lim else None, "control": control,
                     "points": [{"specimen": p["specimen"], "date": p["date"], "value": v, "moving_range": r}
                                for p, v, r in zip(have, values, mr)],
-                    "not_available": len(points) - len(have),
+                    "not_available": (len(rice) if key == "gmm" else len(points)) - len(have),
                     "out_of_tolerance": sum(1 for fl in flags if fl["rule"] == "beyond tolerance"),
                     "flags": flags})
     return out
@@ -144,6 +161,7 @@ def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: s
     crit = load_set(criteria)
     limits, levels = mix_limits(conn, mix, crit, ndes)
     points, undated, left_out = production_points(conn, mix, crit, ndes, date_from, date_to)
+    window, per = settings(crit)
     return {"mix": mix.id, "criteria": crit.describe(), "from": date_from, "to": date_to,
             "nini": levels.nini if levels else None, "ndes": levels.ndes if levels else None,
             "n_specimens": len(points), "first_date": points[0]["date"] if points else None,
@@ -151,4 +169,6 @@ def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: s
             "left_out": left_out,
             "rules": {"run_length": charts.RUN_LENGTH, "trend_length": charts.TREND_LENGTH,
                       "sigma_limits": charts.SIGMA_LIMITS},
-            "quantities": quantity_charts(points, limits)}
+            "gmm_rule": {"window_days": window, "gmm_points": per},
+            "specimens": specimen_gmm_rows(points),
+            "quantities": quantity_charts(points, limits, gmm_points(conn, mix, crit, date_from, date_to))}

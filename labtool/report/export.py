@@ -127,6 +127,10 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
     if d.get("qc"):
         ws = wb.create_sheet("Control charts")
         _control_charts(ws, d["qc"])
+        ws = wb.create_sheet("Production Gmm")
+        _table(ws, ["specimen", "date", "Gmm", "source", "from"],
+               [[r["specimen"], r["date"], r["gmm"], r["gmm_source"] or "none", r["gmm_source_text"]]
+                for r in d["qc"]["specimen_gmm"]], [None, None, "0.000", None, None])
 
     ws = wb.create_sheet("Warnings")
     _table(ws, ["kind", "warning"], [[w["kind"], w["text"]] for w in d["warnings"]])

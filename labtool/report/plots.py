@@ -240,11 +240,14 @@ MARKED_POINTS = 200
 
 CHART_COLOURS = {"point": "#0072B2", "tolerance": "#D55E00", "control": "#555555", "target": "#009E73",
                  "flag": "#C00000", "signal": "#E69F00"}
+CHART_COLOUR_NAMES = {"point": "blue", "tolerance": "vermilion", "control": "grey", "target": "green",
+                      "flag": "dark red", "signal": "orange"}
+"""The names the sheet's caption gives the colours of CHART_COLOURS (same keys)."""
 
 
 def control_chart(q: dict, *, width_in=7.1, height_in=1.35, font_family: str | None = None) -> str:
     """One quantity of ``labtool qc``: the individuals chart (points in compaction order, centre
-    line, ±3σ̂ control limits, tolerance limits and target) and, beside it, the moving-range
+    line (the mean), mean ± 3σ control limits, tolerance limits and target) and, beside it, the moving-range
     chart with its limit. Points beyond tolerance are filled red, points in another signal
     orange. The x axis is the specimen's place in the series, labelled with dates."""
     import matplotlib
@@ -280,7 +283,7 @@ def control_chart(q: dict, *, width_in=7.1, height_in=1.35, font_family: str | N
         pad = (hi - lo) * 0.08 or 0.5 * 10 ** -q["digits"]
         ax.set_ylim(lo - pad, hi + pad)
         labelled: list[float] = []
-        for value, colour, style, text in ((c.get("centre"), CHART_COLOURS["control"], "-", "x̄"),
+        for value, colour, style, text in ((c.get("centre"), CHART_COLOURS["control"], "-", "mean"),
                                            (lim.get("target"), CHART_COLOURS["target"], ":", "JMF"),
                                            (lim.get("low"), CHART_COLOURS["tolerance"], "-", "LTL"),
                                            (lim.get("high"), CHART_COLOURS["tolerance"], "-", "UTL"),

@@ -505,7 +505,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     Excluded specimens, and unless ``include_flagged`` the flagged ones
     (``labtool.store.status``), are listed with the reason but count nowhere."""
     from labtool.importers import limits
-    from labtool.qc.series import log_gmm, mix_limits, point, quantity_charts
+    from labtool.qc.series import gmm_points, mix_limits, production_points, quantity_charts, settings, specimen_gmm_rows
     from labtool.store.imports import replicate_warnings
     from labtool.store.queries import compaction_date, iter_curves, load_mix, specimen_rows
     from labtool.store.status import exclusions, left_out_sentence, status_of
@@ -532,8 +532,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     model, predicted = _prediction_block(mp, reason, levels)
 
     band = _Band(n_max, levels) if summary else None
-    gmms = log_gmm(conn, mix.id) if summary else {}
-    curves, kept_vols, all_vols, residuals, points = [], [], [], [], []
+    curves, kept_vols, all_vols, residuals = [], [], [], []
     by_flag: dict[str, list[str]] = {}
     excluded = exclusions(conn, mix_id)
     left_out, listed = [], []
@@ -551,8 +550,6 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
             residuals.append(_residuals(curve, predicted["gyration"], predicted["pct_gmm"]))
         if band is not None:
             band.add(curve)
-            if compaction_date(rows[curve.id]["compacted_on"]) is not None:
-                points.append(point(rows[curve.id], vol, gmms.get(curve.id)))
         if curve.id in chosen:
             curves.append(curve)
             kept_vols.append(vol)
@@ -572,10 +569,14 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     specimen_table = [_specimen_row(c, rows.get(c.id), vol.get("ndes"), status) for c, status in listed]
     qc = None
     if summary:
+        # production values: each specimen against its own day's Rice (labtool.qc.gmm), a
+        # second pass over the curves; the design values above keep the mix's pooled Gmm
         limits_by_key, _ = mix_limits(conn, mix, crit, ndes)
-        points.sort(key=lambda p: (p["date"], p["specimen"]))
-        qc = {"quantities": quantity_charts(points, limits_by_key), "n_points": len(points),
-              "undated": len(rows) - len(left_out) - len(points), "left_out": len(left_out),
+        points, undated_ids, qc_left_out = production_points(conn, mix, crit, ndes)
+        qc = {"quantities": quantity_charts(points, limits_by_key, gmm_points(conn, mix, crit)),
+              "n_points": len(points), "undated": len(undated_ids), "left_out": len(qc_left_out),
+              "gmm_sources": _gmm_sources(points), "gmm_points": settings(crit)[1],
+              "specimen_gmm": specimen_gmm_rows(points),
               "first_date": points[0]["date"] if points else None,
               "last_date": points[-1]["date"] if points else None}
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
@@ -603,6 +604,15 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
                                  _calibration_diagnostics(conn, calibration_version, mix.id, list(rows)), left_out)
     return Sheet(data=data, curves=curves, predicted=predicted, band=band.result() if band else None,
                  drawn=tuple(latest) if latest is not None else None)
+
+
+def _gmm_sources(points: list[dict]) -> list[dict]:
+    """How many charted specimens took their Gmm from each source (labtool.qc.gmm)."""
+    counts: dict = {}
+    for p in points:
+        kind = p["gmm_source"] or "none"
+        counts[kind] = counts.get(kind, 0) + 1
+    return [{"kind": k, "n": n} for k, n in counts.items()]
 
 
 def _residual_summary(residuals: list[dict]) -> dict | None:

@@ -489,20 +489,28 @@ def replicate_warnings(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: fl
 
 
 def replicate_flags(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: float, gmb_d2s: float) -> list[tuple[str, str]]:
-    """(mix id, warning) for each replicate range above its d2s limit."""
+    """(mix id, warning) for each replicate range above its d2s limit. Replicates are the
+    results of one production day or sample (``labtool.qc.gmm.replicate_groups``; the design
+    Rice results are one group), and the Gmb of specimens compacted to the same gyration
+    count on the same date: a season's spread is not a replicate range."""
+    from labtool.qc.gmm import replicate_groups
+
     out = []
     for mix_id in mix_ids:
-        lo, hi, n = conn.execute("SELECT min(gmm), max(gmm), count(*) FROM gmm_results WHERE mix_id = ?", (mix_id,)).fetchone()
-        if n > 1 and hi - lo > gmm_d2s + 1e-12:
-            out.append((mix_id, f"mix {mix_id}: Gmm results range {lo:.3f}–{hi:.3f} ({hi - lo:.3f}) exceeds d2s {gmm_d2s:g}"))
+        for what, values in replicate_groups(conn, mix_id):
+            lo, hi = min(values), max(values)
+            if len(values) > 1 and hi - lo > gmm_d2s + 1e-12:
+                out.append((mix_id, f"mix {mix_id}: Gmm {what} range {lo:.3f}–{hi:.3f} ({hi - lo:.3f}) exceeds d2s {gmm_d2s:g}"))
         rows = conn.execute(
-            """SELECT max(g.n) AS n_final, b.gmb FROM specimens s JOIN gmb_results b ON b.specimen_id = s.id
+            """SELECT max(g.n) AS n_final, b.gmb, substr(s.compacted_on, 1, 10) AS day FROM specimens s
+               JOIN gmb_results b ON b.specimen_id = s.id
                JOIN gyrations g ON g.specimen_id = s.id WHERE s.mix_id = ? GROUP BY s.id""", (mix_id,)).fetchall()
-        by_n: dict[int, list[float]] = {}
+        by_n: dict[tuple, list[float]] = {}
         for r in rows:
-            by_n.setdefault(r["n_final"], []).append(r["gmb"])
-        for n_final, values in sorted(by_n.items()):
+            by_n.setdefault((r["n_final"], r["day"] or ""), []).append(r["gmb"])
+        for (n_final, day), values in sorted(by_n.items()):
             if len(values) > 1 and max(values) - min(values) > gmb_d2s + 1e-12:
-                out.append((mix_id, f"mix {mix_id}: Gmb of specimens compacted to N = {n_final} range {min(values):.3f}–{max(values):.3f} "
-                           f"({max(values) - min(values):.3f}) exceeds d2s {gmb_d2s:g}"))
+                on = f" on {day}" if day else ""
+                out.append((mix_id, f"mix {mix_id}: Gmb of specimens compacted to N = {n_final}{on} range "
+                           f"{min(values):.3f}–{max(values):.3f} ({max(values) - min(values):.3f}) exceeds d2s {gmb_d2s:g}"))
     return out

@@ -184,10 +184,11 @@ def dated_specimens(conn: sqlite3.Connection, mix_id: str, date_from: str | None
     return rows, undated
 
 
-def iter_curves(conn: sqlite3.Connection, mix_id: str, specimen_ids=None):
+def iter_curves(conn: sqlite3.Connection, mix_id: str, specimen_ids=None, gmm_of: dict | None = None):
     """The curves of a mix one at a time (``specimen_ids``: only these, in this order;
     default every specimen in id order), so that a mix of thousands of specimens is never
-    held in memory at once. Same values as ``load_curve``."""
+    held in memory at once. Same values as ``load_curve``; ``gmm_of`` (specimen id -> Gmm or
+    None) replaces the mix's Gmm per specimen (production QC, ``labtool.qc.gmm``)."""
     gmm = mix_gmm(conn, mix_id)
     if specimen_ids is None:
         specimen_ids = natural_sorted(r[0] for r in conn.execute("SELECT id FROM specimens WHERE mix_id = ?", (mix_id,)))
@@ -199,4 +200,4 @@ def iter_curves(conn: sqlite3.Connection, mix_id: str, specimen_ids=None):
             continue
         g = conn.execute("SELECT n, height_mm, pct_gmm_reported FROM gyrations WHERE specimen_id = ? ORDER BY n",
                          (specimen_id,)).fetchall()
-        yield _curve(row, g, gmm)
+        yield _curve(row, g, gmm if gmm_of is None else gmm_of.get(specimen_id))

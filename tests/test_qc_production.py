@@ -1,0 +1,198 @@
+"""Production QC as a plant lab runs it: each specimen against its own day's Rice, results
+that do not move when a later day arrives, one Gmm point per Rice test or day, and
+replicate checks within a day."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import ROOT
+from labtool.cli import cli
+from labtool.store.db import connect
+from labtool.store.imports import import_files
+
+sys.path.insert(0, str(ROOT / "scripts"))
+from make_production_logs import MIX_ID, write_production_logs  # noqa: E402
+
+PER_DAY = 4
+DAYS = 12
+# the day's Rice: varies by up to ±0.04 around the design's 2.490; day 5 has no Rice test
+DAILY_RICE = [2.490, 2.530, 2.450, 2.512, None, 2.468, 2.527, 2.455, 2.501, 2.479, 2.520, 2.545]
+SAMPLE_DAY = 3   # that day's Rice comes from a bench sheet, as the Rice of the sample the logs name
+
+
+def _add_rows(path, rows: list[str]) -> None:
+    """Metadata rows into a log, after its Date row."""
+    lines = path.read_text(encoding="utf-8").split("\n")
+    at = next(i for i, line in enumerate(lines) if line.startswith("Date,")) + 1
+    path.write_text("\n".join(lines[:at] + rows + lines[at:]), encoding="utf-8")
+
+
+def _plant(folder):
+    """(design files, logs per day): the first log of each day carries the day's Rice (the
+    others take the day's), except SAMPLE_DAY (its logs name sample S-4, whose Rice is in
+    rice-s4.csv) and day 5 (no Rice: the nearest earlier day's)."""
+    logs = write_production_logs(folder, PER_DAY * DAYS, seed=3, per_day=PER_DAY, scatter=0.4)
+    days = [logs[d * PER_DAY:(d + 1) * PER_DAY] for d in range(DAYS)]
+    for d, rice in enumerate(DAILY_RICE):
+        if d == SAMPLE_DAY:
+            for log in days[d]:
+                _add_rows(log, ["Production sample,S-4"])
+        elif rice is not None:
+            _add_rows(days[d][0], [f"Gmm,{rice:.3f}"])
+    (folder / "rice-s4.csv").write_text(f"Test,Mix,Specimen,Sample,Method,Value\nGmm,{MIX_ID},,S-4,value,"
+                                        f"{DAILY_RICE[SAMPLE_DAY]:.3f}\n", encoding="utf-8")
+    return [folder / "mix.csv", folder / "rice.csv", folder / "rice-s4.csv"], days
+
+
+def _day_gmm(d: int) -> float:
+    return DAILY_RICE[d] if DAILY_RICE[d] is not None else DAILY_RICE[d - 1]
+
+
+def _qc(db, *args) -> dict:
+    r = CliRunner().invoke(cli, ["--db", str(db), "qc", MIX_ID, "--json", *args], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    return json.loads(r.stdout)
+
+
+def _by_key(out: dict) -> dict:
+    return {q["key"]: q for q in out["quantities"]}
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("daily")
+    design, days = _plant(folder)
+    db = folder / "store.db"
+    conn = connect(db)
+    import_files(conn, design + [log for day in days[:-1] for log in day])
+    conn.close()
+    before = _qc(db, "--criteria", "dot-production")
+    before_test = _qc(db)
+    conn = connect(db)
+    import_files(conn, days[-1])
+    conn.close()
+    return {"db": db, "days": days, "before": before, "before_test": before_test,
+            "after": _qc(db, "--criteria", "dot-production"), "after_test": _qc(db)}
+
+
+def test_every_va_is_against_its_own_days_rice(plant):
+    """Va = 100 − %Gmm(Ndes) = 100·(1 − Gmb/Gmm of the day): the logs end at Ndes, so the
+    corrected %Gmm at Ndes is 100·Gmb/Gmm exactly; the pooled mean would be off by up to
+    1.6 % air voids here."""
+    for out, n_days in ((plant["before"], DAYS - 1), (plant["after"], DAYS)):
+        q = _by_key(out)
+        gmb = {p["specimen"]: p["value"] for p in q["gmb"]["points"]}
+        day_of = {log.stem: d for d, day in enumerate(plant["days"]) for log in day}
+        assert len(q["va"]["points"]) == PER_DAY * n_days
+        for p in q["va"]["points"]:
+            expected = 100 * (1 - gmb[p["specimen"]] / _day_gmm(day_of[p["specimen"]]))
+            assert abs(p["value"] - expected) < 0.02, p
+            assert p["value"] == pytest.approx(expected, abs=1e-9)
+        sources = {s["specimen"]: s["gmm_source"] for s in out["specimens"]}
+        first = [day[0].stem for day in plant["days"][:n_days]]
+        assert sources[first[0]] == "own" and sources[plant["days"][0][1].stem] == "day"
+        assert {sources[log.stem] for log in plant["days"][SAMPLE_DAY]} == {"own"}
+        assert {sources[log.stem] for log in plant["days"][4]} == {"earlier"}
+        text = next(s["gmm_source_text"] for s in out["specimens"] if s["specimen"] == plant["days"][4][0].stem)
+        assert "2026-04-04, the nearest earlier date within 7 days" in text
+
+
+def test_results_do_not_move_when_a_later_day_arrives(plant):
+    """Every earlier specimen's Va, %Gmm and chart point are the same to the last digit after
+    a later day's log (its Rice 2.545, far from the season's mean) is imported."""
+    for before, after in ((plant["before"], plant["after"]), (plant["before_test"], plant["after_test"])):
+        b, a = _by_key(before), _by_key(after)
+        for key in ("va", "pct_gmm_ndes", "pct_gmm_nini", "gmb", "vma", "gmm"):
+            old = [(p["specimen"], p["date"], p["value"]) for p in b[key]["points"]]
+            new = [(p["specimen"], p["date"], p["value"]) for p in a[key]["points"]]
+            assert old and new[:len(old)] == old, key
+            assert len(new) > len(old)
+        assert after["specimens"][:len(before["specimens"])] == before["specimens"]
+
+
+def test_specimens_listing_shows_the_production_gmm(plant):
+    rows = json.loads(CliRunner().invoke(cli, ["--db", str(plant["db"]), "specimens", "--mix", MIX_ID, "--json"]).stdout)
+    by_id = {r["id"]: r for r in rows}
+    for d, day in enumerate(plant["days"]):
+        for log in day:
+            assert by_id[log.stem]["qc_gmm"] == pytest.approx(_day_gmm(d), abs=1e-12)
+    # the %Gmm columns keep the mix's pooled Gmm (design mode)
+    pooled = (sum(r for r in DAILY_RICE if r is not None) + 2.488 + 2.492) / 13  # 11 daily tests, 2 design
+    assert all(r["gmm"] == pytest.approx(pooled, abs=1e-12) for r in rows)
+    text = CliRunner().invoke(cli, ["--db", str(plant["db"]), "specimens", "--mix", MIX_ID]).stdout
+    line = next(x for x in text.splitlines() if x.startswith(plant["days"][4][0].stem))
+    assert line.split()[-2:] == [f"{DAILY_RICE[3]:.3f}", "earlier"]
+
+
+def test_gmm_chart_has_one_point_per_rice_test_or_per_day(plant):
+    gmm = _by_key(plant["after_test"])["gmm"]
+    # one per Rice test: 10 logs' Rice and sample S-4's; the design Rice has no date
+    assert [p["value"] for p in gmm["points"]] == [r for r in DAILY_RICE if r is not None]
+    assert gmm["points"][SAMPLE_DAY]["specimen"] == "S-4" and gmm["points"][SAMPLE_DAY]["date"] == "2026-04-04"
+    by_day = _by_key(plant["after"])["gmm"]["points"]
+    assert [p["date"] for p in by_day] == [f"2026-04-{d + 1:02d}" for d in range(DAYS) if DAILY_RICE[d] is not None]
+
+
+def test_window_and_design_fallback(tmp_path):
+    """A specimen 10 days after the last Rice takes the design's with the default 7-day
+    window, the earlier day's with a 14-day window; a day's two Rice tests are averaged."""
+    logs = write_production_logs(tmp_path, 3, seed=5, per_day=1)
+    _add_rows(logs[0], ["Gmm,2.520"])
+    # the third specimen ten days later
+    text = logs[2].read_text(encoding="utf-8").replace("Date,2026-04-03", "Date,2026-04-11")
+    logs[2].write_text(text, encoding="utf-8")
+    (tmp_path / "second.csv").write_text(logs[0].read_text(encoding="utf-8").replace(
+        "PLANT-9.5-00001", "PLANT-9.5-00009").replace("Gmm,2.520", "Gmm,2.510"), encoding="utf-8")
+    db = tmp_path / "store.db"
+    conn = connect(db)
+    import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, tmp_path / "second.csv"])
+    conn.close()
+    src = {s["specimen"]: s for s in _qc(db)["specimens"]}
+    assert src["PLANT-9.5-00002"]["gmm"] == pytest.approx(2.515) and src["PLANT-9.5-00002"]["gmm_source"] == "earlier"
+    assert src["PLANT-9.5-00003"]["gmm"] == pytest.approx(2.490) and src["PLANT-9.5-00003"]["gmm_source"] == "design"
+    crit = tmp_path / "wide.toml"
+    crit.write_text('name = "wide"\nextends = "dot-production"\nversion = "1"\nsource = "test"\n[production]\nrice_window_days = 14\n', encoding="utf-8")
+    src = {s["specimen"]: s for s in _qc(db, "--criteria", str(crit))["specimens"]}
+    assert src["PLANT-9.5-00003"]["gmm"] == pytest.approx(2.515) and src["PLANT-9.5-00003"]["gmm_source"] == "earlier"
+    crit.write_text('name = "bad"\nextends = "dot-production"\nversion = "1"\nsource = "test"\n[production]\nrice_window_days = "a week"\n',
+                    encoding="utf-8")
+    r = CliRunner().invoke(cli, ["--db", str(db), "qc", MIX_ID, "--criteria", str(crit)])
+    assert r.exit_code == 1 and "[production] rice_window_days 'a week'; expected a whole number" in r.output
+
+
+def test_d2s_compares_replicates_of_one_day_only(tmp_path):
+    """Daily Rice 0.06 apart over two days is no replicate range; two tests of one day
+    0.020 apart are (d2s 0.014)."""
+    from labtool.importers import limits
+    from labtool.store.imports import replicate_warnings
+
+    logs = write_production_logs(tmp_path, 4, seed=5, per_day=2)
+    for log, rice in zip(logs, ("2.460", "2.462", "2.520", "2.500")):
+        _add_rows(log, [f"Gmm,{rice}"])
+    conn = connect(tmp_path / "store.db")
+    import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
+    warnings = [w for w in replicate_warnings(conn, [MIX_ID], limits.GMM_D2S, limits.GMB_D2S) if "Gmm" in w]
+    conn.close()
+    assert warnings == [f"mix {MIX_ID}: Gmm Rice tests of 2026-04-02 range 2.500–2.520 (0.020) exceeds d2s 0.014"]
+
+
+def test_export_and_sheet_carry_the_production_gmm(plant, tmp_path):
+    from openpyxl import load_workbook
+
+    out = tmp_path / "plant.xlsx"
+    r = CliRunner().invoke(cli, ["--db", str(plant["db"]), "export", MIX_ID, "-o", str(out), "--criteria", "dot-production"],
+                           catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    wb = load_workbook(out, read_only=True)
+    rows = list(wb["Production Gmm"].iter_rows(min_row=2, values_only=True))
+    day_of = {log.stem: d for d, day in enumerate(plant["days"]) for log in day}
+    assert len(rows) == PER_DAY * DAYS
+    for specimen, _, gmm, source, _ in rows:
+        assert gmm == pytest.approx(_day_gmm(day_of[specimen]), abs=1e-12) and source in ("own", "day", "earlier")
+    va = {r[1]: r[3] for r in wb["Control charts"].iter_rows(min_row=2, values_only=True) if r[0] == "va"}
+    assert va == {p["specimen"]: pytest.approx(p["value"], abs=1e-12) for p in _by_key(plant["after"])["va"]["points"]}
