@@ -196,3 +196,46 @@ def test_export_and_sheet_carry_the_production_gmm(plant, tmp_path):
         assert gmm == pytest.approx(_day_gmm(day_of[specimen]), abs=1e-12) and source in ("own", "day", "earlier")
     va = {r[1]: r[3] for r in wb["Control charts"].iter_rows(min_row=2, values_only=True) if r[0] == "va"}
     assert va == {p["specimen"]: pytest.approx(p["value"], abs=1e-12) for p in _by_key(plant["after"])["va"]["points"]}
+
+
+def test_production_report_title_glyphs_and_captions(plant, tmp_path):
+    """The production report is titled as one; every character of its charts is in the font
+    the sheet embeds (no combining marks, which drew an empty box beside "x"); the caption
+    names the colours the charts are drawn in."""
+    import re
+    import unicodedata
+
+    from matplotlib.ft2font import FT2Font
+    from pypdf import PdfReader
+
+    from labtool.report import plots
+    from labtool.report.render import font_dir, render_html
+    from labtool.report.sheet import mix_sheet
+
+    conn = connect(plant["db"])
+    sheet = mix_sheet(conn, MIX_ID, criteria="dot-production", date="2026-12-01")
+    conn.close()
+    html = render_html(sheet)
+    title = "Production quality control — PLANT-9.5, 2026-04-01 to 2026-04-12"
+    assert f"<h1>{title}</h1>" in html and "Mix design sheet" not in html
+    charset = set(FT2Font(str(font_dir() / "DejaVuSans.ttf")).get_charmap())
+    svgs = [plots.control_chart(q) for q in sheet.data["qc"]["quantities"]]
+    for svg in svgs:
+        text = "".join(re.findall(r">([^<>]+)</text>", svg))
+        assert text and all(ord(ch) in charset and not unicodedata.combining(ch) for ch in text), text
+    caption = re.search(r"<p class=\"fine\">Individuals in compaction order.*?</p>", html, re.S).group(0)
+    va_svg = svgs[0].lower()
+    for key, words in (("tolerance", "tolerance limits LTL/UTL (solid {})"), ("target", "JMF target (dotted {})"),
+                       ("control", "control limits mean ± 3σ (dashed {}"), ("point", "compaction order ({})")):
+        assert words.format(plots.CHART_COLOUR_NAMES[key]) in caption, key
+        assert plots.CHART_COLOURS[key].lower() in va_svg, key  # the colour named is the one drawn
+    drawn = {k for k, v in plots.CHART_COLOURS.items() if v.lower() in va_svg}
+    assert {"flag", "signal"} <= drawn  # the hidden specimens are drawn in the colours the caption names
+    assert f"{plots.CHART_COLOUR_NAMES['flag'].capitalize()} diamonds: beyond tolerance" in caption
+    assert "(red)" not in caption and "x̄" not in html
+    out = tmp_path / "plant.pdf"
+    r = CliRunner().invoke(cli, ["--db", str(plant["db"]), "report", MIX_ID, "-o", str(out), "--criteria",
+                                 "dot-production", "--date", "2026-12-01"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    reader = PdfReader(out)
+    assert title in " ".join(reader.pages[0].extract_text().split())

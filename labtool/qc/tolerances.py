@@ -20,8 +20,8 @@ design criterion and are charted without tolerance limits unless a row gives the
 
 The JMF values (``target = "jmf"``): a set may name them per mix in a ``[jmf."MIX"]``
 table (``gmm = 2.512``, ``gmb = 2.411``, ``vma = 15.1``, ...). Otherwise they come from the
-mix design: Gmm = the mean of the mix's Rice results that did not come with a specimen's
-log (the design and lab Rice tests), %Gmm at Ndes = the design target, Va = 100 − that,
+mix design: Gmm = the mean of the mix's Rice results that belong to no specimen (not a
+log's, nor a named production sample's), %Gmm at Ndes = the design target, Va = 100 − that,
 Gmb = Gmm × target %Gmm / 100, VMA from that Gmb with the mix's Gsb and Pb.
 """
 
@@ -65,7 +65,7 @@ def jmf_values(crit, mix, design_gmm: float | None) -> dict[str, tuple[float, st
     out: dict[str, tuple[float, str]] = {}
     ndes_target = crit.data.get("pct_gmm", {}).get("ndes_target")
     if design_gmm is not None:
-        out["gmm"] = (design_gmm, "mean of the mix's Rice results not from specimen logs")
+        out["gmm"] = (design_gmm, "mean of the mix's Rice results of no specimen, the design's")
     if ndes_target is not None:
         out["pct_gmm_ndes"] = (float(ndes_target), f"{crit.name} design target")
         out["va"] = (100.0 - float(ndes_target), f"{crit.name} design target")
