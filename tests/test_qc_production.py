@@ -239,3 +239,96 @@ def test_production_report_title_glyphs_and_captions(plant, tmp_path):
     assert r.exit_code == 0, r.output
     reader = PdfReader(out)
     assert title in " ".join(reader.pages[0].extract_text().split())
+
+
+# ---- lots, percent within limits, pay factors ---------------------------------------------
+
+def test_pwl_closed_forms_and_bounds():
+    """n = 4: I_x(1, 1) = x; n = 5: I_x(3/2, 3/2) = (2θ − sin 4θ / 2)/π, θ = asin √x; at
+    Q ≥ (n − 1)/√n everything is within the limit."""
+    import math
+
+    from labtool.qc.pwl import pwl_one_side
+
+    for q in (-1.2, 0.0, 0.45, 1.3):
+        x = min(1.0, max(0.0, 0.5 + q * 2 / 6))
+        assert pwl_one_side(q, 4) == pytest.approx(100 * x, abs=1e-9)
+        x = 0.5 + q * math.sqrt(5) / 8
+        th = math.asin(math.sqrt(x))
+        assert pwl_one_side(q, 5) == pytest.approx(100 * (2 * th - math.sin(4 * th) / 2) / math.pi, abs=1e-9)
+    assert pwl_one_side(4 / math.sqrt(5), 5) == pytest.approx(100.0) and pwl_one_side(3.0, 5) == 100.0
+    assert pwl_one_side(-3.0, 5) == 0.0 and pwl_one_side(0.0, 12) == pytest.approx(50.0)
+    with pytest.raises(ValueError, match="at least 3"):
+        pwl_one_side(1.0, 2)
+
+
+def _lot_logs(folder):
+    """Lot 1: five sublots of two specimens, Va (sublot means) 3.2, 4.6, 4.9, 3.5, 4.3 % with
+    Gmm 2.500 in each log (Va = 100·(1 − Gmb/Gmm) exactly: the logs end at Ndes). Then two
+    specimens of lot 2 and one without a lot."""
+    import re
+
+    va_pairs = [(3.1, 3.3), (4.5, 4.7), (4.8, 5.0), (3.4, 3.6), (4.2, 4.4)]
+    logs = write_production_logs(folder, 13, seed=9, per_day=2)
+    for i, log in enumerate(logs):
+        va = va_pairs[i // 2][i % 2] if i < 10 else 4.0
+        text = re.sub(r"\nGmb,[0-9.]+\n", f"\nGmb,{2.5 * (1 - va / 100):.6f}\n", log.read_text(encoding="utf-8"))
+        log.write_text(text, encoding="utf-8")
+        lot = ["Lot,1", f"Sublot,1-{i // 2 + 1}"] if i < 10 else (["Lot,2", f"Sublot,2-{i - 9}"] if i < 12 else [])
+        _add_rows(log, ["Gmm,2.500", *lot])
+    return logs
+
+
+def test_pwl_and_pay_factor_of_a_lot_of_five_sublots(tmp_path):
+    """The hand example of docs/qc.md: x̄ = 4.10, s = 0.72457; Q_L = 1.51814 → PWL_L 96.548,
+    Q_U = 1.24212 → PWL_U 90.337 (closed form for n = 5); PWL = 86.885 → pay factor 0.96
+    (dot-production's example table: 80 ≤ PWL < 90)."""
+    logs = _lot_logs(tmp_path)
+    db = tmp_path / "store.db"
+    conn = connect(db)
+    import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
+    conn.close()
+    out = _qc(db, "--criteria", "dot-production")
+    assert [lot["lot"] for lot in out["lots"]] == ["1", "2"]
+    lot = out["lots"][0]
+    assert [s["sublot"] for s in lot["sublots"]] == [f"1-{i}" for i in range(1, 6)] and lot["n_specimens"] == 10
+    va = next(q for q in lot["quantities"] if q["key"] == "va")
+    assert va["n"] == 5 and va["mean"] == pytest.approx(4.10, abs=1e-9) and va["sd"] == pytest.approx(0.724569, abs=1e-6)
+    assert (va["lsl"], va["usl"]) == (pytest.approx(3.0), pytest.approx(5.0))
+    assert va["q_lower"] == pytest.approx(1.518144, abs=1e-6) and va["q_upper"] == pytest.approx(1.242118, abs=1e-6)
+    assert va["pwl_lower"] == pytest.approx(96.5479, abs=1e-4) and va["pwl_upper"] == pytest.approx(90.3368, abs=1e-4)
+    assert va["pwl"] == pytest.approx(86.8847, abs=1e-4) and va["pay_factor"] == 0.96
+    assert out["pay"]["confirmed"] is False and out["pay"]["table"][0] == {"pwl_min": 95.0, "factor": 1.04}
+    # lot 2 has two sublots: too few for a PWL
+    assert all(q["pwl"] is None and q["pay_factor"] is None for q in out["lots"][1]["quantities"])
+    r = CliRunner().invoke(cli, ["--db", str(db), "qc", MIX_ID, "--by", "lot", "--criteria", "dot-production"])
+    assert r.exit_code == 0, r.output
+    line = next(x for x in r.stdout.splitlines() if x.strip().startswith("va "))
+    assert line.split() == ["va", "5", "4.10", "0.725", "3.00", "5.00", "1.52", "1.24", "86.9", "0.96"]
+    assert "lot 1: 2026-04-01 to 2026-04-05, 5 sublots, 10 specimens" in r.stdout
+    assert "pay factors are not confirmed" in r.stderr
+
+
+def test_lots_on_the_sheet_and_in_the_export(tmp_path):
+    from openpyxl import load_workbook
+
+    from labtool.report.render import render_html
+    from labtool.report.sheet import mix_sheet
+
+    logs = _lot_logs(tmp_path)
+    db = tmp_path / "store.db"
+    conn = connect(db)
+    import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
+    sheet = mix_sheet(conn, MIX_ID, criteria="dot-production", date="2026-12-01")
+    conn.close()
+    html = render_html(sheet)
+    assert "<td>va</td><td class=\"num\">4.100</td><td class=\"num\">0.725</td>" in html
+    assert "<td class=\"num\">86.9</td><td class=\"num\">0.96</td>" in html
+    assert "no PWL: fewer than 3 sublots" in html and "(not confirmed)" in html
+    out = tmp_path / "lots.xlsx"
+    r = CliRunner().invoke(cli, ["--db", str(db), "export", MIX_ID, "-o", str(out), "--criteria", "dot-production"],
+                           catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    rows = [r for r in load_workbook(out, read_only=True)["Lots"].iter_rows(min_row=2, values_only=True)]
+    va = next(r for r in rows if r[0] == "1" and r[5] == "va")
+    assert va[3:5] == (5, 10) and va[15] == pytest.approx(86.8847, abs=1e-4) and va[16] == 0.96

@@ -33,9 +33,11 @@ def _num(x, digits: int) -> str:
 @click.option("--criteria", default=None,
               help="Criteria set with the tolerances (name or TOML file; default aashto-m323's design criteria).")
 @click.option("--ndes", type=click.IntRange(1, 1000), default=None, help="Design gyrations instead of the mix's.")
-@click.option("--json", "as_json", is_flag=True, help="Per quantity: points, limits and flags.")
+@click.option("--by", "by", type=click.Choice(["lot"]), default=None,
+              help="Also summarise per lot: percent within limits (AASHTO R 9) and pay factor per quantity.")
+@click.option("--json", "as_json", is_flag=True, help="Per quantity: points, limits and flags; per lot: PWL and pay.")
 @click.pass_obj
-def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, as_json):
+def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, by, as_json):
     """Control charts of a production mix: Va, %Gmm at Nini and Ndes, Gmb, Gmm and VMA per
     specimen over compaction date, against the JMF target and tolerance limits, with the
     individuals / moving-range control limits and the run rules (beyond limits, runs on one
@@ -45,6 +47,7 @@ def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, as_json):
     Example:
       labtool qc PLANT-12.5 --from 2026-05-01 --criteria dot-production
       labtool qc PLANT-12.5 --json > qc.json
+      labtool qc PLANT-12.5 --by lot --criteria dot-production
     """
     from labtool.qc import qc_charts
 
@@ -79,7 +82,30 @@ def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, as_json):
                        f"{'' if fl['dates'][0] == fl['dates'][1] else ' to ' + str(fl['dates'][1])}): {fl['text']}")
         if len(q["flags"]) > SHOWN_FLAGS:
             click.echo(f"  {q['key']}: {len(q['flags']) - SHOWN_FLAGS} more flags (see --json)")
+    if by == "lot":
+        _lots(result)
     unconfirmed = [q["key"] for q in result["quantities"] if q["limits"] and not q["limits"]["confirmed"]]
     if unconfirmed:
         click.echo(f"note: the {result['criteria']['name']} limits of {', '.join(unconfirmed)} are not confirmed "
                    "against the agency's current text", err=True)
+
+
+def _lots(result: dict) -> None:
+    """Per lot: its dates and sublots, then per quantity n, mean, sd, Q_L, Q_U, PWL and pay factor."""
+    digits = {q["key"]: q["digits"] for q in result["quantities"]}
+    if not result["lots"]:
+        click.echo("no lots: no specimen's log has a 'Lot' row (docs/qc.md)")
+        return
+    for lot in result["lots"]:
+        click.echo(f"lot {lot['lot']}: {lot['first_date']} to {lot['last_date']}, {len(lot['sublots'])} sublots, "
+                   f"{lot['n_specimens']} specimens")
+        click.echo(f"  {'quantity':<14} {'n':>3} {'mean':>8} {'sd':>7} {'LSL':>7} {'USL':>7} {'Q_L':>6} {'Q_U':>6} "
+                   f"{'PWL %':>6} {'pay':>5}")
+        for q in lot["quantities"]:
+            d = digits[q["key"]]
+            click.echo(f"  {q['key']:<14} {q['n']:>3} {_num(q['mean'], d):>8} {_num(q['sd'], d + 1):>7} "
+                       f"{_num(q['lsl'], d):>7} {_num(q['usl'], d):>7} {_num(q['q_lower'], 2):>6} "
+                       f"{_num(q['q_upper'], 2):>6} {_num(q['pwl'], 1):>6} {_num(q['pay_factor'], 2):>5}")
+    if result["pay"]["table"] and not result["pay"]["confirmed"]:
+        click.echo(f"note: the {result['criteria']['name']} pay factors are not confirmed against the agency's "
+                   "current text", err=True)

@@ -18,11 +18,13 @@ import statistics
 from labtool.errors import LabtoolError
 from labtool.qc import charts
 from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
+from labtool.qc.pwl import lot_of, lot_results, pay_table
 from labtool.qc.tolerances import QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
 from labtool.store.status import absorption_by_specimen, exclusions, status_of
 from labtool.volumetrics import CriteriaError, load_criteria, mix_properties
 from labtool.volumetrics.analysis import level_volumetrics
+
 
 def design_gmm(conn: sqlite3.Connection, mix_id: str) -> float | None:
     """Mean of the mix's Rice results that belong to no specimen (the design's); all of
@@ -32,13 +34,13 @@ def design_gmm(conn: sqlite3.Connection, mix_id: str) -> float | None:
     return statistics.fmean(design) if design else None
 
 
-def point(row, vol: dict, gmm: SpecimenGmm) -> dict:
+def point(row, vol: dict, gmm: SpecimenGmm, lot: tuple = (None, None)) -> dict:
     """One specimen's values of the charted quantities (None where not available), with the
-    production Gmm its %Gmm, Va and VMA were computed against."""
+    production Gmm its %Gmm, Va and VMA were computed against and its (lot, sublot)."""
     return {"specimen": row["id"], "date": compaction_date(row["compacted_on"]),
             "va": vol.get("va"), "pct_gmm_nini": vol.get("pct_gmm_nini"), "pct_gmm_ndes": vol.get("pct_gmm_ndes"),
             "gmb": row["gmb"], "vma": vol.get("vma"), "gmm_used": gmm.gmm, "gmm_source": gmm.kind,
-            "gmm_source_text": gmm.source}
+            "gmm_source_text": gmm.source, "lot": lot[0], "sublot": lot[1]}
 
 
 def load_set(criteria):
@@ -81,13 +83,15 @@ def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = No
     absorption = absorption_by_specimen(conn, mix.id)
     points, left_out = [], []
     gmm_of = {sid: g.gmm for sid, g in gmms.items()}
+    lots = {sid: lot_of(meta) for sid, meta in conn.execute("SELECT id, metadata FROM specimens WHERE mix_id = ?",
+                                                             (mix.id,))}
     for curve in iter_curves(conn, mix.id, [r["id"] for r in rows], gmm_of):
         status = status_of(curve, excluded, absorption.get(curve.id))
         if status is not None:
             left_out.append({**status, "date": compaction_date(by_id[curve.id]["compacted_on"])})
             continue
         values, _, _ = level_volumetrics(curve, mix, levels)
-        points.append(point(by_id[curve.id], values, gmms[curve.id]))
+        points.append(point(by_id[curve.id], values, gmms[curve.id], lots[curve.id]))
     return points, undated, left_out
 
 
@@ -95,6 +99,17 @@ def specimen_gmm_rows(points: list[dict]) -> list[dict]:
     """Per charted specimen: the production Gmm it was judged against and its source."""
     return [{"specimen": p["specimen"], "date": p["date"], "gmm": p["gmm_used"], "gmm_source": p["gmm_source"],
              "gmm_source_text": p["gmm_source_text"]} for p in points]
+
+
+def lots_and_pay(points: list[dict], limits: dict, crit) -> dict:
+    """``{"lots", "pay"}``: per lot the quality level (PWL) of each quantity and its pay
+    factor from the set's ``[[pay_factor]]`` rows (``labtool.qc.pwl``)."""
+    try:
+        table, info = pay_table(crit)
+    except ValueError as exc:
+        raise LabtoolError(str(exc)) from None
+    return {"lots": lot_results(points, limits, table),
+            "pay": {**info, "table": [{"pwl_min": a, "factor": b} for a, b in table]}}
 
 
 def settings(crit) -> tuple[int, str]:
@@ -171,4 +186,5 @@ def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: s
                       "sigma_limits": charts.SIGMA_LIMITS},
             "gmm_rule": {"window_days": window, "gmm_points": per},
             "specimens": specimen_gmm_rows(points),
+            **lots_and_pay(points, limits, crit),
             "quantities": quantity_charts(points, limits, gmm_points(conn, mix, crit, date_from, date_to))}

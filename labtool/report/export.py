@@ -131,6 +131,14 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
         _table(ws, ["specimen", "date", "Gmm", "source", "from"],
                [[r["specimen"], r["date"], r["gmm"], r["gmm_source"] or "none", r["gmm_source_text"]]
                 for r in d["qc"]["specimen_gmm"]], [None, None, "0.000", None, None])
+        if d["qc"]["lots"]:
+            ws = wb.create_sheet("Lots")
+            _table(ws, ["lot", "first date", "last date", "sublots", "specimens", "quantity", "n", "mean", "sd", "LSL",
+                        "USL", "Q_L", "Q_U", "PWL_L %", "PWL_U %", "PWL %", "pay factor"],
+                   [[lot["lot"], lot["first_date"], lot["last_date"], len(lot["sublots"]), lot["n_specimens"], q["key"],
+                     q["n"], q["mean"], q["sd"], q["lsl"], q["usl"], q["q_lower"], q["q_upper"], q["pwl_lower"],
+                     q["pwl_upper"], q["pwl"], q["pay_factor"]] for lot in d["qc"]["lots"] for q in lot["quantities"]],
+                   [None] * 7 + ["0.000"] * 6 + ["0.0"] * 3 + ["0.00"])
 
     ws = wb.create_sheet("Warnings")
     _table(ws, ["kind", "warning"], [[w["kind"], w["text"]] for w in d["warnings"]])

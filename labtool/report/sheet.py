@@ -505,7 +505,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     Excluded specimens, and unless ``include_flagged`` the flagged ones
     (``labtool.store.status``), are listed with the reason but count nowhere."""
     from labtool.importers import limits
-    from labtool.qc.series import gmm_points, mix_limits, production_points, quantity_charts, settings, specimen_gmm_rows
+    from labtool.qc.series import (gmm_points, lots_and_pay, mix_limits, production_points, quantity_charts,
+                                   settings, specimen_gmm_rows)
     from labtool.store.imports import replicate_warnings
     from labtool.store.queries import compaction_date, iter_curves, load_mix, specimen_rows
     from labtool.store.status import exclusions, left_out_sentence, status_of
@@ -576,7 +577,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         qc = {"quantities": quantity_charts(points, limits_by_key, gmm_points(conn, mix, crit)),
               "n_points": len(points), "undated": len(undated_ids), "left_out": len(qc_left_out),
               "gmm_sources": _gmm_sources(points), "gmm_points": settings(crit)[1],
-              "specimen_gmm": specimen_gmm_rows(points),
+              "specimen_gmm": specimen_gmm_rows(points), **lots_and_pay(points, limits_by_key, crit),
               "first_date": points[0]["date"] if points else None,
               "last_date": points[-1]["date"] if points else None}
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
