@@ -332,3 +332,23 @@ def test_lots_on_the_sheet_and_in_the_export(tmp_path):
     rows = [r for r in load_workbook(out, read_only=True)["Lots"].iter_rows(min_row=2, values_only=True)]
     va = next(r for r in rows if r[0] == "1" and r[5] == "va")
     assert va[3:5] == (5, 10) and va[15] == pytest.approx(86.8847, abs=1e-4) and va[16] == 0.96
+
+
+def test_replacing_a_rice_moves_only_the_specimens_that_use_it(tmp_path):
+    """Sample S-4's Rice (day 4) replaced: day 4's specimens and day 5's (no Rice of its
+    own: it takes day 4's) move; every other specimen stays to the last digit."""
+    design, days = _plant(tmp_path)
+    db = tmp_path / "store.db"
+    conn = connect(db)
+    import_files(conn, design + [log for day in days for log in day])
+    conn.close()
+    before = {p["specimen"]: p["value"] for p in _by_key(_qc(db))["va"]["points"]}
+    rice = tmp_path / "rice-s4.csv"
+    rice.write_text(rice.read_text(encoding="utf-8").replace(f"{DAILY_RICE[SAMPLE_DAY]:.3f}", "2.540"), encoding="utf-8")
+    conn = connect(db)
+    import_files(conn, [rice], replace=True)
+    conn.close()
+    after = {p["specimen"]: p["value"] for p in _by_key(_qc(db))["va"]["points"]}
+    moved = {log.stem for d in (SAMPLE_DAY, SAMPLE_DAY + 1) for log in days[d]}
+    assert {s for s in before if before[s] != after[s]} == moved
+    assert all(after[s] > before[s] for s in moved)  # a higher Gmm: more air voids
