@@ -352,3 +352,33 @@ def test_replacing_a_rice_moves_only_the_specimens_that_use_it(tmp_path):
     moved = {log.stem for d in (SAMPLE_DAY, SAMPLE_DAY + 1) for log in days[d]}
     assert {s for s in before if before[s] != after[s]} == moved
     assert all(after[s] > before[s] for s in moved)  # a higher Gmm: more air voids
+
+
+def test_many_daily_replicate_warnings_are_summarised_on_the_sheet(tmp_path):
+    """Seven days whose two specimens' Gmb are 0.03 apart (d2s 0.02): seven warnings, one per
+    day; the sheet prints five and says how many more, the export lists all seven."""
+    import re
+
+    from openpyxl import load_workbook
+
+    from labtool.report.sheet import mix_sheet
+
+    logs = write_production_logs(tmp_path, 14, seed=2, per_day=2)
+    for i, log in enumerate(logs):
+        text = re.sub(r"\nGmb,[0-9.]+\n", f"\nGmb,{2.380 + 0.030 * (i % 2):.3f}\n", log.read_text(encoding="utf-8"))
+        log.write_text(text, encoding="utf-8")
+    db = tmp_path / "store.db"
+    conn = connect(db)
+    import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
+    d = mix_sheet(conn, MIX_ID, date="2026-12-01").data
+    conn.close()
+    assert len(d["replicates"]) == 7
+    assert d["replicates"][0] == (f"mix {MIX_ID}: Gmb of specimens compacted to N = 100 on 2026-04-01 range "
+                                  "2.380–2.410 (0.030) exceeds d2s 0.02")
+    shown = [w["text"] for w in d["warnings"] if w["kind"] == "replicate spread"]
+    assert shown == d["replicates"][:5] + ["2 more replicate ranges above their d2s limit (one per day or sample; "
+                                           "every one in the export's Replicates worksheet)"]
+    out = tmp_path / "r.xlsx"
+    assert CliRunner().invoke(cli, ["--db", str(db), "export", MIX_ID, "-o", str(out)]).exit_code == 0
+    rows = [r[0] for r in load_workbook(out, read_only=True)["Replicates"].iter_rows(min_row=2, values_only=True)]
+    assert rows == d["replicates"]

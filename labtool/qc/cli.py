@@ -61,6 +61,12 @@ def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, by, as_json):
     span = f"{result['first_date']} to {result['last_date']}" if result["n_specimens"] else "no dated specimens"
     click.echo(f"mix {result['mix']}: {result['n_specimens']} specimens, {span}; criteria {result['criteria']['name']} "
                f"(Nini {result['nini']}, Ndes {result['ndes']})")
+    counts: dict = {}
+    for sp in result["specimens"]:
+        counts[sp["gmm_source"] or "none"] = counts.get(sp["gmm_source"] or "none", 0) + 1
+    if counts:
+        click.echo(f"Gmm per specimen ({result['gmm_rule']['window_days']}-day window): "
+                   + ", ".join(f"{n} {kind}" for kind, n in counts.items()))
     if result["undated"]:
         click.echo(f"warning: {len(result['undated'])} specimens have no ISO 8601 compaction date and are not charted",
                    err=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labtool.report.sheet import Sheet
+from labtool.report.sheet import REPLICATE_SHOWN, Sheet
 
 
 def _put(ws, row: int, col: int, value, number_format: str | None = None):
@@ -142,6 +142,9 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
 
     ws = wb.create_sheet("Warnings")
     _table(ws, ["kind", "warning"], [[w["kind"], w["text"]] for w in d["warnings"]])
+    if len(d.get("replicates", [])) > REPLICATE_SHOWN:
+        ws = wb.create_sheet("Replicates")
+        _table(ws, ["replicate range above d2s"], [[text] for text in d["replicates"]])
     buffer = io.BytesIO()  # built in memory: a full disk then fails one plain write, not zipfile's close
     wb.save(buffer)
     Path(path).write_bytes(buffer.getvalue())

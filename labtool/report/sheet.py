@@ -412,8 +412,11 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
         add("absorption" if "absorption" in flag else "specimen", f"{who}: {flag}")
     for x in left_out:
         add("not averaged", f"specimen {x['id']}: {x['reason']}; listed, but not in the means, plots or residuals")
-    for text in replicate:
+    for text in replicate[:REPLICATE_SHOWN]:
         add("replicate spread", text)
+    if len(replicate) > REPLICATE_SHOWN:
+        add("replicate spread", f"{len(replicate) - REPLICATE_SHOWN} more replicate ranges above their d2s limit "
+                                "(one per day or sample; every one in the export's Replicates worksheet)")
     if mix.binder_viscosity_defaulted:
         add("defaulted input", f"mix {mix.id}: binder viscosity not given; "
                                f"default {mix.binder_viscosity_pa_s:g} Pa·s used")
@@ -480,6 +483,9 @@ class _Band:
         return {"gyration": self.grid[keep], "median": med, "low": lo, "high": hi, "n": len(self.rows),
                 "pct": BAND_PCT}
 
+
+REPLICATE_SHOWN = 5
+"""Replicate-range warnings the sheet prints one by one; a production mix can have one per day."""
 
 TRIMMED_KEYS = ("specimen_id", "not_available", "tdi_extrapolated", "settings")
 """What a summary sheet keeps of the specimens it does not list: their numbers only."""
@@ -600,8 +606,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         "residual_summary": _residual_summary(residuals),
         "qc": qc,
     }
-    data["warnings"] = _warnings(mix, vol, by_flag, model, residuals,
-                                 replicate_warnings(conn, [mix.id], limits.GMM_D2S, limits.GMB_D2S),
+    data["replicates"] = replicate_warnings(conn, [mix.id], limits.GMM_D2S, limits.GMB_D2S)
+    data["warnings"] = _warnings(mix, vol, by_flag, model, residuals, data["replicates"],
                                  _calibration_diagnostics(conn, calibration_version, mix.id, list(rows)), left_out)
     return Sheet(data=data, curves=curves, predicted=predicted, band=band.result() if band else None,
                  drawn=tuple(latest) if latest is not None else None)
