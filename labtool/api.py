@@ -500,6 +500,8 @@ class Store:
             Average specimens flagged for no measured Gmb or water absorption > 2 % too
             (excluded specimens are never averaged; ``result["left_out"]`` lists them).
         """
+        from labtool.qc.gmm import specimen_gmms
+        from labtool.qc.series import settings
         from labtool.store.queries import load_curve, load_curves, load_mix
         from labtool.store.status import split_specimens
         from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics, specimen_volumetrics
@@ -521,7 +523,15 @@ class Store:
             raise LabtoolError(f"'{target}' is neither a mix nor a specimen in the store; "
                                "expected an id from 'labtool mixes' or 'labtool specimens'")
         curve = load_curve(self.conn, target)
-        return Volumetrics("specimen", target, specimen_volumetrics(curve, load_mix(self.conn, curve.mix_id), crit, ndes))
+        result = specimen_volumetrics(curve, load_mix(self.conn, curve.mix_id), crit, ndes)
+        # design mode uses the mix's Gmm; say what production QC judges the specimen against
+        own = specimen_gmms(self.conn, curve.mix_id, settings(crit)[0])[target]
+        result["production_gmm"] = own.to_dict()
+        if own.gmm is not None and curve.gmm is not None and abs(own.gmm - curve.gmm) > 1e-9:
+            result["notes"] = list(result.get("notes", [])) + [
+                f"production QC (labtool qc) judges this specimen against Gmm {own.gmm:.3f}, {own.source}; "
+                f"these values use the mix's Gmm {curve.gmm:.4f}"]
+        return Volumetrics("specimen", target, result)
 
     def qc(self, mix: str, date_from: str | None = None, date_to: str | None = None, *,
            criteria: str | None = None, ndes: int | None = None) -> dict:

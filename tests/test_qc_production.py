@@ -382,3 +382,16 @@ def test_many_daily_replicate_warnings_are_summarised_on_the_sheet(tmp_path):
     assert CliRunner().invoke(cli, ["--db", str(db), "export", MIX_ID, "-o", str(out)]).exit_code == 0
     rows = [r[0] for r in load_workbook(out, read_only=True)["Replicates"].iter_rows(min_row=2, values_only=True)]
     assert rows == d["replicates"]
+
+
+def test_specimen_volumetrics_keep_the_mix_gmm_and_name_the_production_one(plant):
+    """Design mode: a specimen's volumetrics use the pooled Gmm, and say what QC uses."""
+    sid = plant["days"][4][0].stem  # day 5: no Rice of its own, takes day 4's sample S-4
+    r = CliRunner().invoke(cli, ["--db", str(plant["db"]), "volumetrics", sid, "--json"])
+    vol = json.loads(r.stdout)
+    assert vol["production_gmm"] == {"gmm": DAILY_RICE[SAMPLE_DAY], "kind": "earlier",
+                                     "source": "the Rice test S-4 of 2026-04-04, the nearest earlier date within 7 days"}
+    pooled = (sum(x for x in DAILY_RICE if x is not None) + 2.488 + 2.492) / 13
+    qc_va = next(p["value"] for p in _by_key(plant["after"])["va"]["points"] if p["specimen"] == sid)
+    assert vol["va"] == pytest.approx(100 - (100 - qc_va) * DAILY_RICE[SAMPLE_DAY] / pooled, abs=1e-9)
+    assert any(n.startswith("production QC (labtool qc) judges this specimen against Gmm 2.512") for n in vol["notes"])

@@ -123,8 +123,11 @@ def _mean(tests: list[RiceTest]) -> float:
     return statistics.fmean(t.gmm for t in tests)
 
 
-def _names(tests: list[RiceTest]) -> str:
-    return ", ".join(t.sample for t in tests)
+def _of_day(tests: list[RiceTest], date: str, after: str = "") -> str:
+    """'the Rice test X of DATE' or 'the mean of the N Rice tests of DATE (X, Y)'."""
+    if len(tests) == 1:
+        return f"the Rice test {tests[0].sample} of {date}{after}"
+    return f"the mean of the {len(tests)} Rice tests of {date}{after} ({', '.join(t.sample for t in tests)})"
 
 
 def specimen_gmms(conn: sqlite3.Connection, mix_id: str, window_days: int = RICE_WINDOW_DAYS) -> dict[str, SpecimenGmm]:
@@ -153,20 +156,20 @@ def specimen_gmms(conn: sqlite3.Connection, mix_id: str, window_days: int = RICE
             continue
         if date is not None and date in by_day:
             day = by_day[date]
-            out[sid] = SpecimenGmm(_mean(day), "day", f"mean of the {len(day)} Rice tests of {date} ({_names(day)})")
+            out[sid] = SpecimenGmm(_mean(day), "day", _of_day(day, date))
             continue
         if date is not None:
             first = (dt.date.fromisoformat(date) - dt.timedelta(days=window_days)).isoformat()
             earlier = [d for d in days if first <= d < date]
             if earlier:
                 day = by_day[earlier[-1]]
-                out[sid] = SpecimenGmm(_mean(day), "earlier",
-                                       f"mean of the {len(day)} Rice tests of {earlier[-1]}, the nearest earlier date "
-                                       f"within {window_days} days ({_names(day)})")
+                out[sid] = SpecimenGmm(_mean(day), "earlier", _of_day(
+                    day, earlier[-1], f", the nearest earlier date within {window_days} days"))
                 continue
         if design:
             out[sid] = SpecimenGmm(_mean(design), "design",
-                                   f"mix design: mean of the {len(design)} Rice results of no specimen ({_names(design)})")
+                                   f"the mix design's: the mean of the {len(design)} Rice results of no specimen "
+                                   f"({', '.join(t.sample for t in design)})")
             continue
         where = f"on or within {window_days} days before {date}" if date else "of its own (no compaction date)"
         out[sid] = SpecimenGmm(None, None, f"no Rice result {where} and no design Rice")
