@@ -398,10 +398,14 @@ class Store:
         correction C [-], n_final, nini, ndes [gyrations] (levels from the default criteria
         set, AASHTO M 323), pct_gmm_nini, pct_gmm_ndes, pct_gmm_final [% of Gmm], flags
         (list of notes), metadata (the log's other label/value rows, a dict), excluded (the
-        reason given to ``exclude``, or None). Raises LabtoolError for an unknown mix.
+        reason given to ``exclude``, or None), qc_gmm [-] and qc_gmm_source: the Gmm the
+        specimen is judged against in production QC and where it comes from (``own``,
+        ``day``, ``earlier``, ``design``; ``labtool.qc.gmm``, default window), while gmm and
+        the %Gmm columns use the mix's Gmm. Raises LabtoolError for an unknown mix.
         """
         import json
 
+        from labtool.qc.gmm import specimen_gmms
         from labtool.store.queries import load_curve, load_mix, specimen_rows
         from labtool.store.status import exclusions
         from labtool.volumetrics import load_criteria
@@ -417,8 +421,11 @@ class Store:
             load_mix(self.conn, mix)  # clear error for an unknown mix
         criteria = load_criteria(None)
         excluded = exclusions(self.conn, mix)
-        rows, levels_of = [], {}
+        rows, levels_of, qc_gmm_of = [], {}, {}
         for r in specimen_rows(self.conn, mix):
+            if r["mix_id"] not in qc_gmm_of:
+                qc_gmm_of[r["mix_id"]] = specimen_gmms(self.conn, r["mix_id"])
+            qc_gmm = qc_gmm_of[r["mix_id"]][r["id"]]
             curve = load_curve(self.conn, r["id"])
             if r["mix_id"] not in levels_of:
                 m = load_mix(self.conn, r["mix_id"])
@@ -433,10 +440,11 @@ class Store:
                          "pct_gmm_nini": at(curve, nini), "pct_gmm_ndes": at(curve, ndes),
                          "pct_gmm_final": at(curve, n_final), "flags": list(curve.flags),
                          "metadata": json.loads(r["metadata"]),
-                         "excluded": excluded[r["id"]]["reason"] if r["id"] in excluded else None})
+                         "excluded": excluded[r["id"]]["reason"] if r["id"] in excluded else None,
+                         "qc_gmm": qc_gmm.gmm, "qc_gmm_source": qc_gmm.kind})
         return frame(rows, ("id", "mix", "curve_kind", "mass_g", "diameter_mm", "gmb", "gmm", "correction", "n_final",
                             "nini", "ndes", "pct_gmm_nini", "pct_gmm_ndes", "pct_gmm_final", "flags", "metadata",
-                            "excluded"),
+                            "excluded", "qc_gmm", "qc_gmm_source"),
                      ("n_final", "nini", "ndes"))
 
     def curve(self, specimen: str) -> Curve:
@@ -501,6 +509,8 @@ class Store:
             Average specimens flagged for no measured Gmb or water absorption > 2 % too
             (excluded specimens are never averaged; ``result["left_out"]`` lists them).
         """
+        from labtool.qc.gmm import specimen_gmms
+        from labtool.qc.series import settings
         from labtool.store.queries import load_curve, load_curves, load_mix
         from labtool.store.status import split_specimens
         from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics, specimen_volumetrics
@@ -522,7 +532,15 @@ class Store:
             raise LabtoolError(f"'{target}' is neither a mix nor a specimen in the store; "
                                "expected an id from 'labtool mixes' or 'labtool specimens'")
         curve = load_curve(self.conn, target)
-        return Volumetrics("specimen", target, specimen_volumetrics(curve, load_mix(self.conn, curve.mix_id), crit, ndes))
+        result = specimen_volumetrics(curve, load_mix(self.conn, curve.mix_id), crit, ndes)
+        # design mode uses the mix's Gmm; say what production QC judges the specimen against
+        own = specimen_gmms(self.conn, curve.mix_id, settings(crit)[0])[target]
+        result["production_gmm"] = own.to_dict()
+        if own.gmm is not None and curve.gmm is not None and abs(own.gmm - curve.gmm) > 1e-9:
+            result["notes"] = list(result.get("notes", [])) + [
+                f"production QC (labtool qc) judges this specimen against Gmm {own.gmm:.3f}, {own.source}; "
+                f"these values use the mix's Gmm {curve.gmm:.4f}"]
+        return Volumetrics("specimen", target, result)
 
     def qc(self, mix: str, date_from: str | None = None, date_to: str | None = None, *,
            criteria: str | None = None, ndes: int | None = None) -> dict:

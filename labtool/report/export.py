@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from labtool.report.sheet import Sheet
+from labtool.report.sheet import REPLICATE_SHOWN, Sheet
 
 
 def _put(ws, row: int, col: int, value, number_format: str | None = None):
@@ -127,9 +127,24 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
     if d.get("qc"):
         ws = wb.create_sheet("Control charts")
         _control_charts(ws, d["qc"])
+        ws = wb.create_sheet("Production Gmm")
+        _table(ws, ["specimen", "date", "Gmm", "source", "from"],
+               [[r["specimen"], r["date"], r["gmm"], r["gmm_source"] or "none", r["gmm_source_text"]]
+                for r in d["qc"]["specimen_gmm"]], [None, None, "0.000", None, None])
+        if d["qc"]["lots"]:
+            ws = wb.create_sheet("Lots")
+            _table(ws, ["lot", "first date", "last date", "sublots", "specimens", "quantity", "n", "mean", "sd", "LSL",
+                        "USL", "Q_L", "Q_U", "PWL_L %", "PWL_U %", "PWL %", "pay factor"],
+                   [[lot["lot"], lot["first_date"], lot["last_date"], len(lot["sublots"]), lot["n_specimens"], q["key"],
+                     q["n"], q["mean"], q["sd"], q["lsl"], q["usl"], q["q_lower"], q["q_upper"], q["pwl_lower"],
+                     q["pwl_upper"], q["pwl"], q["pay_factor"]] for lot in d["qc"]["lots"] for q in lot["quantities"]],
+                   [None] * 7 + ["0.000"] * 6 + ["0.0"] * 3 + ["0.00"])
 
     ws = wb.create_sheet("Warnings")
     _table(ws, ["kind", "warning"], [[w["kind"], w["text"]] for w in d["warnings"]])
+    if len(d.get("replicates", [])) > REPLICATE_SHOWN:
+        ws = wb.create_sheet("Replicates")
+        _table(ws, ["replicate range above d2s"], [[text] for text in d["replicates"]])
     buffer = io.BytesIO()  # built in memory: a full disk then fails one plain write, not zipfile's close
     wb.save(buffer)
     Path(path).write_bytes(buffer.getvalue())
