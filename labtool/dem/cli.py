@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import csv
-import re
 import sys
 from pathlib import Path
 
@@ -12,9 +11,6 @@ import click
 
 from labtool.errors import LabtoolError
 from labtool.output import echo_json
-
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,79}$")
-
 
 def _db_path(obj) -> Path:
     from labtool.store.db import resolve_db_path
@@ -44,14 +40,13 @@ def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], .
 
 
 def _finish(obj, folder: Path, state, as_json: bool) -> None:
-    import shutil
-
+    from .run import remove_run_folder
     from .store import make_record, store_run
 
     record = make_record(state.name, state.settings, state.geometry, state.rows, engine=state.engine,
                          created_at=state.started_at, sessions=state.sessions, wall_s=state.wall_s)
     store_run(obj.conn, record, "run")
-    shutil.rmtree(folder, ignore_errors=True)
+    remove_run_folder(folder)
     _print_run(record, as_json)
     layers = record["rows"][0]["height_mm"] / (1e3 * state.geometry["d_ref_m"])
     if layers < 4:
@@ -140,9 +135,13 @@ def run_cmd(obj, grains, gyrations, pressure_kpa, angle_deg, mix_id, d_mm, sprea
     except ValueError as exc:
         raise click.UsageError(str(exc)) from exc
     name = name or (f"{mix_id or 'mono'}-{grains}g-{pressure_kpa:g}kPa-s{seed}")
-    if not _NAME.match(name):
-        raise click.UsageError(f"--name {name!r}: expected letters, digits, '.', '_' or '-' (at most 80)")
-    from .store import _exists
+    from .run import ranks_problem
+    from .store import _exists, run_name_problem
+
+    if (bad := run_name_problem(name)) is not None:
+        raise click.UsageError(f"--name {bad}")
+    if (bad := ranks_problem(ranks)) is not None:
+        raise click.UsageError(bad)
 
     if _exists(obj.conn, name):
         raise LabtoolError(f"DEM run '{name}' is already stored; expected a new --name")
@@ -174,12 +173,13 @@ def resume_cmd(obj, run, as_json):
       labtool dem resume mono-700g-600kPa-s1
     """
     from .engine import find_engine
-    from .run import work_root
+    from .run import STATE, run_folder, unfinished_folders, work_root
 
     obj.command = "dem resume"
-    folder = work_root(_db_path(obj)) / run
-    if not folder.is_dir():
-        pending = sorted(p.name for p in work_root(_db_path(obj)).glob("*") if (p / "state.json").exists())
+    root = work_root(_db_path(obj))
+    folder = run_folder(root, run)
+    if not (folder / STATE).is_file():
+        pending = [p.name for p in unfinished_folders(root)]
         raise LabtoolError(f"{folder}: no unfinished DEM run '{run}'; expected one of: {', '.join(pending) or 'none'}")
     _advance_and_finish(obj, folder, find_engine(), as_json)
 
@@ -194,12 +194,18 @@ def list_cmd(obj, as_json):
     Example:
       labtool dem list --json
     """
-    from .run import load_state, work_root
+    from labtool.errors import terminal_safe
+
+    from .run import load_state, unfinished_folders, work_root
     from .store import load_run, run_ids
 
     runs = []
     for run_id in run_ids(obj.conn):
-        rec = load_run(obj.conn, run_id)
+        try:
+            rec = load_run(obj.conn, run_id)
+        except LabtoolError as exc:  # stored by an earlier labtool that checked less: listed, not fatal
+            runs.append({"run": run_id, "status": "invalid", "problem": exc.problems[0].message})
+            continue
         g = rec["fit"].get("global") or {}
         runs.append({"run": run_id, "status": "stored", "source": rec["source"], "grains": rec["settings"]["grains"],
                      "gyrations": rec["settings"]["gyrations"], "pressure_kpa": rec["settings"]["pressure_kpa"],
@@ -207,24 +213,29 @@ def list_cmd(obj, as_json):
                      "wall_s": rec["wall_s"], "phi0": rec["phi"][0], "phi_final": rec["phi"][-1],
                      "dphi_final": g.get("dphi_final"), "c": (g.get("log") or {}).get("c"),
                      "escaped": rec["escaped"]})
-    root = work_root(_db_path(obj))
-    for folder in sorted(root.glob("*")) if root.is_dir() else []:
-        if (folder / "state.json").exists():
+    for folder in unfinished_folders(work_root(_db_path(obj))):
+        try:
             st = load_state(folder)
-            runs.append({"run": st.name, "status": "unfinished", "done_gyrations": max(st.done, 0),
-                         "gyrations": st.settings["gyrations"], "grains": st.settings["grains"]})
+        except LabtoolError as exc:
+            runs.append({"run": folder.name, "status": "invalid", "problem": exc.problems[0].message})
+            continue
+        runs.append({"run": st.name, "status": "unfinished", "done_gyrations": max(st.done, 0),
+                     "gyrations": st.settings["gyrations"], "grains": st.settings["grains"]})
     if as_json:
         echo_json(runs)
         return
     click.echo(f"{'run':<28} {'status':<10} {'grains':>6} {'N':>4} {'P kPa':>6} {'phi0':>7} {'phi(G)':>7} {'c':>8} {'wall s':>8}")
     for r in runs:
+        name = terminal_safe(r["run"])
         if r["status"] == "stored":
-            click.echo(f"{r['run']:<28} {r['status']:<10} {r['grains']:>6} {r['gyrations']:>4} {r['pressure_kpa']:>6g} "
+            click.echo(f"{name:<28} {r['status']:<10} {r['grains']:>6} {r['gyrations']:>4} {r['pressure_kpa']:>6g} "
                        f"{r['phi0']:>7.4f} {r['phi_final']:>7.4f} {r['c'] if r['c'] is None else format(r['c'], '.5f'):>8} "
                        f"{r['wall_s']:>8.0f}")
-        else:
-            click.echo(f"{r['run']:<28} {r['status']:<10} {r['grains']:>6} {r['done_gyrations']:>2}/{r['gyrations']:<2}"
+        elif r["status"] == "unfinished":
+            click.echo(f"{name:<28} {r['status']:<10} {r['grains']:>6} {r['done_gyrations']:>2}/{r['gyrations']:<2}"
                        "  (labtool dem resume)")
+        else:
+            click.echo(f"{name:<28} {r['status']:<10} {terminal_safe(r['problem'])[:200]}")
 
 
 @dem_group.command("show")
@@ -277,3 +288,28 @@ def import_cmd(obj, paths, as_json):
         echo_json({"imported": ids})
     else:
         click.echo(f"imported {len(ids)} DEM run(s): {', '.join(ids)}")
+
+
+@dem_group.command("delete")
+@click.argument("run")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def delete_cmd(obj, run, as_json):
+    """Remove a stored run (e.g. one that 'dem list' shows as invalid). The run is kept whole
+    in the audit trail ('labtool history RUN --json').
+
+    \b
+    Example:
+      labtool dem delete mono-300g-600kPa-s1
+    """
+    from labtool.errors import terminal_safe
+
+    from .store import delete_run
+
+    obj.command = "dem delete"
+    kept = delete_run(obj.conn, run)
+    if as_json:
+        echo_json({"deleted": run, "gyrations": len(kept["rows"])})
+    else:
+        click.echo(terminal_safe(f"deleted DEM run {run} ({len(kept['rows'])} rows; kept in the audit trail: "
+                                 f"labtool history {run} --json)"))

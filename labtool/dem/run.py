@@ -30,8 +30,10 @@ from labtool.errors import LabtoolError
 from .analysis import read_dump, snapshot
 from .engine import Engine
 from .scene import SceneSettings, build, input_script
+from .store import MAX_RUN_FILE_BYTES, normal_rows, run_name_problem, run_problems
 
 STATE = "state.json"
+_STATE_KEYS = ("name", "settings", "geometry", "engine", "started_at", "centre_z_m", "wall_s", "cpu_s", "sessions", "rows")
 _LINE = re.compile(r"^LABTOOL_(GYRATION|CENTRE|PREPARED) (\S+)(?: (\S+))?")
 
 
@@ -49,8 +51,7 @@ class RunState:
     rows: list | None = None
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("name", "settings", "geometry", "engine", "started_at",
-                                              "centre_z_m", "wall_s", "cpu_s", "sessions", "rows")}
+        return {k: getattr(self, k) for k in _STATE_KEYS}
 
     @property
     def done(self) -> int:
@@ -67,12 +68,80 @@ def work_root(db_path: Path) -> Path:
     return Path(str(db_path) + ".dem")
 
 
-def load_state(folder: Path) -> RunState:
+def run_folder(root: Path, name: str) -> Path:
+    """The work folder of run ``name`` under ``root`` (``<store>.dem``): the one place a run
+    folder's path is made, and checked again before a folder is locked or removed. The name
+    must be a run name (store.run_name_problem: no '..', no '/', no absolute path) and the
+    folder, if it exists, a real folder, not a symbolic link to somewhere else."""
+    if (bad := run_name_problem(name)) is not None:
+        raise LabtoolError(f"DEM run {bad}")
+    folder = Path(root) / name
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise LabtoolError(f"{folder}: is a symbolic link; expected a run folder made by 'labtool dem run'"
+                           if folder.is_symlink() else f"{folder}: is not a folder; expected a run folder made by "
+                           "'labtool dem run'")
+    return folder
+
+
+def unfinished_folders(root: Path) -> list[Path]:
+    """The run folders under ``root`` that hold a state.json, by name (other entries are not
+    runs and are left alone)."""
+    if not Path(root).is_dir():
+        return []
+    return sorted(p for p in Path(root).iterdir() if run_name_problem(p.name) is None and not p.is_symlink()
+                  and p.is_dir() and (p / STATE).is_file())
+
+
+def remove_run_folder(folder: Path) -> None:
+    """Remove a finished run's work folder (and nothing outside it)."""
+    shutil.rmtree(run_folder(folder.parent, folder.name), ignore_errors=True)
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on."""
     try:
-        data = json.loads((folder / STATE).read_text())
-    except (OSError, ValueError) as exc:
-        raise LabtoolError(f"{folder / STATE}: cannot read the run's state ({exc}); expected a run folder "
-                           "made by 'labtool dem run'") from exc
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def ranks_problem(ranks: int) -> str | None:
+    """More MPI ranks than cores make the ranks wait for each other (docs/dem.md)."""
+    cores = available_cores()
+    if ranks > cores:
+        return (f"--ranks {ranks}: this machine has {cores} cores; expected at most {cores} ranks (oversubscribed "
+                "MPI ranks busy-wait for each other and run far slower than one rank)")
+    return None
+
+
+def load_state(folder: Path) -> RunState:
+    """A run's state.json, checked as data (store.run_problems): every value it holds is typed
+    and in range, its geometry is the one its settings derive, and its name is the folder's.
+    A state that fails is refused naming the key; it never reaches the LAMMPS input or the store."""
+    path = folder / STATE
+    try:
+        if path.stat().st_size > MAX_RUN_FILE_BYTES:
+            raise ValueError(f"larger than {MAX_RUN_FILE_BYTES:,} bytes")
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError) as exc:
+        raise LabtoolError(f"{path}: cannot read the run's state ({exc}); expected a run folder "
+                           "made by 'labtool dem run'") from None
+    if not isinstance(data, dict) or set(data) != set(_STATE_KEYS):
+        raise LabtoolError(f"{path}: expected the keys {', '.join(_STATE_KEYS)} (a run folder made by 'labtool dem run')")
+    problems = run_problems(data, id_key="name", time_key="started_at", complete=False)
+    if not problems and data["name"] != folder.name:
+        problems.append(f"key 'name' {data['name']!r}: expected the folder's name {folder.name!r}")
+    for key in ("centre_z_m", "cpu_s"):
+        v = data[key]
+        if not (v is None and key == "centre_z_m") and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                                         or not math.isfinite(v) or not 0 <= v < 1e9):
+            problems.append(f"key '{key}' {str(v)[:40]!r}: expected a finite number >= 0")
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise LabtoolError(f"{path}: {problems[0]}{more}; expected the state of a run made by 'labtool dem run' "
+                           "(it was changed outside labtool; start the run again under a new name)")
+    data["settings"] = SceneSettings.checked(data["settings"]).to_dict()
+    data["rows"] = normal_rows(data["rows"])
     return RunState(**data)
 
 
@@ -83,8 +152,11 @@ def _save_state(folder: Path, state: RunState) -> None:
 
 
 def create_run(root: Path, name: str, settings: SceneSettings, engine: Engine) -> Path:
-    """A new run folder with its scene; refuses a name that is already in progress."""
-    folder = root / name
+    """A new run folder with its scene; refuses a name that is already in progress, and more
+    MPI ranks than this machine has cores."""
+    folder = run_folder(root, name)
+    if (bad := ranks_problem(settings.ranks)) is not None:
+        raise LabtoolError(bad)
     if folder.exists():
         raise LabtoolError(f"{folder}: a run named '{name}' is already in progress; expected a new --name, "
                            f"or 'labtool dem resume {name}'")
@@ -127,6 +199,13 @@ def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lamb
     gyration is recorded in state.json before the next one is reported. Raises
     KeyboardInterrupt on Ctrl-C or SIGTERM after LAMMPS has stopped (the folder stays resumable).
     One process at a time: a second one on the same folder is refused."""
+    folder = run_folder(folder.parent, folder.name)
+    if not (folder / STATE).is_file():
+        raise LabtoolError(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
+                           "by 'labtool dem run'")
+    link = next((p for p in folder.iterdir() if p.is_symlink()), None)
+    if link is not None:  # labtool and LAMMPS write these names: a link would send the writes elsewhere
+        raise LabtoolError(f"{link}: is a symbolic link; expected a run folder holding only the files labtool wrote")
     lock = open(folder / "lock", "w")
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -148,6 +227,8 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
     geo = Geometry(**state.geometry)
     if state.complete:
         return state
+    if (bad := ranks_problem(settings.ranks)) is not None:
+        progress(f"warning: {bad}")
     restart = None
     if state.done >= 0:
         restart = f"gyration_{state.done}.restart"

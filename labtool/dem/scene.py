@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from labtool.errors import LabtoolError
+
 WALL_SPHERE_D_M = 1.0e-3
 """Diameter of the spheres that make the mould wall and the top plate [m], at most; smaller
 (5/8 of the smallest grain) when the grains are finer than 1.6 mm."""
@@ -68,36 +70,106 @@ class SceneSettings:
 
     @classmethod
     def from_dict(cls, d: dict) -> "SceneSettings":
+        """Settings from a dict (unknown keys dropped), not yet checked: see ``checked``."""
         d = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
-        if d.get("gradation_mm"):
-            d["gradation_mm"] = tuple(tuple(p) for p in d["gradation_mm"])
+        g = d.get("gradation_mm")
+        if isinstance(g, list) and all(isinstance(p, list) for p in g):
+            d["gradation_mm"] = tuple(tuple(p) for p in g)
         return cls(**d)
 
+    @classmethod
+    def checked(cls, d) -> "SceneSettings":
+        """Settings read from disk or the store (state.json, a run file, a stored run): every
+        field present, then ``check``. Raises ValueError naming the field."""
+        if not isinstance(d, dict):
+            raise ValueError(f"{_short(d)}: expected an object with the settings of a labtool DEM run")
+        missing = [k for k in cls.__dataclass_fields__ if k not in d]
+        if missing:
+            raise ValueError(f"{', '.join(missing)} missing; expected every setting of a labtool DEM run")
+        s = cls.from_dict(d)
+        s.check()
+        return s
+
     def check(self) -> None:
-        """Refuse settings the scene cannot honour, naming the option."""
+        """Refuse settings the scene cannot honour, naming the option: the one check of
+        settings typed on the command line, read back from a run's state.json, imported
+        from a run file or loaded from the store (types first, then ranges)."""
         problems = []
-        if self.grains < 20:
-            problems.append(f"--grains {self.grains}: expected at least 20")
-        if self.gyrations < 1:
-            problems.append(f"--gyrations {self.gyrations}: expected at least 1")
-        if not 0 < self.pressure_kpa <= 5000:
-            problems.append(f"--pressure-kpa {self.pressure_kpa}: expected 0 < P <= 5000")
-        if not 0 <= self.angle_deg <= 5:
-            problems.append(f"--angle-deg {self.angle_deg}: expected 0 to 5 degrees")
-        if not 0.5 <= self.d_mm <= 10:
-            problems.append(f"--d-mm {self.d_mm}: expected 0.5 to 10 mm")
-        if not 0 <= self.spread < 0.5:
-            problems.append(f"--spread {self.spread}: expected 0 <= F < 0.5 (d uniform in [d(1-F), d(1+F)])")
-        if not 4 <= self.mould_diameters <= 60:
-            problems.append(f"--mould-diameters {self.mould_diameters}: expected 4 to 60 grain diameters")
-        if not 0 <= self.friction <= 2:
-            problems.append(f"--friction {self.friction}: expected 0 to 2")
-        if not 0.05 <= self.restitution <= 0.95:
-            problems.append(f"restitution {self.restitution}: expected 0.05 to 0.95")
-        if not 1 <= self.ranks <= 64:
-            problems.append(f"--ranks {self.ranks}: expected 1 to 64")
+        for name, (kind, lo, hi, rule) in _RANGES.items():
+            v = getattr(self, name)
+            if v is None and name in _OPTIONAL:
+                continue
+            option = "--" + name.replace("_", "-") if name in _OPTIONS else name
+            if not _is_number(v) or (kind is int and not isinstance(v, int)):
+                problems.append(f"{option} {_short(v)}: expected {'an integer' if kind is int else 'a number'}, {rule}")
+            elif not lo <= v <= hi or (name in _OPEN_LOW and v == lo) or (name in _OPEN_HIGH and v == hi):
+                problems.append(f"{option} {_short(v)}: expected {rule}")
+        if self.mix is not None:
+            from labtool.importers.guards import id_problem
+
+            bad = id_problem(self.mix) if isinstance(self.mix, str) and self.mix else "is not a mix id"
+            if bad:
+                problems.append(f"--mix {_short(self.mix)}: {bad}")
+        if self.gradation_mm is not None:
+            problems += _gradation_problems(self.gradation_mm)
         if problems:
             raise ValueError("; ".join(problems))
+
+
+MAX_GRAINS = 10_000
+"""Most grains of one scene: building it keeps a few arrays per grain, and measuring its core
+a grid of 8 points per grain diameter (about 0.5 GB at this size); a 700-grain gyration costs
+about 12 CPU seconds, so 10,000 grains cost nearly 3 CPU minutes per gyration."""
+MAX_GYRATIONS = 1000
+MAX_SEED = 2 ** 32 - 1
+MAX_GRADATION_GROUPS = 40
+
+_RANGES = {  # field: (type, low, high, rule as the message says it)
+    "grains": (int, 20, MAX_GRAINS, f"20 to {MAX_GRAINS:,}".replace(",", "")),
+    "gyrations": (int, 1, MAX_GYRATIONS, f"1 to {MAX_GYRATIONS}"),
+    "pressure_kpa": (float, 0, 5000, "0 < P <= 5000 kPa"),
+    "angle_deg": (float, 0, 5, "0 to 5 degrees"),
+    "d_mm": (float, 0.5, 10, "0.5 to 10 mm"),
+    "spread": (float, 0, 0.5, "0 <= F < 0.5 (d uniform in [d(1-F), d(1+F)])"),
+    "mould_diameters": (float, 4, 60, "4 to 60 grain diameters"),
+    "friction": (float, 0, 2, "0 to 2"),
+    "restitution": (float, 0.05, 0.95, "0.05 to 0.95"),
+    "youngs_gpa": (float, 0.1, 1000, "0.1 to 1000 GPa"),
+    "poisson": (float, 0, 0.5, "0 <= nu < 0.5"),
+    "density_kg_m3": (float, 500, 20000, "500 to 20000 kg/m3"),
+    "period_s": (float, 0.001, 2, "0.001 to 2 s of simulated time per gyration"),
+    "seed": (int, 0, MAX_SEED, f"0 to {MAX_SEED}"),
+    "ranks": (int, 1, 64, "1 to 64"),
+    "reference_d_mm": (float, 0.5, 100, "0.5 to 100 mm (the real grain size the scene stands for)"),
+}
+_OPTIONS = {"grains", "gyrations", "pressure_kpa", "angle_deg", "d_mm", "spread", "mould_diameters", "friction",
+            "period_s", "seed", "ranks", "reference_d_mm"}
+_OPEN_LOW = {"pressure_kpa"}
+_OPEN_HIGH = {"spread", "poisson"}
+_OPTIONAL = {"reference_d_mm"}
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _short(v) -> str:
+    """A value as a message shows it: repr, cut to 40 characters."""
+    text = f"{v:g}" if isinstance(v, float) and not isinstance(v, bool) else repr(v)
+    return text if len(text) <= 40 else text[:40] + "…"
+
+
+def _gradation_problems(groups) -> list[str]:
+    if not isinstance(groups, (list, tuple)) or not 1 <= len(groups) <= MAX_GRADATION_GROUPS:
+        return [f"gradation_mm {_short(groups)}: expected 1 to {MAX_GRADATION_GROUPS} (diameter mm, mass fraction) pairs"]
+    for i, pair in enumerate(groups):
+        if (not isinstance(pair, (list, tuple)) or len(pair) != 2 or not all(map(_is_number, pair))
+                or not 0 < pair[0] <= 200 or not 0 < pair[1] <= 1):
+            return [f"gradation_mm[{i}] {_short(pair)}: expected (diameter 0 to 200 mm, mass fraction 0 to 1)"]
+    total = sum(p[1] for p in groups)
+    if abs(total - 1) > 1e-6:
+        return [f"gradation_mm: mass fractions sum to {total:.6g}; expected 1"]
+    return []
 
 
 @dataclass(frozen=True)
@@ -113,6 +185,50 @@ class Geometry:
     n_mould: int
     n_plate: int
     wall_d_m: float = WALL_SPHERE_D_M
+
+
+def geometry_problems(s: SceneSettings, g) -> list[str]:
+    """What is wrong with a scene's geometry read back from disk (a run's state.json or a run
+    file), against its checked settings ``s``: every size a finite number of the right type,
+    and the derived ones (mould radius, wall spheres, time step, steps per gyration, sphere
+    counts) what ``build`` derives from the grain sizes. The LAMMPS input is written from
+    these numbers only."""
+    if not isinstance(g, dict) or set(g) != set(Geometry.__dataclass_fields__):
+        return [f"{_short(g)}: expected the keys {', '.join(Geometry.__dataclass_fields__)}"]
+    problems = []
+    for key in ("d_ref_m", "d_min_m", "r_in_m", "h_insert_m", "dt_s", "wall_d_m"):
+        if not _is_number(g[key]) or not 0 < g[key] < 1:
+            problems.append(f"{key} {_short(g[key])}: expected a length or time between 0 and 1 (m, s)")
+    for key in ("steps_per_gyration", "n_mould", "n_plate"):
+        if not isinstance(g[key], int) or isinstance(g[key], bool) or not 1 <= g[key] <= 10 ** 8:
+            problems.append(f"{key} {_short(g[key])}: expected a whole number from 1 to 100000000")
+    if problems:
+        return problems
+    d_lo = s.d_mm * 1e-3 * (1 - (0 if s.gradation_mm else s.spread)) * (1 - 1e-9)
+    d_hi = s.d_mm * 1e-3 * (1 + (0 if s.gradation_mm else s.spread)) * (1 + 1e-9)
+    if not d_lo <= g["d_ref_m"] <= d_hi or g["d_min_m"] > g["d_ref_m"] or (not s.gradation_mm and g["d_min_m"] < d_lo):
+        return [f"d_ref_m {g['d_ref_m']:g}, d_min_m {g['d_min_m']:g}: expected grain sizes of --d-mm {s.d_mm:g} "
+                f"(spread {s.spread:g})"]
+    r_in, dw = 0.5 * s.mould_diameters * g["d_ref_m"], wall_sphere_d_m(g["d_min_m"])
+    dt, steps = time_step(s, g["d_min_m"])
+    for key, v in (("r_in_m", r_in), ("wall_d_m", dw), ("dt_s", dt)):
+        if not math.isclose(g[key], v, rel_tol=1e-9):
+            return [f"{key} {g[key]:g}: expected {v:g} (derived from the settings and grain sizes)"]
+    if g["h_insert_m"] > 3000 * g["d_ref_m"]:
+        return [f"h_insert_m {g['h_insert_m']:g}: expected a loose column under 3000 grain diameters"]
+    n_ring, rings = _mould_rings(r_in, g["h_insert_m"], dw)
+    plate = plate_spheres(r_in, 0.0, dw, PLATE_CLEARANCE_D * g["d_min_m"])
+    for key, v in (("steps_per_gyration", steps), ("n_mould", n_ring * rings), ("n_plate", len(plate))):
+        if g[key] != v:
+            return [f"{key} {g[key]}: expected {v} (derived from the settings and grain sizes)"]
+    return []
+
+
+def time_step(s: SceneSettings, d_min_m: float) -> tuple[float, int]:
+    """(time step [s], steps per gyration): 0.12 of the Rayleigh time of the smallest grain,
+    shortened so that a whole number of steps makes one gyration of ``period_s``."""
+    steps = max(1, int(round(s.period_s / (0.12 * rayleigh_time_s(0.5 * d_min_m, s)))))
+    return s.period_s / steps, steps
 
 
 def grain_diameters_m(s: SceneSettings, rng: np.random.Generator) -> np.ndarray:
@@ -185,13 +301,18 @@ def insert_grains(d: np.ndarray, r_in: float, rng: np.random.Generator, max_trie
     return pos, height
 
 
+def _mould_rings(r_in: float, height: float, dw: float) -> tuple[int, int]:
+    """(spheres per ring, rings) of the mould wall."""
+    n_ring = int(math.floor(2 * math.pi * (r_in + 0.5 * dw) / dw))
+    return n_ring, int(math.ceil((height + 2 * dw) / (dw * math.sqrt(3) / 2))) + 1
+
+
 def mould_spheres(r_in: float, height: float, dw: float) -> np.ndarray:
     """Centres of the mould's wall spheres [m]: hex-staggered rings of touching spheres whose
     inner surface is the radius r_in, from the bottom plate to above the loose column."""
     rw = r_in + 0.5 * dw
-    n_ring = int(math.floor(2 * math.pi * rw / dw))
+    n_ring, rings = _mould_rings(r_in, height, dw)
     dz = dw * math.sqrt(3) / 2
-    rings = int(math.ceil((height + 2 * dw) / dz)) + 1
     out = []
     for k in range(rings):
         offset = 0.5 * (k % 2) * 2 * math.pi / n_ring
@@ -225,14 +346,21 @@ def build(s: SceneSettings) -> tuple[Geometry, str]:
     d = grain_diameters_m(s, rng)
     d_ref = float(np.sum(d ** 4) / np.sum(d ** 3))
     r_in = 0.5 * s.mould_diameters * d_ref
-    pos, height = insert_grains(d, r_in, rng)
+    column = float(np.sum(np.pi * d ** 3 / 6)) / (INSERT_PHI * np.pi * (r_in - 0.5 * float(d.mean())) ** 2)
+    room = 1.1 * float(d.max())  # the largest grain and the insertion gaps
+    if column < room:
+        raise LabtoolError(f"--grains {s.grains}: too few grains for a mould of {s.mould_diameters:g} grain diameters "
+                           f"(a loose column {column / d_ref:.2f} grain diameters high); expected at least "
+                           f"{math.ceil(s.grains * room / column)} grains or a smaller --mould-diameters")
+    try:
+        pos, height = insert_grains(d, r_in, rng)
+    except RuntimeError as exc:
+        raise LabtoolError(f"--grains {s.grains}: {exc}; expected more grains or a larger --mould-diameters") from None
     dw = wall_sphere_d_m(float(d.min()))
     mould = mould_spheres(r_in, height, dw)
     plate_z = height + 0.5 * dw + 0.05 * d_ref
     plate = plate_spheres(r_in, plate_z, dw, PLATE_CLEARANCE_D * float(d.min()))
-    dt = 0.12 * rayleigh_time_s(0.5 * float(d.min()), s)
-    steps = int(round(s.period_s / dt))
-    dt = s.period_s / steps
+    dt, steps = time_step(s, float(d.min()))
     geo = Geometry(d_ref, float(d.min()), r_in, height, dt, steps, len(mould), len(plate), dw)
     half = r_in + 2 * dw + 0.2 * s.mould_diameters * d_ref
     lines = ["labtool gyratory scene", "",
@@ -344,7 +472,7 @@ def input_script(s: SceneSettings, geo: Geometry, plugin_path: str, *, start_gyr
         a += [
             f"variable g loop {start_gyration + 1} {s.gyrations}",
             "label gyrate",
-            f"run {geo.steps_per_gyration}",
+            f"run {geo.steps_per_gyration:d}",
             "write_dump grains custom grains_${g}.dump id x y z radius modify sort id",
             "write_restart gyration_${g}.restart",
             "print \"LABTOOL_GYRATION ${g} ${zp}\"",
