@@ -8,11 +8,11 @@ The two that start LAMMPS use a 50-grain scene."""
 from __future__ import annotations
 
 import json
-import os
 import resource
 import sqlite3
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -188,7 +188,7 @@ def test_a_tampered_unfinished_state_never_reaches_lammps(tmp_path):
 
 # ------------------------------------------------------------ run files
 
-def _import_file(tmp_path, name="bad.json", **changes) -> "os.PathLike":
+def _import_file(tmp_path, name="bad.json", **changes) -> Path:
     rec = _sweep_record()
     for dotted, value in changes.items():
         _tamper(rec, tuple(int(k) if k.isdigit() else k for k in dotted.split("__")), value)
@@ -297,6 +297,26 @@ def test_a_bad_stored_run_does_not_break_list_or_eq7_and_can_be_deleted(tmp_path
     res = run("dem", "delete", "neg\x1b[31m")
     assert "deleted DEM run" in res.stdout and "\x1b" not in res.stdout
     assert [r["run"] for r in json.loads(run("dem", "list", "--json").stdout)] == ["sweep-700g-600kPa-s1"]
+
+
+def test_a_stored_run_with_too_many_rows_is_listed_invalid_without_being_read_whole(tmp_path):
+    run = _store(tmp_path)
+    run("dem", "import", str(SWEEP_FILE))
+    conn = sqlite3.connect(run.db)
+    with conn:
+        cols = [d[0] for d in conn.execute("SELECT * FROM dem_runs").description]
+        rec = dict(zip(cols, conn.execute("SELECT * FROM dem_runs").fetchone()))
+        rec.update(id="huge", settings=json.dumps({**json.loads(rec["settings"]), "gyrations": 2999}), gyrations=2999)
+        conn.execute(f"INSERT INTO dem_runs ({', '.join(rec)}) VALUES ({', '.join('?' * len(rec))})", list(rec.values()))
+        conn.executemany("INSERT INTO dem_phi VALUES (?,?,?,?,?,?,?,?)",
+                         [("huge", i, 0.5, None, 10.0, 0, 1.0, None) for i in range(3000)])
+    conn.close()
+    listed = {r["run"]: r for r in json.loads(run("dem", "list", "--json").stdout)}
+    assert listed["huge"]["status"] == "invalid" and "3,000 phi rows; expected at most 1001" in listed["huge"]["problem"]
+    out = json.loads(run("dem", "delete", "huge", "--json").stdout)
+    assert out == {"deleted": "huge", "rows": 3000, "rows_kept": 1001}
+    kept = json.loads(run("history", "huge", "--json").stdout)[-1]["details"]
+    assert kept["row_count"] == 3000 and [r["gyration"] for r in kept["rows"]] == list(range(1001))
 
 
 def test_deleting_a_stored_run_is_audited_and_keeps_the_run_in_the_audit_trail(tmp_path):

@@ -89,7 +89,7 @@ def dem_group():
 
 
 @dem_group.command("run")
-@click.option("--grains", type=click.IntRange(min=20), default=700, show_default=True, help="Number of grains.")
+@click.option("--grains", type=click.IntRange(min=20), default=700, show_default=True, help="Number of grains (at most 10000).")
 @click.option("--gyrations", type=click.IntRange(min=1), default=20, show_default=True)
 @click.option("--pressure-kpa", type=float, default=600.0, show_default=True, help="Dead load on the top plate.")
 @click.option("--angle-deg", type=float, default=1.25, show_default=True, help="Mould tilt.")
@@ -99,10 +99,10 @@ def dem_group():
 @click.option("--spread", type=float, default=0.2, show_default=True, help="Diameters uniform in [d(1-F), d(1+F)].")
 @click.option("--mould-diameters", type=float, default=10.0, show_default=True, help="Mould inner diameter in grain diameters.")
 @click.option("--friction", type=float, default=0.5, show_default=True, help="Coulomb friction of every contact.")
-@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--seed", type=int, default=1, show_default=True, help="Random seed, 0 to 4294967295.")
 @click.option("--ranks", type=click.IntRange(min=1, max=64), default=1, show_default=True,
-              help="MPI ranks (the same seed and rank count reproduce a run exactly).")
-@click.option("--period-s", type=float, default=0.02, show_default=True, help="Simulated time of one gyration.")
+              help="MPI ranks, at most the machine's cores (the same seed and rank count reproduce a run exactly).")
+@click.option("--period-s", type=float, default=0.02, show_default=True, help="Simulated time of one gyration [s], 0.001 to 2.")
 @click.option("--name", default=None, help="Run id (default: from the settings).")
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
@@ -308,8 +308,9 @@ def delete_cmd(obj, run, as_json):
 
     obj.command = "dem delete"
     kept = delete_run(obj.conn, run)
+    n, whole = kept["row_count"], kept["row_count"] == len(kept["rows"])
     if as_json:
-        echo_json({"deleted": run, "gyrations": len(kept["rows"])})
+        echo_json({"deleted": run, "rows": n, "rows_kept": len(kept["rows"])})
     else:
-        click.echo(terminal_safe(f"deleted DEM run {run} ({len(kept['rows'])} rows; kept in the audit trail: "
-                                 f"labtool history {run} --json)"))
+        what = f"{n} rows" if whole else f"{n:,} rows, the first {len(kept['rows'])} of them"
+        click.echo(terminal_safe(f"deleted DEM run {run} ({what} kept in the audit trail: labtool history {run} --json)"))

@@ -9,7 +9,6 @@ never trusted from a file).
 from __future__ import annotations
 
 import json
-import math
 import re
 import sqlite3
 from datetime import datetime
@@ -21,7 +20,7 @@ from labtool.store import audit
 from labtool.store.db import transaction
 
 from .fit import PAPER_A, fit_run
-from .scene import SceneSettings, geometry_problems
+from .scene import MAX_GYRATIONS, SceneSettings, _is_number, geometry_problems
 
 FORMAT = "labtool-dem-run"
 ROW_KEYS = ("gyration", "phi", "phi_core", "height_mm", "escaped", "wall_s")
@@ -52,17 +51,22 @@ def load_run(conn: sqlite3.Connection, run_id: str, a: float = PAPER_A) -> dict:
     if row is None:
         known = ", ".join(run_ids(conn)[:10]) or "none stored"
         raise LabtoolError(f"no DEM run '{run_id}' in the store; expected one of: {known} ('labtool dem list')")
-    rows = [dict(r) for r in conn.execute(
+    n_rows = conn.execute("SELECT count(*) FROM dem_phi WHERE run_id = ?", (run_id,)).fetchone()[0]
+    rows = [] if n_rows > MAX_GYRATIONS + 1 else [dict(r) for r in conn.execute(  # a huge run is not read whole
         "SELECT gyration, phi, phi_core, height_mm, escaped, wall_s, cpu_s FROM dem_phi WHERE run_id = ? "
         "ORDER BY gyration",
         (run_id,))]
     data = {"run": run_id, "created_at": row["created_at"], "engine": row["engine"], "sessions": row["sessions"],
             "wall_s": row["wall_s"], "rows": rows}
     try:
+        if len(row["settings"]) + len(row["geometry"]) > MAX_RUN_FILE_BYTES:
+            raise ValueError(f"larger than {MAX_RUN_FILE_BYTES:,} bytes")
         data.update(settings=json.loads(row["settings"]), geometry=json.loads(row["geometry"]))
         problems = run_problems(data, id_key="run", time_key="created_at", complete=True)
     except (ValueError, RecursionError) as exc:
         problems = [f"settings or geometry cannot be read ({exc})"]
+    if n_rows > MAX_GYRATIONS + 1:
+        problems.insert(0, f"{n_rows:,} phi rows; expected at most {MAX_GYRATIONS + 1} (gyrations + 1)")
     if problems:
         raise LabtoolError(f"DEM run '{run_id}' in the store: {'; '.join(problems[:5])}; expected a run that passes the checks of "
                            f"'dem import' (remove it with 'labtool dem delete RUN')")
@@ -81,8 +85,12 @@ def delete_run(conn: sqlite3.Connection, run_id: str) -> dict:
         if row is None:
             known = ", ".join(run_ids(conn)[:10]) or "none stored"
             raise LabtoolError(f"no DEM run '{run_id}' in the store; expected one of: {known} ('labtool dem list')")
-        rows = [dict(r) for r in conn.execute("SELECT * FROM dem_phi WHERE run_id = ? ORDER BY gyration", (run_id,))]
-        kept = {"run": dict(row), "rows": rows}
+        n_rows = conn.execute("SELECT count(*) FROM dem_phi WHERE run_id = ?", (run_id,)).fetchone()[0]
+        # a run has at most MAX_GYRATIONS + 1 rows; one with more (stored before the checks) is
+        # kept by its first rows and row count, not read whole into memory
+        rows = [dict(r) for r in conn.execute("SELECT * FROM dem_phi WHERE run_id = ? ORDER BY gyration LIMIT ?",
+                                              (run_id, MAX_GYRATIONS + 1))]
+        kept = {"run": dict(row), "rows": rows, "row_count": n_rows}
         audit.record(conn, "delete", "dem_run", run_id, details=kept)
         guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' "
                               "AND name IN ('dem_runs_no_delete', 'dem_phi_no_delete')").fetchall()
@@ -151,8 +159,9 @@ def _short(v) -> str:
     return text if len(text) <= 60 else text[:60] + "…"
 
 
-def _number(v, lo: float = 0.0) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= lo
+def _number(v) -> bool:
+    """A finite number >= 0 (not a bool, not a text)."""
+    return _is_number(v) and v >= 0
 
 
 def _count(v, lo: int = 0, hi: int = 10 ** 8) -> bool:
