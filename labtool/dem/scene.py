@@ -117,8 +117,8 @@ class SceneSettings:
 
 
 MAX_GRAINS = 10_000
-"""Most grains of one scene: building it keeps a few arrays per grain, and measuring its core
-a grid of 8 points per grain diameter (about 0.5 GB at this size); a 700-grain gyration costs
+"""Most grains of one scene: building it and measuring its core on a grid of 8 points per
+grain diameter peak at 435 MB at this size (bench/dem_memory.py); a 700-grain gyration costs
 about 12 CPU seconds, so 10,000 grains cost nearly 3 CPU minutes per gyration."""
 MAX_GYRATIONS = 1000
 MAX_SEED = 2 ** 32 - 1
