@@ -170,6 +170,8 @@ def test_a_tampered_finished_state_is_refused_and_never_stored(tmp_path, path, v
     assert "\x1b" not in line and "\n" not in line
     assert dump_store(run.db) == before and folder.is_dir()  # kept for the user to look at
     assert not (folder / "PWNED").exists()
+    listed = json.loads(run("dem", "list", "--json").stdout)
+    assert [(r["run"], r["status"]) for r in listed] == [("tampered", "invalid")] and expected in listed[0]["problem"]
 
 
 def test_a_tampered_unfinished_state_never_reaches_lammps(tmp_path):
