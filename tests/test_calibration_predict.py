@@ -81,7 +81,7 @@ def test_predict_json_names_inputs_sources_and_version(calrun):
 @pytest.mark.parametrize("args, message", [
     (["--option", "tau_rp=-1"], "tau_rp=-1.0 must be a finite number > 0"),
     (["--option", "nonsense=1"], "unknown model option 'nonsense'"),
-    (["--phi0", "1.5"], "must lie in (0, 1]"),
+    (["--phi0", "1.5"], "must lie in [0.5, 1]"),
     (["--calibration", "4"], "calibration version 4 is not in the store"),
 ])
 def test_predict_errors_are_one_line(calrun, args, message):

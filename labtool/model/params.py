@@ -93,6 +93,32 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "ode_solver": ("LSODA", "RK45", "DOP853", "Radau", "BDF"),
 }
 
+OPTION_RANGES: dict[str, tuple[float, float, str]] = {
+    "sigma_kpa": (100.0, 2000.0, "kPa"),
+    "speed_rpm": (1.0, 120.0, "rpm"),
+    "angle_deg": (0.1, 5.0, "deg"),
+    "voids_bound_width": (0.0, 0.1, "-"),
+    "eta_scale": (1e-6, 1e9, "-"),
+    "ode_rtol": (1e-14, 0.1, "-"),
+    "rp_a": (0.0, 1.0, "-"),
+    "rp_b": (0.0, 100.0, "-"),
+    "rp_tau": (0.0, 1e9, "-"),
+    "tau_rp": (0.0, 1e6, "gyrations"),
+}
+"""Physical range (lo, hi, unit) of each numeric option, inclusive; a lower bound of 0 is
+exclusive except for the amplitudes in ``_ZERO_ALLOWED``. Far wider than any SGC (600 kPa,
+30 rpm, 1.16-1.25 deg): they stop mistyped values (an angle of 1e300 deg, a bound width that
+makes phi negative) before they reach the equations (docs/model.md, "Option ranges")."""
+
+_ZERO_ALLOWED = ("rp_a", "rp_b")
+
+PHI0_RANGE = (0.5, 1.0)
+"""phi0, the mixture volume fraction at N = 0, must lie in [0.5, 1] [-]: a loose mix in the
+mould is at 75-88 %Gmm, and below 50 %Gmm (the import limit of a compactor's %Gmm) it is
+not an asphalt specimen (docs/model.md, "Option ranges")."""
+
+
+
 PAN_LOWER_FACTOR = {"half_finest": 0.5, "quarter_finest": 0.25, "tenth_finest": 0.1}
 """Lower bound of the pan group as a fraction of the finest sieve (docs/model.md)."""
 
@@ -129,7 +155,8 @@ class ModelOptions:
     r50_definition: str = _opt("log_linear", "-", "median radius of the gradation; docs/model.md")
     sigma_kpa: float = _opt(600.0, "kPa", "SGC vertical pressure; paper §1")
     speed_rpm: float = _opt(30.0, "rpm", "SGC gyration speed; paper §1")
-    angle_deg: float = _opt(1.25, "deg", "SGC gyration angle; paper §1 (1.16 internal today)")
+    angle_deg: float = _opt(1.25, "deg", "SGC gyration angle the model uses, as given (1.25 external "
+                                "or 1.16 internal: the same nominal effort); docs/model.md")
     rp_a: float = _opt(0.052, "-", "Eq. 7 amplitude A")
     rp_b: float = _opt(0.17, "-", "Eq. 7 rate B")
     rp_tau: float = _opt(1.0, "-", "Eq. 7 dimensionless time tau; not in paper, docs/model.md")
@@ -148,27 +175,25 @@ class ModelOptions:
             if value not in valid:
                 raise ValueError(
                     f"option {name}={value!r} is not valid; choose one of {', '.join(valid)}")
-        positive = ("ode_rtol", "sigma_kpa", "speed_rpm", "angle_deg", "rp_tau", "eta_scale",
-                    "voids_bound_width")
-        for name in positive:
+        for name, (lo, hi, unit) in OPTION_RANGES.items():
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"option {name}={value!r} must be a finite number > 0")
-        for name in ("rp_a", "rp_b"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"option {name}={value!r} must be a finite number >= 0")
-        if self.tau_rp is not None and not (math.isfinite(self.tau_rp) and self.tau_rp > 0):
-            raise ValueError(f"option tau_rp={self.tau_rp!r} must be a finite number > 0")
+            if name == "tau_rp" and value is None:
+                continue
+            open_lo = lo == 0 and name not in _ZERO_ALLOWED
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                    and (lo < value if open_lo else lo <= value) and value <= hi):
+                shown = f"> {lo:g} and <= {hi:g}" if open_lo else f"from {lo:g} to {hi:g}"
+                raise ValueError(f"option {name}={value!r} must be a finite number {shown}"
+                                 f"{'' if unit == '-' else ' ' + unit} (docs/model.md, \"Option ranges\")")
         if len(self.tau_rp_poly) == 0 or not all(math.isfinite(c) for c in self.tau_rp_poly):
             raise ValueError(f"option tau_rp_poly={self.tau_rp_poly!r} needs finite coefficients")
         if len(self.tau_rp_r50_range_mm) != 2:
             raise ValueError(f"option tau_rp_r50_range_mm={self.tau_rp_r50_range_mm!r} needs two "
                              "numbers LO,HI [mm]")
         lo, hi = self.tau_rp_r50_range_mm
-        if not lo <= hi:
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise ValueError(f"option tau_rp_r50_range_mm={self.tau_rp_r50_range_mm!r}: "
-                             "lower bound above upper bound")
+                             "needs finite numbers with LO <= HI")
 
     @property
     def sigma_pa(self) -> float:

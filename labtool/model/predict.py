@@ -22,7 +22,7 @@ from . import gradation as grad
 from . import packing, rheology, viscoplastic
 from .gradation import ModelInputError, SizeGroups
 from .params import (COARSE_LIMIT_MM, DEFAULT_GB, DEFAULT_GSB, DEFAULT_PB_PCT,
-                     PRESSURE_IMPOSED_FACTOR, WATER_DENSITY_KG_M3, ModelOptions)
+                     PHI0_RANGE, PRESSURE_IMPOSED_FACTOR, WATER_DENSITY_KG_M3, ModelOptions)
 from .rearrangement import rearrangement_total
 from .redistribution import balancing_point, xi
 
@@ -352,6 +352,17 @@ def _number(v):
     return int(v) if v.is_integer() else v
 
 
+def check_phi0(phi0, source: str, where: str) -> float:
+    """phi0 as a float, or a ModelInputError naming where it came from and the range
+    :data:`labtool.model.params.PHI0_RANGE` (the one check of phi0)."""
+    lo, hi = PHI0_RANGE
+    if not (isinstance(phi0, (int, float)) and not isinstance(phi0, bool) and math.isfinite(phi0)
+            and lo <= phi0 <= hi):
+        raise ModelInputError(f"{where}: phi0 = {phi0!r} ({source}) must lie in [{lo:g}, {hi:g}] "
+                              "(volume fraction at N = 0; docs/model.md, \"Option ranges\")")
+    return float(phi0)
+
+
 def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *,
                   phi0: float, phi0_source: str) -> Prediction:
     """Predict phi(N) for a mix design (Eq. 10).
@@ -364,7 +375,7 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     options : ModelOptions
         Readings and parameters; defaults as in docs/model.md.
     phi0 : float
-        Mixture volume fraction before the first gyration, 0 < phi0 <= 1 [-].
+        Mixture volume fraction before the first gyration, within :data:`PHI0_RANGE` [-].
     phi0_source : str
         Where phi0 came from (``"--phi0"``, ``"specimen S1 at N = 0"``, ``"DEFAULT_PHI0"``);
         reported with the inputs.
@@ -378,8 +389,7 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
         phi > 1 is returned with a "model failure: negative air voids" warning.
     """
     where = f"mix {mix.id}"
-    if not (isinstance(phi0, (int, float)) and math.isfinite(phi0) and 0 < phi0 <= 1):
-        raise ModelInputError(f"{where}: phi0 = {phi0!r} ({phi0_source}) must lie in (0, 1]")
+    phi0 = check_phi0(phi0, phi0_source, where)
     inputs = mix_inputs(mix, options)
     terms = model_terms(inputs, gyrations, options)
     tau_rp, tau_source, tau_warnings = balancing_point(inputs.r50_mm, options, where)

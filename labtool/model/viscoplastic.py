@@ -216,6 +216,18 @@ def _overdamped_rhs(z0: float, kappa: float):
     return rhs, jac
 
 
+def _check_finite(log_gap, tau, vp_method: str, method: str) -> None:
+    """Refuse a solver result that is not finite everywhere (the one check of both ODE
+    readings): an empty or NaN value must never reach a curve."""
+    bad = ~np.isfinite(log_gap)
+    if np.any(bad):
+        other = "closed_form" if vp_method != "closed_form" else "overdamped_ode"
+        raise ModelInputError(
+            f"option vp_method={vp_method}: solver {method} gave a non-finite gap from "
+            f"t/T = {float(np.asarray(tau)[bad].min()):.3g} on (the solution left the range the solver can "
+            f"follow); use vp_method={other}, another ode_solver or a tighter ode_rtol")
+
+
 def log_gap_overdamped_ode(tau, a_over_h0sq: float, kappa: float = 0.0, method: str = "LSODA",
                            rtol: float = 1e-8, atol: float | None = None):
     """ln(D/h0) from the overdamped Eq. 4a stepped in sigma = ln(D/h0) [-].
@@ -248,8 +260,7 @@ def log_gap_overdamped_ode(tau, a_over_h0sq: float, kappa: float = 0.0, method: 
         if not sol.success:
             raise ModelInputError(f"option vp_method=overdamped_ode: solver {method} failed: {sol.message}")
         out = sol.y[0]
-        if not np.all(np.isfinite(out)):
-            raise ModelInputError(f"option ode_solver={method}: non-finite gap; use vp_method=closed_form")
+        _check_finite(out, grid, "overdamped_ode", method)
     return out[inverse]
 
 
@@ -306,6 +317,7 @@ def log_gap_second_order(tau, a_over_h0sq: float, kappa: float, eps0: float,
         if not sol.success:
             raise ModelInputError(f"option vp_method=second_order: solver {method} failed: {sol.message}")
         out = sol.y[0]
+        _check_finite(out, grid, "second_order", method)
     return out[inverse]
 
 

@@ -1,0 +1,106 @@
+"""Numerics at the edges of the model: solver results that are not finite, option and phi0
+ranges, NaN-free output (docs/model.md, "Option ranges")."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from labtool.model import ModelInputError, ModelOptions, parse_option_assignments, predict_curve
+from labtool.model.params import OPTION_RANGES, PHI0_RANGE
+from test_model_mixes import table1_mix
+from conftest import PAPER_RUN
+
+STIFF_SECOND_ORDER = ModelOptions(vp_method="second_order", eta_scale=1e-3)
+"""A time scale T 1000 times shorter than the default: the second-order solver's state leaves
+the range it can follow within the first 1000 gyrations."""
+
+
+def test_second_order_solver_refuses_a_non_finite_gap():
+    with pytest.raises(ModelInputError, match="vp_method=second_order: solver LSODA gave a non-finite gap"):
+        predict_curve(table1_mix("3N50"), 1000, STIFF_SECOND_ORDER, phi0=0.8, phi0_source="test")
+
+
+def test_second_order_still_agrees_with_the_closed_form_where_it_is_finite():
+    """The check refuses only non-finite results: at the default scale both readings give the
+    same curve (kappa ~ 3e-8, inertia ~ 1e-14)."""
+    mix = table1_mix("3N50")
+    closed = predict_curve(mix, 300, ModelOptions(), phi0=0.8, phi0_source="test")
+    second = predict_curve(mix, 300, ModelOptions(vp_method="second_order"), phi0=0.8, phi0_source="test")
+    assert np.all(np.isfinite(second.phi))
+    assert np.max(np.abs(second.phi - closed.phi)) < 1e-6
+
+
+def test_predict_json_of_a_diverging_solver_is_one_error_line_and_no_nan(run):
+    run("import", PAPER_RUN)
+    args = ["predict", "3N50", "--phi0", "0.8", "--gyrations", "1000", "--option", "eta_scale=0.001",
+            "--option", "vp_method=second_order"]
+    for extra in ("--json", "--csv"):
+        result = run(*args, extra, expect=1)
+        assert result.stdout == ""
+        lines = result.stderr.strip().splitlines()
+        assert lines[-1].startswith("labtool: predict 3N50: option vp_method=second_order")
+
+
+def test_predict_json_is_strict_json_without_nan(run):
+    run("import", PAPER_RUN)
+    out = run("predict", "3N50", "--gyrations", "50", "--option", "vp_method=second_order", "--json").stdout
+    assert "NaN" not in out and "Infinity" not in out
+    curve = json.loads(out)["curve"]
+    assert all(math.isfinite(v) for v in curve["phi"])
+
+
+@pytest.mark.parametrize("assignment, name", [
+    ("angle_deg=1e300", "angle_deg"),
+    ("voids_bound_width=1e300", "voids_bound_width"),
+    ("sigma_kpa=6e5", "sigma_kpa"),
+    ("speed_rpm=1e-300", "speed_rpm"),
+    ("rp_a=2", "rp_a"),
+    ("tau_rp=1e300", "tau_rp"),
+    ("eta_scale=1e-300", "eta_scale"),
+    ("tau_rp_r50_range_mm=1,inf", "tau_rp_r50_range_mm"),
+])
+def test_options_outside_their_physical_range_are_refused_naming_the_option(assignment, name):
+    with pytest.raises(ValueError, match=f"option {name}="):
+        parse_option_assignments([assignment])
+
+
+def test_range_ends_are_accepted_and_give_finite_bounded_curves():
+    mix = table1_mix("3N50")
+    for name, (lo, hi, _unit) in OPTION_RANGES.items():
+        if name in ("ode_rtol", "eta_scale", "rp_tau", "tau_rp"):
+            continue  # solver tolerances and time scales: their ends are valid but slow or stiff
+        for value in (hi, lo if lo > 0 or name in ("rp_a", "rp_b") else None):
+            if value is None:
+                continue
+            pred = predict_curve(mix, 50, ModelOptions(**{name: value}), phi0=0.8, phi0_source="test")
+            assert np.all(np.isfinite(pred.phi)), (name, value)
+            assert np.all((pred.phi >= 0.8 - 1e-12) & (pred.phi <= 1.0)), (name, value)
+
+
+def test_widest_voids_bound_keeps_phi_between_phi0_and_one():
+    """At the widest bound (w = 0.1) phi = 1 - w·ln(1 + exp((1 - phi_u)/w)) stays a volume
+    fraction: at phi_u = 1 it is 1 - 0.1·ln 2 = 0.9307, never negative."""
+    opts = ModelOptions(voids_bound_width=0.1, voids_bound="soft")
+    from labtool.model import voids_bound
+    assert float(voids_bound(1.0, opts)) == pytest.approx(1 - 0.1 * math.log(2), abs=1e-15)
+    assert float(voids_bound(50.0, opts)) == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("phi0", [1e-300, 0.49, 1.0000001, float("nan"), float("inf")])
+def test_phi0_outside_its_range_is_refused(phi0):
+    with pytest.raises(ModelInputError, match=r"phi0 = .* \(test\) must lie in \[0.5, 1\]"):
+        predict_curve(table1_mix("3N50"), 10, phi0=phi0, phi0_source="test")
+
+
+def test_phi0_range_ends_are_accepted():
+    for phi0 in PHI0_RANGE:
+        pred = predict_curve(table1_mix("3N50"), 1, phi0=phi0, phi0_source="test")
+        assert pred.phi_vp[0] >= phi0
+
+
+def test_cli_phi0_out_of_range_is_one_line(run):
+    run("import", PAPER_RUN)
+    result = run("predict", "3N50", "--phi0", "1e-300", expect=1)
+    assert "phi0 = 1e-300 (--phi0) must lie in [0.5, 1]" in result.stderr
