@@ -104,3 +104,70 @@ def test_cli_phi0_out_of_range_is_one_line(run):
     run("import", PAPER_RUN)
     result = run("predict", "3N50", "--phi0", "1e-300", expect=1)
     assert "phi0 = 1e-300 (--phi0) must lie in [0.5, 1]" in result.stderr
+
+
+# ---- a stiff binder: the closed form gives way to the ODE; a refused mix is left out ------
+
+def _stiff_run(tmp_path):
+    """The paper-3N workbook with 3N100's binder at 1000 Pa·s (the import limit) and its first
+    specimen compacted at 400 kPa: the normal-stress term is then 1.27e-4 of the driving
+    force, above what the closed form may neglect."""
+    import openpyxl
+
+    wb = openpyxl.load_workbook(PAPER_RUN)
+    design = wb["Mix design"]
+    row = next(r for r in range(1, design.max_row + 1) if str(design.cell(r, 1).value).startswith("Binder viscosity"))
+    col = next(c for c in range(2, design.max_column + 1) if design.cell(1, c).value == "3N100")
+    design.cell(row, col).value = 1000.0
+    sheet = wb["3N100-1"]
+    prow = next(r for r in range(1, 12) if str(sheet.cell(r, 1).value).startswith("Pressure"))
+    sheet.cell(prow, 2).value = 400
+    path = tmp_path / "stiff.xlsx"
+    wb.save(path)
+    return path
+
+
+def test_closed_form_refused_cell_is_solved_by_the_overdamped_ode():
+    mix = table1_mix("3N100", binder_viscosity_pa_s=1000.0)
+    opts = ModelOptions(sigma_kpa=400.0)
+    from labtool.model import mix_inputs
+    from labtool.model import viscoplastic as vp
+    cell = mix_inputs(mix, opts).cell
+    # kappa = eta_n·gammadot/(4·sigma), eta_n = eta_b/mu_eff: size-independent, by hand
+    mu = mix_inputs(mix, opts).quantities["mu_eff"].value
+    assert cell.kappa == pytest.approx(1000.0 / mu * opts.shear_rate_1_s / (4 * 400e3), rel=1e-12)
+    assert cell.kappa > vp.CLOSED_FORM_MAX_KAPPA
+    closed = predict_curve(mix, 100, opts, phi0=0.8, phi0_source="test")
+    ode = predict_curve(mix, 100, ModelOptions(sigma_kpa=400.0, vp_method="overdamped_ode"), phi0=0.8,
+                        phi0_source="test")
+    assert np.array_equal(closed.phi, ode.phi)
+    assert any("solved with the overdamped ODE" in w for w in closed.warnings)
+
+
+def test_calibrate_with_a_stiff_binder_fits_every_mix(run, tmp_path):
+    run("import", _stiff_run(tmp_path))
+    out = json.loads(run("calibrate", "--dry-run", "--json", "--mix", "3N100", "--mix", "3N50").stdout)
+    fitted = {s["specimen"] for s in out["calibration"]["specimens"]}
+    assert {"3N100-1", "3N100-2", "3N100-3"} <= fitted
+
+
+def test_calibrate_leaves_out_a_mix_the_model_refuses_and_says_why(run, monkeypatch):
+    """Whatever the model refuses in a mix (here its solver, made to fail for 3N100 alone),
+    that mix's specimens are left out with a diagnostic naming the mix and the reason; the
+    other mixes are calibrated."""
+    import labtool.calibration.data as data
+    real = data.model_terms
+
+    def refusing(inputs, n, options):
+        if inputs.mix_id == "3N100":
+            raise ModelInputError("option vp_method=overdamped_ode: solver LSODA failed: test")
+        return real(inputs, n, options)
+
+    monkeypatch.setattr(data, "model_terms", refusing)
+    run("import", PAPER_RUN)
+    out = json.loads(run("calibrate", "--dry-run", "--json").stdout)["calibration"]
+    fitted = {s["specimen"] for s in out["specimens"]}
+    assert fitted == {f"{m}-{k}" for m in ("3N30", "3N50") for k in (1, 2, 3)}
+    left_out = {d["subject"]: d["message"] for d in out["diagnostics"] if d["kind"] == "excluded"}
+    assert left_out["3N100-2"] == ("specimen 3N100-2 not fitted: model cannot use mix 3N100: option "
+                                   "vp_method=overdamped_ode: solver LSODA failed: test")

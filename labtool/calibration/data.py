@@ -163,8 +163,11 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
         if left_out is not None:
             skipped.append((r["id"], left_out["reason"]))
             continue
-        prepared = specimen_data(curve, mixes[mix_id], inputs_of[key],
-                                 options, shas.get(r["import_id"], ""), r["content_sha256"])
+        try:
+            prepared = specimen_data(curve, mixes[mix_id], inputs_of[key],
+                                     options, shas.get(r["import_id"], ""), r["content_sha256"])
+        except ModelInputError as exc:  # the model refuses this mix's inputs: leave it out, say why
+            prepared = f"model cannot use mix {mix_id}: {exc}"
         if isinstance(prepared, str):
             skipped.append((r["id"], prepared))
         else:

@@ -181,6 +181,11 @@ def mix_inputs(mix: Mix, options: ModelOptions = ModelOptions()) -> MixInputs:
     eta_n = float(rheology.normal_viscosity(eta_b if options.eta_s == "eta_b" else eta_t, mu_eff))
     cell = viscoplastic.contact_cell(d50c * 1e-3, delta_c * 1e-3, eta_t, eta_n, sigma, rate, rho_p)
     viscoplastic.check_compacts(cell, options.eta_s)
+    if viscoplastic.method_used(cell, options.vp_method) != options.vp_method:
+        warnings.append(
+            f"{where}: the normal-stress term of Eq. 4a is {cell.kappa:.3g} of the driving force per "
+            f"unit G_f (binder viscosity {eta_b:g} Pa·s), above the {viscoplastic.CLOSED_FORM_MAX_KAPPA:g} "
+            "the closed form may neglect: Eq. 4 is solved with the overdamped ODE (docs/model.md)")
 
     phi_cpm = packing.aggregate_packing(groups)
     if mix.gmm is not None:

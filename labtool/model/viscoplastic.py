@@ -334,9 +334,20 @@ def compaction_ratio(gap_m, cell: ContactCell):
     return cell.cell_height_m / (cell.d50c_m + np.asarray(gap_m))
 
 
+def method_used(cell: ContactCell, vp_method: str) -> str:
+    """The way Eq. 4 is solved for this cell: ``vp_method``, except that the closed form gives
+    way to the overdamped ODE where the normal-stress term it neglects exceeds
+    :data:`CLOSED_FORM_MAX_KAPPA` (a stiff binder, e.g. 1000 Pa·s at 400 kPa)."""
+    if vp_method == "closed_form" and cell.kappa > CLOSED_FORM_MAX_KAPPA:
+        return "overdamped_ode"
+    return vp_method
+
+
 def gap(t_s, cell: ContactCell, vp_method: str = "closed_form", ode_solver: str = "LSODA",
         ode_rtol: float = 1e-8):
-    """Gap D(t) [m] by the chosen way to solve Eq. 4 (``ModelOptions.vp_method``)."""
+    """Gap D(t) [m] by the chosen way to solve Eq. 4 (``ModelOptions.vp_method``, as
+    :func:`method_used` routes it)."""
+    vp_method = method_used(cell, vp_method)
     if vp_method == "closed_form":
         return gap_closed_form(t_s, cell)
     if vp_method == "overdamped_ode":
