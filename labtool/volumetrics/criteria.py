@@ -282,14 +282,149 @@ def criteria_dirs(search_dirs=None) -> list[Path]:
     return dirs
 
 
+MAX_CRITERIA_BYTES = 1_000_000
+"""A criteria file is a few kB; a larger one is refused before it is parsed."""
+
+
 def _read_toml(path: Path) -> dict:
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            raw = fh.read(MAX_CRITERIA_BYTES + 1)
+        if len(raw) > MAX_CRITERIA_BYTES:
+            raise CriteriaError(f"{path}: larger than {MAX_CRITERIA_BYTES // 1000} kB; expected a criteria "
+                                "TOML file of a few kB (docs/volumetrics.md)")
+        return tomllib.loads(raw.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise CriteriaError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise CriteriaError(f"{path}: not UTF-8 text (byte {exc.start}); expected a criteria TOML file") from None
+    except RecursionError:
+        raise CriteriaError(f"{path}: nested too deeply to read; expected a criteria TOML file "
+                            "(tables and arrays of tables one level deep, docs/volumetrics.md)") from None
     except OSError as exc:
         raise CriteriaError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+# The one validation point for the numbers of a criteria set: (key, lo, hi, unit, required).
+# Ranges are wide (any agency's values fit) but exclude what no check can use: NaN, inf where a
+# limit must be finite, negative tolerances, percentages past 100.
+_PCT_GMM = (50.0, 100.0, "%Gmm")
+_PCT = (0.0, 100.0, "%")
+_TRAFFIC = [("traffic_min_mesal", 0.0, 1000.0, "million ESALs", True),
+            ("traffic_max_mesal", 0.0, math.inf, "million ESALs", True)]
+_ROWS = {
+    "gyration": _TRAFFIC + [("nini", 1, 1000, "gyrations", True), ("ndes", 1, 1000, "gyrations", True),
+                            ("nmax", 1, 1000, "gyrations", True),
+                            ("pct_gmm_nini_max", *_PCT_GMM, False)],
+    "vma_min": [("nmas_mm", 1.0, 100.0, "mm", True), ("min_pct", *_PCT, True)],
+    "vfa": _TRAFFIC + [("min_pct", *_PCT, True), ("max_pct", *_PCT, True)],
+    "vfa_exception": [("nmas_mm", 1.0, 100.0, "mm", True)] + _TRAFFIC
+                     + [("min_pct", *_PCT, False), ("max_pct", *_PCT, False)],
+}
+_TABLES = {
+    "gyration_formula": [("nini_exponent", 0.01, 2.0, "-", False), ("nmax_exponent", 0.01, 2.0, "-", False)],
+    "pct_gmm": [("ndes_target", *_PCT_GMM, False), ("ndes_tolerance", 0.0, 10.0, "%Gmm", False),
+                ("nmax_max", *_PCT_GMM, False)],
+    "dust_proportion": [("min", 0.0, 10.0, "-", False), ("max", 0.0, 10.0, "-", False)],
+}
+_INTEGER_KEYS = ("nini", "ndes", "nmax")
+_TEXT_KEYS = ("name", "source", "title", "edition", "extends")
+
+
+def _number(path, where: str, table: dict, key: str, lo, hi, unit: str, required: bool):
+    if key not in table:
+        if required:
+            raise CriteriaError(f"{path}: {where} lacks {key!r}")
+        return None
+    value = table[key]
+    whole = key in _INTEGER_KEYS
+    kind = "a whole number" if whole else "a finite number"
+    ok_type = isinstance(value, int) if whole else isinstance(value, (int, float))
+    if isinstance(value, bool) or not ok_type or math.isnan(value) or not lo <= value <= hi \
+            or (math.isinf(value) and key != "traffic_max_mesal"):
+        shown = "inf" if math.isinf(hi) else f"{hi:g}"
+        unit_text = "" if unit == "-" else f" {unit}"
+        raise CriteriaError(f"{path}: {where} {key} = {value!r}: expected {kind} from {lo:g} to "
+                            f"{shown}{unit_text} (docs/volumetrics.md, criteria sets)")
+    return value
+
+
+def _ordered(path, where: str, row: dict, low: str, high: str, strict: bool = False) -> None:
+    a, b = row.get(low), row.get(high)
+    if a is not None and b is not None and (a >= b if strict else a > b):
+        raise CriteriaError(f"{path}: {where} {low} = {a!r} is {'not below' if strict else 'above'} "
+                            f"{high} = {b!r}")
+
+
+def validate_criteria(path, data: dict) -> None:
+    """Check every value a criteria set's checks use (types, finite numbers in range, ordered
+    pairs); raise :class:`CriteriaError` naming the file, table, row and key."""
+    for key in _TEXT_KEYS:
+        if key in data and not isinstance(data[key], str):
+            raise CriteriaError(f"{path}: {key} = {data[key]!r}: expected a quoted string")
+    if "version" in data and (isinstance(data["version"], bool) or not isinstance(data["version"], (str, int))):
+        raise CriteriaError(f"{path}: version = {data['version']!r}: expected a quoted string such as \"1\"")
+    for key in ("notes", "check"):
+        if key in data and not (isinstance(data[key], list) and all(isinstance(x, str) for x in data[key])):
+            raise CriteriaError(f"{path}: {key}: expected a list of quoted strings")
+    for name, keys in _TABLES.items():
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise CriteriaError(f"{path}: {name} is not a table; expected a [{name}] section")
+        for key, lo, hi, unit, required in keys:
+            _number(path, f"[{name}]", table, key, lo, hi, unit, required)
+        _ordered(path, f"[{name}]", table, "min", "max")
+        if name == "dust_proportion" and "coarse_graded" in table:
+            sub = table["coarse_graded"]
+            if not isinstance(sub, dict):
+                raise CriteriaError(f"{path}: dust_proportion.coarse_graded is not a table")
+            for key, lo, hi, unit, required in keys:
+                _number(path, "[dust_proportion.coarse_graded]", sub, key, lo, hi, unit, required)
+            _ordered(path, "[dust_proportion.coarse_graded]", sub, "min", "max")
+    for name, keys in _ROWS.items():
+        rows = data.get(name, [])
+        if not (isinstance(rows, list) and all(isinstance(r, dict) for r in rows)):
+            raise CriteriaError(f"{path}: {name} is not a list of tables; expected [[{name}]] rows")
+        for i, row in enumerate(rows):
+            where = f"[[{name}]] row {i + 1}"
+            for key, lo, hi, unit, required in keys:
+                _number(path, where, row, key, lo, hi, unit, required)
+            if "traffic_min_mesal" in row:
+                _ordered(path, where, row, "traffic_min_mesal", "traffic_max_mesal", strict=True)
+            _ordered(path, where, row, "min_pct", "max_pct")
+            if name == "gyration":
+                _ordered(path, where, row, "nini", "ndes", strict=True)
+                _ordered(path, where, row, "ndes", "nmax")
+            if "note" in row and not isinstance(row["note"], str):
+                raise CriteriaError(f"{path}: {where} note: expected a quoted string")
+    _validate_production(path, data)
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _validate_production(path, data: dict) -> None:
+    """The numbers of [[tolerance]] rows and [jmf."MIX"] tables (docs/qc.md): finite, the
+    tolerances not negative; the words they may hold instead ("jmf", "criteria") as they are."""
+    rows = data.get("tolerance", [])
+    if not (isinstance(rows, list) and all(isinstance(r, dict) for r in rows)):
+        raise CriteriaError(f"{path}: tolerance is not a list of tables; expected [[tolerance]] rows")
+    for i, row in enumerate(rows):
+        where = f"[[tolerance]] row {i + 1}"
+        for key, word in (("target", "jmf"), ("min", "criteria"), ("max", "criteria")):
+            if key in row and row[key] != word and not _finite(row[key]):
+                raise CriteriaError(f"{path}: {where} {key} = {row[key]!r}: expected a finite number or \"{word}\"")
+        for key in ("minus", "plus"):
+            if key in row and not (_finite(row[key]) and 0 <= row[key] <= 100):
+                raise CriteriaError(f"{path}: {where} {key} = {row[key]!r}: expected a number from 0 to 100")
+    jmf = data.get("jmf", {})
+    if not (isinstance(jmf, dict) and all(isinstance(t, dict) for t in jmf.values())):
+        raise CriteriaError(f"{path}: jmf: expected one [jmf.\"MIX\"] table per mix")
+    for mix_id, table in jmf.items():
+        for key, value in table.items():
+            if not _finite(value):
+                raise CriteriaError(f"{path}: [jmf.{mix_id!r}] {key} = {value!r}: expected a finite number")
 
 
 def _index(search_dirs=None) -> dict[str, tuple[Path, dict]]:
@@ -348,18 +483,9 @@ def _build(path: Path, data: dict, search_dirs) -> CriteriaSet:
     for key in ("name", "version", "source"):
         if key not in data:
             raise CriteriaError(f"{path}: missing required key {key!r}")
+    validate_criteria(path, data)
     merged = _resolve(path, data, search_dirs, (str(data["name"]),))
-    for i, row in enumerate(merged.get("gyration", [])):
-        for key in ("traffic_min_mesal", "traffic_max_mesal", "nini", "ndes", "nmax"):
-            if key not in row:
-                raise CriteriaError(f"{path}: [[gyration]] row {i + 1} lacks {key!r}")
-    for table, keys in (("vma_min", ("nmas_mm", "min_pct")),
-                        ("vfa", ("traffic_min_mesal", "traffic_max_mesal", "min_pct",
-                                 "max_pct"))):
-        for i, row in enumerate(merged.get(table, [])):
-            for key in keys:
-                if key not in row:
-                    raise CriteriaError(f"{path}: [[{table}]] row {i + 1} lacks {key!r}")
+    validate_criteria(path, merged)
     return CriteriaSet(str(merged["name"]), str(merged["version"]), str(merged["source"]),
                        str(path), merged)
 
