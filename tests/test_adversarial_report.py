@@ -96,3 +96,49 @@ def test_cli_json_of_a_valid_set_has_no_nan(run, tmp_path):
     out = run("volumetrics", "3N50", "--json", "--criteria", path).stdout
     assert "NaN" not in out and "Infinity" not in out
     json.loads(out)
+
+
+# ---- design: extrapolation bounded ---------------------------------------------------------
+
+from labtool.design.series import MAX_EXTRAPOLATION_PB_PCT, solve_optimum  # noqa: E402
+from labtool.errors import LabtoolError  # noqa: E402
+
+DESIGN = PAPER_RUN.parent.parent / "design-3N50" / "trials.xlsx"
+
+
+def _linear(pb, va):
+    import numpy as np
+    return {"kind": "linear", "pb_pct": list(pb), "values": list(va), "coefficients": np.polyfit(pb, va, 1).tolist()}
+
+
+def test_extrapolation_is_read_up_to_its_limit():
+    """Va falls 0.3 % per 0.5 % Pb from 4.6 % at Pb 5.0: Va = 4 % at Pb 6.0, exactly
+    MAX_EXTRAPOLATION_PB_PCT beyond the last trial (5.5)."""
+    assert MAX_EXTRAPOLATION_PB_PCT == 0.5
+    pb, extrapolated = solve_optimum(_linear([5.0, 5.5], [4.6, 4.3]), 4.0, extrapolate=True)
+    assert pb == pytest.approx(6.0, abs=1e-9) and extrapolated
+
+
+@pytest.mark.parametrize("va, where", [([4.7, 4.45], "at Pb 6.4 %, 0.9 % beyond"),
+                                       ([3.0, 3.0 + 1e-15], "beyond the trials' Pb 5-5.5 %")])
+def test_extrapolation_past_its_limit_is_refused(va, where):
+    """A slope of -0.5 % Va per % Pb from 4.45 % at Pb 5.5 reaches 4 % at Pb 6.4 (0.9 beyond);
+    a flat fit (the 5.2e14 % Pb optimum) is refused the same way."""
+    with pytest.raises(LabtoolError) as info:
+        solve_optimum(_linear([5.0, 5.5], va), 4.0, extrapolate=True)
+    message = info.value.problems[0].message
+    assert where in message and "at most 0.5 % of Pb beyond the trials" in message
+
+
+def test_design_cli_refuses_a_far_extrapolation_and_keeps_a_near_one(run):
+    import numpy as np
+    run("import", DESIGN)
+    far = run("design", "3N50D", "--target-va", "1", "--extrapolate", expect=1)
+    assert "beyond the trials' Pb 5-6.5 %" in far.stderr and "expected a trial at higher Pb" in far.stderr
+    near = json.loads(run("design", "3N50D", "--target-va", "2", "--extrapolate", "--json").stdout)
+    fit = near["fits"]["va"]
+    c = np.polyfit(fit["pb_pct"], fit["values"], 2)
+    c[-1] -= 2.0
+    expected = min((r.real for r in np.roots(c) if abs(r.imag) < 1e-9), key=lambda r: abs(r - 5.75))
+    assert near["optimum_pb"] == pytest.approx(expected, abs=1e-9)
+    assert 6.5 < near["optimum_pb"] <= 6.5 + MAX_EXTRAPOLATION_PB_PCT and near["extrapolated"] is True

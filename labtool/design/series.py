@@ -33,6 +33,11 @@ FITTED = ("va", "vma", "pct_gmm_nini", "pct_gmm_nmax", "dp", "gmb")
 """Properties read at the optimum from their own fit against Pb (VFA follows from VMA, Va)."""
 DEFAULT_TARGET_VA_PCT = 4.0
 
+MAX_EXTRAPOLATION_PB_PCT = 0.5
+"""How far beyond the trials' Pb range ``extrapolate`` may read the fit [% of mix mass]: one
+usual trial step (AASHTO R 35 spaces trials 0.5 % apart). Farther, the fitted curve says
+nothing about the mix, and the optimum is refused (docs/design.md)."""
+
 
 def design_ids(conn: sqlite3.Connection) -> list[str]:
     return [r[0] for r in conn.execute("SELECT DISTINCT design_id FROM mixes WHERE design_id IS NOT NULL ORDER BY design_id")]
@@ -149,6 +154,13 @@ def solve_optimum(va_fit: dict, target_va: float, extrapolate: bool = False) -> 
     mid = 0.5 * (lo_pb + hi_pb)
     inside = [r for r in roots if lo_pb - 1e-9 <= r <= hi_pb + 1e-9]
     pb = min(inside or roots, key=lambda r: abs(r - mid))
+    beyond = max(lo_pb - pb, pb - hi_pb, 0.0)
+    if beyond > MAX_EXTRAPOLATION_PB_PCT + 1e-9:
+        need = "higher" if pb > hi_pb else "lower"
+        raise LabtoolError(f"the fit reaches the target Va {target_va:g} % at Pb {pb:.3g} %, {beyond:.3g} % beyond the "
+                           f"trials' Pb {lo_pb:g}-{hi_pb:g} %; extrapolation reads the fit at most "
+                           f"{MAX_EXTRAPOLATION_PB_PCT:g} % of Pb beyond the trials (docs/design.md): "
+                           f"expected a trial at {need} Pb")
     return float(pb), not (lo_pb - 1e-9 <= pb <= hi_pb + 1e-9)
 
 
