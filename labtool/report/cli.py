@@ -140,6 +140,8 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
     date = _date(date_text)
     chosen = _selection(selection)
     lab_details = load_lab(config_path(resolve_db_path(obj.db), config), lab)
+    for line in (lab_details or {}).get("warnings", []):
+        click.echo(f"warning: {line}", err=True)
     common = dict(criteria=criteria, lab=lab_details, date=date)
     render = dict(linear=linear, page_size=page_size, units=units)
     if all_mixes:

@@ -8,11 +8,13 @@ only.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.resources
 import importlib.util
 import math
 import re
+import sys
 from pathlib import Path
 
 from labtool.report.sheet import Sheet
@@ -36,18 +38,43 @@ def font_dir() -> Path:
     return Path(list(spec.submodule_search_locations)[0]) / "mpl-data" / "fonts" / "ttf"
 
 
+FONT_SCHEME = "labtool-font"
+"""URL scheme of the bundled fonts in the sheet (``labtool-font:DejaVuSans.ttf``): the HTML
+names no local path, and only :class:`SheetFetcher` resolves it (a browser shows the HTML
+sheet with its own fonts)."""
+
+
 def font_faces() -> list[dict]:
     """The ``@font-face`` entries of the sheet: matplotlib's DejaVu fonts under
-    :data:`FONT_FAMILY`, as file URIs (the same glyphs on every machine).
+    :data:`FONT_FAMILY`, as ``labtool-font:`` URLs (the same glyphs on every machine).
 
     Returns
     -------
     list of dict
         ``family``, ``weight``, ``style`` and ``url`` of each face.
     """
-    folder = font_dir()
-    return [{"family": FONT_FAMILY, "weight": w, "style": s, "url": (folder / name).as_uri()}
+    return [{"family": FONT_FAMILY, "weight": w, "style": s, "url": f"{FONT_SCHEME}:{name}"}
             for (w, s), name in _FONT_FILES.items()]
+
+
+def _sheet_fetcher():
+    """WeasyPrint's URL fetcher for a sheet: ``data:`` URIs (plots, the checked logo) and the
+    bundled fonts, nothing else. Anything else a sheet names (an SVG logo's ``http:`` or
+    ``file:`` reference, a FIFO, ``/dev/zero``) is refused unread; WeasyPrint then leaves
+    that image out with a warning (:func:`_pdf_from_html` reports it)."""
+    from weasyprint.urls import URLFetcher, URLFetcherResponse
+
+    class SheetFetcher(URLFetcher):
+        def fetch(self, url, headers=None):
+            scheme, _, rest = url.partition(":")
+            if scheme.lower() == "data":
+                return super().fetch(url, headers)
+            if scheme == FONT_SCHEME and rest in _FONT_FILES.values():
+                body = (font_dir() / rest).read_bytes()
+                return URLFetcherResponse(url, body, {"Content-Type": "font/ttf"})
+            raise ValueError(f"the sheet loads only data: URIs and its own fonts, not {url[:80]!r}")
+
+    return SheetFetcher(allowed_protocols=("data", FONT_SCHEME))
 
 
 # ---- number formatting used by the template ----------------------------------------------
@@ -233,10 +260,37 @@ def _pdf_from_html(html: str, target: str | None) -> tuple[bytes | None, int]:
     if _FONT_CONFIG is None:
         _FONT_CONFIG = FontConfiguration()
         _remove_fonts_at_exit()
-    # The page is self-contained (CSS inline, plots as data URIs, fonts as file URIs).
-    doc = HTML(string=html).render(font_config=_FONT_CONFIG)
-    pdf = doc.write_pdf(target=target, pdf_identifier=PDF_IDENTIFIER)
+    # The page is self-contained (CSS inline, plots and logo as data URIs, bundled fonts).
+    with _undrawn_images() as undrawn:
+        doc = HTML(string=html, url_fetcher=_sheet_fetcher()).render(font_config=_FONT_CONFIG)
+        pdf = doc.write_pdf(target=target, pdf_identifier=PDF_IDENTIFIER)
+    for message in undrawn:
+        sys.stderr.write(f"warning: the sheet leaves out an image it cannot draw: {message}\n")
     return pdf, len(doc.pages)
+
+
+@contextlib.contextmanager
+def _undrawn_images():
+    """The messages WeasyPrint logs for images it leaves out (an unreadable logo, a reference
+    the sheet's fetcher refuses), collected so that the sheet says so instead of dropping the
+    image silently."""
+    import logging
+
+    found: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record):
+            text = record.getMessage()
+            if "image" in text.lower():
+                found.append(text[:300])
+
+    logger = logging.getLogger("weasyprint")
+    handler = Collect(logging.WARNING)
+    logger.addHandler(handler)
+    try:
+        yield found
+    finally:
+        logger.removeHandler(handler)
 
 
 def _remove_font_folder() -> None:
@@ -258,8 +312,15 @@ def _remove_fonts_at_exit() -> None:
     multiprocessing.util.Finalize(None, _remove_font_folder, exitpriority=10)  # a pool worker's end
 
 
-def _warm() -> None:
+def _warm(folder: str | None = None) -> None:
     import weasyprint  # noqa: F401 - imported ahead, while the parent gathers data and draws
+
+    if folder is not None:
+        import tempfile
+
+        # WeasyPrint's font folder (weasyprint-*) goes inside the parent's folder, which the
+        # parent removes however this helper ends (a terminated helper runs no clean-up).
+        tempfile.tempdir = folder
 
 
 class PdfWorker:
@@ -277,9 +338,13 @@ class PdfWorker:
         if enabled is None:
             enabled = sys.platform.startswith("linux") and os.environ.get("LABTOOL_REPORT_WORKER", "1") != "0"
         self._pool = None
+        self._folder = None
         if enabled:
             import multiprocessing
-            self._pool = multiprocessing.get_context("fork").Pool(1, initializer=_warm)
+            import tempfile
+
+            self._folder = tempfile.mkdtemp(prefix="labtool-pdf-")
+            self._pool = multiprocessing.get_context("fork").Pool(1, initializer=_warm, initargs=(self._folder,))
 
     def submit(self, html: str, target: Path | None):
         """Start writing; returns a callable giving (pdf bytes or None, page count)."""
@@ -291,10 +356,20 @@ class PdfWorker:
         return pending.get
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.close()
-            self._pool.join()
-            self._pool = None
+        try:
+            if self._pool is not None:
+                self._pool.close()
+                self._pool.join()
+                self._pool = None
+        finally:
+            self._remove_folder()
+
+    def _remove_folder(self) -> None:
+        if self._folder is not None and self._pool is None:
+            import shutil
+
+            shutil.rmtree(self._folder, ignore_errors=True)
+            self._folder = None
 
     def __enter__(self):
         return self
@@ -302,6 +377,8 @@ class PdfWorker:
     def __exit__(self, *exc):
         if self._pool is not None and exc[0] is not None:
             self._pool.terminate()
+            self._pool.join()
+            self._pool = None
         self.close()
         return False
 

@@ -287,7 +287,9 @@ def _header(kind: str, title_id: str, lab: dict | str | None, date: str, calibra
     if isinstance(lab, dict):
         name, address, logo = lab.get("name"), list(lab.get("address_lines") or []), lab.get("logo_uri")
     else:
-        name, address, logo = lab, [], None
+        from labtool.report.config import lab_name
+
+        name, address, logo = (None if lab is None else lab_name(lab, "--lab")), [], None
     return {"kind": kind, "id": title_id, "lab": name, "lab_address": address, "lab_logo": logo,
             "date": date, "tool_version": __version__, "criteria_line": criteria_line(criteria.describe()),
             "calibration_version": calibration_version,
