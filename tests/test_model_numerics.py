@@ -171,3 +171,18 @@ def test_calibrate_leaves_out_a_mix_the_model_refuses_and_says_why(run, monkeypa
     left_out = {d["subject"]: d["message"] for d in out["diagnostics"] if d["kind"] == "excluded"}
     assert left_out["3N100-2"] == ("specimen 3N100-2 not fitted: model cannot use mix 3N100: option "
                                    "vp_method=overdamped_ode: solver LSODA failed: test")
+
+
+def test_json_output_never_carries_nan_and_names_where_it_was(capsys):
+    """Whatever command builds a result, --json prints strict JSON or fails with one line
+    naming the value that JSON cannot carry."""
+    from labtool.errors import LabtoolError
+    from labtool.output import echo_json
+
+    echo_json({"curve": {"phi": [0.8, 0.9]}, "band": None})
+    assert json.loads(capsys.readouterr().out) == {"curve": {"phi": [0.8, 0.9]}, "band": None}
+    with pytest.raises(LabtoolError) as info:
+        echo_json({"curve": {"phi": np.array([0.8, float("nan")])}})
+    assert info.value.lines() == ["labtool: the result holds a non-finite number at curve.phi[1], which JSON "
+                                  "cannot carry; nothing was printed"]
+    assert capsys.readouterr().out == ""
