@@ -214,7 +214,7 @@ def _undrawable(data: bytes) -> str | None:
 
 _SVG_FORBIDDEN = {"script", "foreignObject", "image", "feImage", "iframe", "object", "embed", "audio", "video",
                   "handler", "listener"}
-_EXTERNAL_URL = re.compile(r"url\(\s*['\"]?\s*(?!#)", re.IGNORECASE)
+_EXTERNAL_URL = re.compile(r"url\(\s*+['\"]?+\s*+(?!#)", re.IGNORECASE)
 
 
 def check_svg(data: bytes, refuse) -> None:
