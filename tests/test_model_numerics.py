@@ -186,3 +186,19 @@ def test_json_output_never_carries_nan_and_names_where_it_was(capsys):
     assert info.value.lines() == ["labtool: the result holds a non-finite number at curve.phi[1], which JSON "
                                   "cannot carry; nothing was printed"]
     assert capsys.readouterr().out == ""
+
+
+def test_r50_past_the_table1_parabola_root_is_refused_naming_the_root():
+    """-13.2275·r² + 29.0212·r + 12.9778 = 0 at r = (29.0212 + sqrt(29.0212² + 4·13.2275·12.9778))
+    / (2·13.2275) = 2.5752 mm; at r50 = 3.0 the parabola gives -13.2275·9 + 29.0212·3 + 12.9778 = -18.99."""
+    root = (29.0212 + math.sqrt(29.0212 ** 2 + 4 * 13.2275 * 12.9778)) / (2 * 13.2275)
+    assert f"{root:.3f}" == "2.575"
+    with pytest.raises(ModelInputError) as info:
+        predict_curve(table1_mix("3N50", r50_override_mm=3.0), 10, phi0=0.8, phi0_source="test")
+    assert str(info.value) == ("mix 3N50: r50 = 3.000 mm gives tau_rp = -19 <= 0 from the tau_rp(r50) curve "
+                               "(fitted on 1.41-1.68 mm; it reaches 0 at r50 = 2.575 mm); give option "
+                               "tau_rp=VALUE or an r50 override")
+    just_inside = predict_curve(table1_mix("3N50", r50_override_mm=2.57), 10, phi0=0.8, phi0_source="test")
+    expected = -13.2275 * 2.57 ** 2 + 29.0212 * 2.57 + 12.9778  # 0.196 gyrations, still > 0
+    assert just_inside.inputs["tau_rp"]["value"] == pytest.approx(expected, rel=1e-12)
+    assert np.all(np.isfinite(just_inside.phi))

@@ -58,7 +58,16 @@ def balancing_point(r50_mm: float, options, where: str = "mix") -> tuple[float, 
             f"{where}: r50 = {r50_mm:.3f} mm lies outside the r50 range {lo:g}-{hi:g} mm the "
             f"tau_rp(r50) curve was fitted on; tau_rp = {value:.3g} is an extrapolation")
     if not (np.isfinite(value) and value > 0):
+        crossing = _zero_crossing(options.tau_rp_poly, r50_mm) if not options.tau_rp_log else None
+        at = "" if crossing is None else f"; it reaches 0 at r50 = {crossing:.3f} mm"
         raise ModelInputError(
             f"{where}: r50 = {r50_mm:.3f} mm gives tau_rp = {value:.3g} <= 0 from the tau_rp(r50) "
-            f"curve (fitted on {lo:g}-{hi:g} mm); give option tau_rp=VALUE or an r50 override")
+            f"curve (fitted on {lo:g}-{hi:g} mm{at}); give option tau_rp=VALUE or an r50 override")
     return value, "ln tau_rp(r50) curve" if options.tau_rp_log else "tau_rp(r50) curve", warnings
+
+
+def _zero_crossing(coefficients, r50_mm: float) -> float | None:
+    """The real root of the tau_rp(r50) polynomial nearest to ``r50_mm`` [mm] (the r50 past
+    which the curve gives tau_rp <= 0), or None."""
+    roots = [r.real for r in np.roots(np.asarray(coefficients, dtype=float)) if abs(r.imag) < 1e-12]
+    return min(roots, key=lambda r: abs(r - r50_mm)) if roots else None
