@@ -100,13 +100,14 @@ OPTION_RANGES: dict[str, tuple[float, float, str]] = {
     "voids_bound_width": (0.0, 0.1, "-"),
     "eta_scale": (1e-6, 1e9, "-"),
     "ode_rtol": (1e-14, 0.1, "-"),
-    "rp_a": (0.0, 1.0, "-"),
-    "rp_b": (0.0, 100.0, "-"),
+    "rp_a": (0.0, 1e4, "-"),
+    "rp_b": (0.0, 1e3, "-"),
     "rp_tau": (0.0, 1e9, "-"),
     "tau_rp": (0.0, 1e6, "gyrations"),
 }
 """Physical range (lo, hi, unit) of each numeric option, inclusive; a lower bound of 0 is
-exclusive except for the amplitudes in ``_ZERO_ALLOWED``. Far wider than any SGC (600 kPa,
+exclusive except for the amplitudes in ``_ZERO_ALLOWED``. Eq. 7's A may pass 1 because only
+A·B matters as B -> 0 (a DEM log-form fit gives A = c/B with B = 1e-3). Far wider than any SGC (600 kPa,
 30 rpm, 1.16-1.25 deg): they stop mistyped values (an angle of 1e300 deg, a bound width that
 makes phi negative) before they reach the equations (docs/model.md, "Option ranges")."""
 
