@@ -216,6 +216,18 @@ def _overdamped_rhs(z0: float, kappa: float):
     return rhs, jac
 
 
+def _check_finite(log_gap, tau, vp_method: str, method: str) -> None:
+    """Refuse a solver result that is not finite everywhere (the one check of both ODE
+    readings): an empty or NaN value must never reach a curve."""
+    bad = ~np.isfinite(log_gap)
+    if np.any(bad):
+        other = "closed_form" if vp_method != "closed_form" else "overdamped_ode"
+        raise ModelInputError(
+            f"option vp_method={vp_method}: solver {method} gave a non-finite gap from "
+            f"t/T = {float(np.asarray(tau)[bad].min()):.3g} on (the solution left the range the solver can "
+            f"follow); use vp_method={other}, another ode_solver or a tighter ode_rtol")
+
+
 def log_gap_overdamped_ode(tau, a_over_h0sq: float, kappa: float = 0.0, method: str = "LSODA",
                            rtol: float = 1e-8, atol: float | None = None):
     """ln(D/h0) from the overdamped Eq. 4a stepped in sigma = ln(D/h0) [-].
@@ -248,8 +260,7 @@ def log_gap_overdamped_ode(tau, a_over_h0sq: float, kappa: float = 0.0, method: 
         if not sol.success:
             raise ModelInputError(f"option vp_method=overdamped_ode: solver {method} failed: {sol.message}")
         out = sol.y[0]
-        if not np.all(np.isfinite(out)):
-            raise ModelInputError(f"option ode_solver={method}: non-finite gap; use vp_method=closed_form")
+        _check_finite(out, grid, "overdamped_ode", method)
     return out[inverse]
 
 
@@ -306,6 +317,7 @@ def log_gap_second_order(tau, a_over_h0sq: float, kappa: float, eps0: float,
         if not sol.success:
             raise ModelInputError(f"option vp_method=second_order: solver {method} failed: {sol.message}")
         out = sol.y[0]
+        _check_finite(out, grid, "second_order", method)
     return out[inverse]
 
 
@@ -322,9 +334,20 @@ def compaction_ratio(gap_m, cell: ContactCell):
     return cell.cell_height_m / (cell.d50c_m + np.asarray(gap_m))
 
 
+def method_used(cell: ContactCell, vp_method: str) -> str:
+    """The way Eq. 4 is solved for this cell: ``vp_method``, except that the closed form gives
+    way to the overdamped ODE where the normal-stress term it neglects exceeds
+    :data:`CLOSED_FORM_MAX_KAPPA` (a stiff binder, e.g. 1000 Pa·s at 400 kPa)."""
+    if vp_method == "closed_form" and cell.kappa > CLOSED_FORM_MAX_KAPPA:
+        return "overdamped_ode"
+    return vp_method
+
+
 def gap(t_s, cell: ContactCell, vp_method: str = "closed_form", ode_solver: str = "LSODA",
         ode_rtol: float = 1e-8):
-    """Gap D(t) [m] by the chosen way to solve Eq. 4 (``ModelOptions.vp_method``)."""
+    """Gap D(t) [m] by the chosen way to solve Eq. 4 (``ModelOptions.vp_method``, as
+    :func:`method_used` routes it)."""
+    vp_method = method_used(cell, vp_method)
     if vp_method == "closed_form":
         return gap_closed_form(t_s, cell)
     if vp_method == "overdamped_ode":
