@@ -199,7 +199,10 @@ def test_a_query_past_the_time_limit_is_stopped_with_one_line(tmp_path):
 def test_sigterm_and_ctrl_c_stop_a_running_query(signum, returncode):
     """The child prints 'running' from inside the endless query (an SQL function it calls),
     so the signal arrives while SQLite runs it."""
-    code = ("import sqlite3, sys\n"
+    # A process started in the background by a shell inherits SIGINT ignored, and the store
+    # rightly leaves an ignored signal ignored: the child restores Python's Ctrl-C first.
+    code = ("import signal, sqlite3, sys\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
             "from labtool.store.db import query_time_limit\n"
             "conn = sqlite3.connect(':memory:')\n"
             "conn.create_function('running', 0, lambda: print('running', flush=True) or 1)\n"

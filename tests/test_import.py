@@ -73,7 +73,10 @@ def test_fhwa_workbook_values(run, store):
     assert m.gmm == pytest.approx(2.683333333333333)
     assert m.binder_viscosity_pa_s == 0.28 and m.binder_viscosity_defaulted
     assert dict(zip(m.gradation.sieve_mm, m.gradation.pct_passing))[12.5] == pytest.approx(99.36666666666667)
-    assert m.gsb is None  # the sheet gives none: stays empty, never invented
+    # the workbook gives no Gsb; its as-built JMF's VMA and Va at Ndes imply one, by hand:
+    # Gmm·(1 - Va/100)·(100 - Pb)/(100 - VMA) = 2.683333·0.965·94.173333/83.312958
+    assert m.gsb == pytest.approx(2.683333333 * 0.965 * 94.173333333 / 83.312957650, rel=1e-8)
+    assert "VMA" in m.extra["gsb_source"]
     c = load_curve(store, "20RAP-R1")
     assert list(c.gyration) == list(range(51))
     assert c.pct_gmm[0] == pytest.approx(78.29) and c.pct_gmm[50] == pytest.approx(96.53)

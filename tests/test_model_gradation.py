@@ -81,12 +81,20 @@ def test_weights_sum_to_one_including_pan(name):
 def test_pan_lower_bound_barely_matters():
     mix = table1_mix("3N50")
     from labtool.model import predict_curve
-    curves = {rule: predict_curve(mix, 300, ModelOptions(pan_lower=rule), phi0=0.81,
-                                  phi0_source="test").phi
-              for rule in ("half_finest", "quarter_finest", "tenth_finest")}
-    base = curves["half_finest"]
-    assert np.max(np.abs(curves["quarter_finest"] - base)) < 2e-4
-    assert np.max(np.abs(curves["tenth_finest"] - base)) < 5e-4
+    def curves(compaction):
+        return {rule: predict_curve(mix, 300, ModelOptions(pan_lower=rule, compaction=compaction),
+                                    phi0=0.81, phi0_source="test").phi
+                for rule in ("half_finest", "quarter_finest", "tenth_finest")}
+
+    # the additive reading: the pan enters Eqs. 7-8 only
+    c = curves("additive")
+    assert np.max(np.abs(c["quarter_finest"] - c["half_finest"])) < 2e-4
+    assert np.max(np.abs(c["tenth_finest"] - c["half_finest"])) < 5e-4
+    # the terminal reading: the pan is also a class of the packing model that sets phi_T; the
+    # bound still moves phi by at most 0.1 / 0.2 %Gmm, under the replicate scatter (0.2-1.2)
+    c = curves("terminal")
+    assert np.max(np.abs(c["quarter_finest"] - c["half_finest"])) < 1.5e-3
+    assert np.max(np.abs(c["tenth_finest"] - c["half_finest"])) < 2.5e-3
 
 
 def test_missing_sieve_interpolates_236():
