@@ -507,6 +507,11 @@ class Store:
             curves, left_out = split_specimens(self.conn, target, every, include_flagged=include_flagged)
             result = mix_volumetrics(load_mix(self.conn, target), curves, crit, ndes)
             result["left_out"] = left_out
+            if not curves:  # every specimen left out: say which and why, not "no specimens"
+                why = (f"not available: its {len(left_out)} specimen{'s are' if len(left_out) > 1 else ' is'} left out "
+                       f"({'; '.join(sorted({x['reason'] for x in left_out}))}; --include-flagged averages flagged ones)")
+                result["not_available"] = {k: why if v == "not available: mix has no specimens" else v
+                                           for k, v in result["not_available"].items()}
             result["notes"] = result["notes"] + [f"specimen {x['id']} not averaged: {x['reason']}" for x in left_out]
             return Volumetrics("mix", target, result)
         if self.conn.execute("SELECT 1 FROM specimens WHERE id = ?", (target,)).fetchone() is None:

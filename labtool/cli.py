@@ -165,7 +165,7 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
     """
     from labtool.importers import limits
     from labtool.store.imports import import_checked
-    from labtool.store.watch import importable_files, outcome_line
+    from labtool.store.watch import importable_files, outcome_line, warning_lines
 
     obj.all_problems = all_problems
     options = dict(replace=replace, gmm_d2s=limits.GMM_D2S if gmm_d2s is None else gmm_d2s,
@@ -192,10 +192,7 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
     else:
         for o in outcomes:
             click.echo(outcome_line(o))
-    for o in outcomes:
-        for w in o.warnings:
-            click.echo(f"warning: {w}", err=True)
-    for w in flags:
+    for w in warning_lines(outcomes):
         click.echo(f"warning: {w}", err=True)
 
 

@@ -69,9 +69,12 @@ class LabtoolError(Exception):
         super().__init__("\n".join(self.lines()))
 
     def lines(self, limit: int | None = MAX_PROBLEMS) -> list[str]:
-        """One line per problem, at most ``limit`` (None: all) and a line counting the rest."""
-        shown = [str(p) for p in (self.problems if limit is None else self.problems[:limit])]
-        hidden = len(self.problems) - len(shown)
+        """One line per problem, at most ``limit``, and a line counting the rest; problems that
+        repeat down a column are folded into one line (``fold_repeats``). ``limit`` None: every
+        problem on a line of its own (``--all-problems``)."""
+        problems = self.problems if limit is None else fold_repeats(self.problems)
+        shown = [str(p) for p in (problems if limit is None else problems[:limit])]
+        hidden = len(problems) - len(shown)
         if hidden > 0:
             shown.append(f"... and {hidden} more problems not shown (--all-problems lists them all)")
         return shown
@@ -84,3 +87,34 @@ class LabtoolError(Exception):
 
 class ImportFailed(LabtoolError):
     """An import refused; nothing of it was written."""
+
+
+SHOWN_PLACES = 3
+"""A repeated problem names this many further places, then counts the rest."""
+
+NUMBER = re.compile(r"\d+(?:[.,]\d+)?")
+
+
+def fold_repeats(problems: list[Problem]) -> list[Problem]:
+    """Each kind of problem once per file, sheet and column: problems whose messages differ only
+    in their numbers (one unit mistake down a column, one date style in every row) become the
+    first of them, with the count and the next few rows. Order is kept."""
+    groups: dict[tuple, list[Problem]] = {}
+    for p in problems:
+        groups.setdefault((p.file, p.sheet, p.column, NUMBER.sub("#", p.message)), []).append(p)
+    out = []
+    for p in problems:
+        group = groups[(p.file, p.sheet, p.column, NUMBER.sub("#", p.message))]
+        if group[0] is not p:
+            continue
+        out.append(p if len(group) == 1 else Problem(p.file, f"{p.message} [{len(group)} times: {places(group)}]",
+                                                      p.sheet, p.row, p.column))
+    return out
+
+
+def places(group: list[Problem]) -> str:
+    """'rows 8, 9, 10 and 48 more' for the repeats after the first of a group."""
+    rest = group[1:]
+    shown = [str(q.row) if q.row is not None else "?" for q in rest[:SHOWN_PLACES]]
+    more = f" and {len(rest) - SHOWN_PLACES} more" if len(rest) > SHOWN_PLACES else ""
+    return f"also row{'s' if len(rest) > 1 else ''} {', '.join(shown)}{more}"

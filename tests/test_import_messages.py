@@ -61,15 +61,17 @@ def test_formula_cell_without_saved_value_reported_once(run, tmp_path):
     wb.save(tmp_path / "f.xlsx")
     err = run("import", MIX, tmp_path / "f.xlsx", expect=1).stderr.strip().splitlines()
     assert [ln.split(": ", 1)[0][-len("f.xlsx:Sheet:8:B"):] for ln in err if ":8:B" in ln] == ["f.xlsx:Sheet:8:B"]
-    assert sum(":9:B" in ln for ln in err) == 1 and len(err) == 2
+    assert len(err) == 1 and err[0].endswith("[2 times: also row 9]")  # the same problem in B9, folded
     assert all("formula has no saved value" in ln for ln in err)
+    err = run("import", MIX, tmp_path / "f.xlsx", "--all-problems", expect=1).stderr.strip().splitlines()
+    assert sum(":9:B" in ln for ln in err) == 1 and len(err) == 2
 
 
 def test_all_problems_lifts_the_cap(run, tmp_path):
     path = tmp_path / "many.csv"
     path.write_text(log_text("M-1", heights=[f"x{i}" for i in range(70)]))
-    err = run("import", MIX, path, expect=1).stderr.strip().splitlines()
-    assert len(err) == 51 and err[-1] == "... and 20 more problems not shown (--all-problems lists them all)"
+    err = run("import", MIX, path, expect=1).stderr.strip().splitlines()  # one kind of problem: one line
+    assert err == [f"{path}:8:B: height: 'x0' is not a number; expected a height in mm [70 times: also rows 9, 10, 11 and 66 more]"]
     err = run("import", MIX, path, "--all-problems", expect=1).stderr.strip().splitlines()
     assert len(err) == 70 and all("is not a number" in ln for ln in err)
     assert err[-1].endswith(f"many.csv:{8 + 69}:B: height: 'x69' is not a number; expected a height in mm")

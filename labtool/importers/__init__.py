@@ -15,7 +15,7 @@ from labtool.importers.mix_design import looks_like_mix_design, missing_gradatio
 from labtool.importers.parsed import ParsedFile
 from labtool.importers.sgc_log import ACCEPTED_HEADERS, header_candidate, looks_like_sgc_log, parse_sgc_log
 from labtool.importers.tables import read_table_file
-from labtool.errors import Problem
+from labtool.errors import Problem, fold_repeats
 
 
 def read_file(path: Path, display_name: str | None = None, date_format: str | None = None) -> ParsedFile:
@@ -73,6 +73,7 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
         else:
             parsed.problems.append(seen)
     parsed.problems = once_per_cell(parsed.problems)
+    parsed.warnings = fold_repeats(parsed.warnings)
     if not kinds and not parsed.problems:
         parsed.problems.append(Problem(name, "holds no SGC log, gravities or mix design; expected at least one (see docs/import-formats.md)"))
     distinct = sorted(set(kinds))

@@ -11,26 +11,32 @@ from __future__ import annotations
 import re
 
 from labtool.errors import column_letter
-from labtool.importers import limits
+from labtool.importers import limits, vocabulary
 from labtool.importers.cells import clean_text, norm_label, parse_number
 from labtool.importers.parsed import ParsedGmb, ParsedGmm, Where
 from labtool.importers.tables import Sheet
 from labtool.volumetrics.density import gmb_ssd, gmm_bowl, gmm_flask, ssd_absorption_pct
 
+def _lettered(letter: str, key: str) -> re.Pattern:
+    """A mass column: its letter first ('A', 'A dry mass (g)') or a spelling of the vocabulary."""
+    return re.compile(rf"^{letter}\b|{vocabulary.BY_KEY[key].pattern.pattern}")
+
+
 COLUMNS = {
     "test": re.compile(r"^(test|kind|type|property)$"),
-    "mix": re.compile(r"^(mix|mix id|mixture|job mix)$"),
-    "specimen": re.compile(r"^(specimen|specimen id|spec id)$"),
+    "mix": vocabulary.BY_KEY["mix_id"].pattern,
+    "specimen": re.compile(r"^(specimen|spec)( id| no| number| name)?$"),
     "sample": re.compile(r"^(sample|sample id|replicate|rep)$"),
     "method": re.compile(r"^method$"),
     "value": re.compile(r"^(value|g|specific gravity|result)$"),
-    "a": re.compile(r"^a\b|^(dry mass|mass dry|mass in air|dry mass in air|mass in air dry|dry weight|weight in air)\b"),
-    "b": re.compile(r"^b\b|^(ssd mass|mass ssd|ssd weight|weight ssd|ssd|mass surface dry|saturated surface dry mass|"
-                    r"mass saturated surface dry)\b"),
-    "c": re.compile(r"^c\b|^(mass in water|submerged mass|mass submerged|weight in water|submerged weight)\b"),
+    "a": _lettered("a", "mass"),
+    "b": _lettered("b", "mass_ssd"),
+    "c": _lettered("c", "mass_in_water"),
     "d": re.compile(r"^d\b|^flask( and| \+)? water\b"),
     "e": re.compile(r"^e\b|^flask( and| \+)? (water )?(and |\+ )?sample\b"),
 }
+"""Columns of a gravities sheet: the masses are the shared vocabulary's, also headed by their
+letter ('A dry mass (g)'); 'Sample' here is the Rice replicate, not the specimen."""
 
 
 def find_header(sheet: Sheet) -> tuple[int, dict[str, int]] | None:
@@ -127,9 +133,9 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
 
         test = norm_label(cell("test")) if "test" in cols else implied_test(cols)
         mix = clean_text(cell("mix"))
-        if test in ("gmm", "rice", "maximum specific gravity"):
+        if test == "rice" or vocabulary.BY_KEY["gmm"].matches(test):
             test = "gmm"
-        elif test in ("gmb", "bulk", "bulk specific gravity", "ssd"):
+        elif test in ("bulk", "ssd") or vocabulary.BY_KEY["gmb"].matches(test):
             test = "gmb"
         else:
             problems.append(where.problem(f"test '{cell('test')}' is not Gmm or Gmb; expected 'Gmm' (Rice) or 'Gmb' (bulk)", rown, column_letter(cols["test"])))

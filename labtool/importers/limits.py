@@ -26,6 +26,12 @@ BINDER_VISCOSITY_RANGE_PA_S = (0.001, 1000.0)
 GB_RANGE = (0.95, 1.15)
 SSD_ABSORPTION_LIMIT_PCT = 2.0
 """Above 2 % water absorption the SSD method is not valid (use T 331 / T 275)."""
+CORRECTION_FACTOR_RANGE = (0.95, 1.05)
+"""Plausible correction factor C = Gmb measured/Gmb estimated at the final gyration (AASHTO
+T 312). Gmb estimated treats the specimen as a smooth cylinder, so its surface texture moves C
+off 1 by a few per cent (0.985 on the sample data); a C off by more than 5 % means a wrong
+number: a mass mistyped by a digit, a final height 6 mm off (inches, a wrong row), another
+specimen's Gmb. Outside this range the specimen is imported with a warning naming it."""
 GMM_D2S = 0.014
 """Single-operator acceptable range of two Rice results (check: overridable)."""
 GMB_D2S = 0.02

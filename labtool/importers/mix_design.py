@@ -17,12 +17,12 @@ from __future__ import annotations
 import re
 
 from labtool.errors import column_letter
-from labtool.importers import limits
+from labtool.importers import limits, vocabulary
 from labtool.importers.cells import clean_text, norm_label, parse_number
 from labtool.importers.parsed import ParsedGmm, ParsedMix, Where
 from labtool.importers.tables import Sheet
 
-MIX_ID = re.compile(r"^(mix|mix id|mix design|mixture|job mix|jmf)( id| name)?$")
+MIX_ID = vocabulary.BY_KEY["mix_id"].pattern
 SIEVE = re.compile(r"^sieve( size)?( mm)?$|^sieve opening( mm)?$")
 
 PROPERTIES: list[tuple[str, re.Pattern, str]] = [
@@ -32,7 +32,7 @@ PROPERTIES: list[tuple[str, re.Pattern, str]] = [
     ("gsb", re.compile(r"^(gsb|aggregate bulk specific gravity|bulk specific gravity of aggregate)\b"), "number"),
     ("gse", re.compile(r"^(gse|effective specific gravity)\b"), "number"),
     ("gb", re.compile(r"^(gb|binder specific gravity)\b"), "number"),
-    ("gmm", re.compile(r"^(gmm|maximum specific gravity|rice)\b"), "number"),
+    ("gmm", vocabulary.BY_KEY["gmm"].pattern, "number"),
     ("binder_viscosity_pa_s", re.compile(r"^(binder )?viscosity\b"), "viscosity"),
     ("binder_grade", re.compile(r"^(binder grade|binder|pg|performance grade|binder pg)\b"), "text"),
     ("traffic_mesal", re.compile(r"^(design )?traffic\b|^esals?\b"), "number"),

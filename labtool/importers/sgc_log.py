@@ -21,36 +21,19 @@ import re
 from dataclasses import dataclass, field
 
 from labtool.errors import column_letter
-from labtool.importers import limits
+from labtool.importers import limits, vocabulary
 from labtool.importers.dates import DateError, normalise_date
 from labtool.importers.cells import INCH_MM, clean_text, is_number, norm_label, parse_number
 from labtool.importers.parsed import ParsedGmb, ParsedGmm, ParsedGyration, ParsedSpecimen, Where
 from labtool.importers.tables import Cell, Sheet
-
-# Metadata labels, matched on norm_label() of the label cell. Order matters: first match wins.
-META_LABELS: list[tuple[str, re.Pattern]] = [
-    ("specimen_id", re.compile(r"^(specimen|sample|spec)( id| no| number| name)?$|^id$")),
-    ("mix_id", re.compile(r"^(mix|mix id|mix design|mixture|job mix|jmf)( id| name| no)?$")),
-    ("mass", re.compile(r"^(specimen )?(mass|weight)\b")),
-    ("diameter", re.compile(r"^(mould |mold |specimen )?diameter\b")),
-    ("pressure", re.compile(r"^(ram |vertical |consolidation )?pressure\b")),
-    ("angle", re.compile(r"^(internal |external |gyration |gyratory )?angle\b")),
-    ("date", re.compile(r"^(test |compaction )?date$|^compacted on$")),
-    ("gyration_target", re.compile(r"^(gyration target|target gyrations|gyrations target|target|n design|ndes|design gyrations|number of gyrations target)\b")),
-    ("gmb", re.compile(r"^(gmb|bulk specific gravity)\b")),
-    ("temperature", re.compile(r"^(compaction |mould |mold |specimen )?temp(erature)?\b")),
-    ("compactor", re.compile(r"^(gyratory |sgc )?compactor( id| no| number| serial| serial no| name)?$|^sgc (id|no|number|serial)$")),
-    ("operator", re.compile(r"^(operator|technician|tech|compacted by)( name| id)?$")),
-    ("gmm", re.compile(r"^(gmm|maximum specific gravity|max specific gravity|theoretical maximum specific gravity|rice)\b")),
-]
+from labtool.volumetrics.density import gmb_ssd, ssd_absorption_pct
 
 FOOTER_LIKE = ("temperature", "compactor", "operator")
 """Compaction-record rows that a log writes after its table as often as before it: between
 two stacked blocks they stay with the block above (as other footer rows do)."""
 
-GYRATION_HEADER = re.compile(r"^(gyration|gyrations|gyr|n|no of gyrations|number of gyrations|gyration number|"
-                             r"cycle|cycles|rev|revs|revolution|revolutions)( no| number| count| n)?$")
-HEIGHT_HEADER = re.compile(r"^(specimen |sample )?(height|h|ht|hgt)( mm| in| inch| inches)?$")
+GYRATION_HEADER = vocabulary.BY_KEY["gyration"].pattern
+HEIGHT_HEADER = vocabulary.BY_KEY["height"].pattern
 PCT_GMM_HEADER = re.compile(r"^(pct gmm|gmm pct|pct of gmm|percent gmm|corrected pct gmm|pct gmm corrected)$")
 ACCEPTED_HEADERS = ("a gyration column ('Gyration', 'Gyration No.', 'N', 'Cycle', 'Rev') and a height column "
                     "('Height (mm)', 'Ht (mm)', 'Hgt', 'Specimen height', 'Height (in)') or a '%Gmm' column")
@@ -85,8 +68,7 @@ def _unit_scale(label: str, quantity: str) -> tuple[float, str | None]:
 
 
 def _meta_key(label: str) -> str | None:
-    norm = norm_label(label)
-    return next((key for key, pattern in META_LABELS if pattern.match(norm)), None)
+    return vocabulary.field_of(label)
 
 
 @dataclass
@@ -303,6 +285,8 @@ class _Spec:
     meta: dict = field(default_factory=dict)
     """key -> (value cell, normalised label, row0, col0)."""
     extra: dict = field(default_factory=dict)
+    labels: list = field(default_factory=list)
+    """Every label read for this specimen, as written (for a message about a missing field)."""
     last_row: int = 0
     gyrations: list = field(default_factory=list)
     last_h: float | None = None
@@ -488,6 +472,8 @@ def _take(spec: _Spec, groups, r: int, label: str, values, notes: list, where: W
     if got is None:
         return False
     col, value = got
+    if label not in spec.labels:
+        spec.labels.append(label)
     if key is None:
         if spec.id_col is None and len(values) > 1:
             return False  # a title or a note split into words, not a label and its value
@@ -610,14 +596,16 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
     hrow = h.row
     who = ""
 
-    def missing(label: str) -> None:
+    def missing(key: str, label: str) -> None:
         column = f" (column {column_letter(spec.id_col)})" if multi and spec.id_col is not None else ""
-        problems.append(where.problem(f"{who}missing {label}{column}; expected a '{label}' row above the gyration table", row=hrow + 1))
+        hint = vocabulary.missing_hint(key, spec.labels, [s for s in spec.labels if _meta_key(s) is None])
+        problems.append(where.problem(f"{who}missing {label}{column}; expected a '{label}' row above the gyration table"
+                                      f"{hint}", row=hrow + 1))
 
     def meta_text(key: str, label: str, required: bool) -> str | None:
         if key not in meta or clean_text(meta[key][0]) is None:
             if required:
-                missing(label)
+                missing(key, label)
             return None
         return clean_text(meta[key][0])
 
@@ -628,7 +616,7 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
     def meta_number(key: str, label: str, quantity: str | None, required: bool) -> float | None:
         if key not in meta or meta[key][0] is None:
             if required:
-                missing(label)
+                missing(key, label)
             return None
         value, norm, _, _ = meta[key]
         try:
@@ -655,6 +643,8 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
     target = meta_number("gyration_target", "Gyration target", None, False)
     gmb = meta_number("gmb", "Gmb", None, False)
     gmm = meta_number("gmm", "Gmm", None, False)
+    mass_ssd = meta_number("mass_ssd", "SSD mass (g)", "mass", False)
+    mass_in_water = meta_number("mass_in_water", "Mass in water (g)", "mass", False)
     date = None
     if "date" in meta and meta["date"][0] is not None:
         try:
@@ -663,7 +653,7 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
             problems.append(where.problem(f"{who}{exc}", *loc("date")))
         else:
             typed = clean_text(meta["date"][0])
-            if date is not None and typed is not None and typed.split(" ")[0] != date:
+            if date is not None and typed is not None and typed.split(" ")[0] != date and date_format is None:
                 warnings.append(where.problem(f"{who}date '{typed}' stored as {date} (ISO 8601)", *loc("date")))
     temperature = meta_number("temperature", "Temperature (°C)", None, False)
     if temperature is not None:
@@ -718,5 +708,25 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
         compaction_temp_c=temperature, compactor_id=compactor, operator=operator,
     )
     gmbs = [ParsedGmb(specimen_id, "value", gmb, at("gmb"), mix_id=mix_id)] if gmb is not None else []
+    if gmb is None and mass_ssd is not None and mass_in_water is not None:
+        gmbs = _gmb_from_masses(specimen_id, mix_id, mass, mass_ssd, mass_in_water, at("mass_ssd"), problems, warnings, who)
     gmms = [ParsedGmm(mix_id, f"log {specimen_id}", "value", gmm, at("gmm"))] if gmm is not None else []
     return s, gmbs, gmms
+
+
+def _gmb_from_masses(specimen_id: str, mix_id: str, dry_g: float | None, ssd_g: float, water_g: float, at: Where,
+                     problems: list, warnings: list, who: str) -> list[ParsedGmb]:
+    """A log that gives the specimen's masses in air, SSD and in water instead of its Gmb:
+    Gmb = A/(B − C) by the SSD method (AASHTO T 166), as a gravities sheet would give it."""
+    if dry_g is None:
+        return []
+    if ssd_g - water_g <= 0 or ssd_g < dry_g:
+        problems.append(at.problem(f"{who}masses in air {dry_g:g}, SSD {ssd_g:g}, in water {water_g:g} g are inconsistent; "
+                                   "expected SSD ≥ in air and SSD > in water"))
+        return []
+    absorption = ssd_absorption_pct(dry_g, ssd_g, water_g)
+    if absorption > limits.SSD_ABSORPTION_LIMIT_PCT:
+        warnings.append(at.problem(f"specimen {specimen_id}: water absorption {absorption:.2f} % exceeds 2.0 %; the SSD "
+                                   "method is not valid (use AASHTO T 331 or T 275)"))
+    return [ParsedGmb(specimen_id, "ssd", gmb_ssd(dry_g, ssd_g, water_g), at, mass_dry_g=dry_g, mass_ssd_g=ssd_g,
+                      mass_in_water_g=water_g, absorption_pct=absorption, mix_id=mix_id)]

@@ -314,6 +314,7 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
     if conflicts:
         raise ImportFailed(conflicts)
     _kept_gmb_warnings(conn, files, pending, events)
+    _door_warnings(conn, pending)
     for f, o in pending:
         if not o.added and not o.replaced:
             o.status = "unchanged"  # the imports row records the file; the records did not change
@@ -342,6 +343,33 @@ def _differs_from_store(conn: sqlite3.Connection, f: ParsedFile) -> bool:
             if old != content_hash(content):
                 return True
     return False
+
+
+def _door_warnings(conn, pending) -> None:
+    """What a wrong number at the door shows, said at import (docs/import-formats.md):
+    a specimen whose correction factor C = Gmb measured/Gmb estimated is outside
+    ``limits.CORRECTION_FACTOR_RANGE``, and a mix whose specimens have no Gmm (no Rice result
+    stored or in this import), with what will not be computed."""
+    from labtool.store.queries import load_curve
+
+    lo, hi = limits.CORRECTION_FACTOR_RANGE
+    no_gmm: dict[str, tuple[FileOutcome, list[str]]] = {}
+    for f, o in pending:
+        for s in f.specimens:
+            if s.curve_kind != "heights":
+                continue
+            c = load_curve(conn, s.id)
+            if c.correction is not None and not lo <= c.correction <= hi:
+                o.warnings.append(str(s.where.problem(
+                    f"specimen {s.id}: correction factor C = Gmb measured/Gmb estimated = {c.gmb:.3f}/{c.gmb / c.correction:.3f} "
+                    f"= {c.correction:.3f} is outside {lo:g}–{hi:g}; expected C near 1: check the mass, diameter, final "
+                    "height and Gmb of this specimen")))
+            if c.gmm is None:
+                no_gmm.setdefault(s.mix_id, (o, []))[1].append(s.id)
+    for mix_id, (o, ids) in no_gmm.items():
+        o.warnings.append(f"{o.file}: mix {mix_id} has no Gmm (no Rice result in the store or this import): %Gmm, air voids "
+                          f"and VFA of its specimen{'s' if len(ids) > 1 else ''} {', '.join(natural_sorted(ids))} will not be "
+                          "computed (VMA and the Gmb-based values will); import a Rice result for the mix")
 
 
 def _kept_gmb_warnings(conn, files: list[ParsedFile], pending, events: dict) -> None:

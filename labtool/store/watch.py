@@ -14,7 +14,7 @@ from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 
-from labtool.errors import LabtoolError
+from labtool.errors import NUMBER, SHOWN_PLACES, LabtoolError
 from labtool.importers.tables import TEXT_EXTENSIONS, WORKBOOK_EXTENSIONS
 from labtool.store.imports import FileOutcome, import_checked
 
@@ -40,6 +40,23 @@ def outcome_line(o: FileOutcome) -> str:
     added = ", ".join(f"{v} {k}" for k, v in o.added.items()) or "nothing new"
     extra = "".join(f"; replaced {v} {k}" for k, v in o.replaced.items())
     return f"{o.file}: {o.status} ({o.kind}): {added}{extra}"
+
+
+def warning_lines(outcomes: list[FileOutcome]) -> list[str]:
+    """The warnings of an import, each kind once: a warning that repeats in other files (the
+    same message but for its numbers and place) is given for the first file, with the count
+    and the next few files (``labtool.errors.fold_repeats`` already folded repeats within a file)."""
+    groups: dict[str, list[tuple[str, str]]] = {}
+    for o in outcomes:
+        for w in o.warnings:
+            rest = w[len(o.file):] if w.startswith(o.file) else w
+            groups.setdefault(NUMBER.sub("#", rest), []).append((o.file, w))
+    lines = []
+    for group in groups.values():
+        files = list(dict.fromkeys(f for f, _ in group[1:]))
+        shown = ", ".join(files[:SHOWN_PLACES]) + (f" and {len(files) - SHOWN_PLACES} more" if len(files) > SHOWN_PLACES else "")
+        lines.append(group[0][1] + (f" [{len(group)} files: also {shown}]" if files else ""))
+    return lines + [w for o in outcomes for w in o.replicate]
 
 
 def _now() -> str:

@@ -129,6 +129,15 @@ def _no_pct(g) -> str | None:
     return None if any(math.isfinite(x) for x in g) else "not available: no %Gmm (specimen and mix have no Gmm)"
 
 
+def _gmb_at_ndes_from_heights(curve: SpecimenCurve, levels: Levels | None) -> float | None:
+    """Gmb at Ndes of a height log with a measured Gmb, without Gmm: C·Gmb_est(Ndes) =
+    Gmb measured·h_final/h_Ndes; None when the log has no heights, no Gmb or no Ndes reading."""
+    if levels is None or curve.gmb_est is None or curve.correction is None:
+        return None
+    at = ix.pct_gmm_at(curve.gyration, curve.gmb_est, levels.ndes)
+    return None if at is None else curve.correction * at
+
+
 def level_volumetrics(curve: SpecimenCurve, mix: Mix, levels: Levels | None) -> tuple[dict, dict, list[str]]:
     """%Gmm at Nini, Ndes and Nmax, and Va, Gmb, VMA and VFA at Ndes of one specimen at
     ``levels``: (values, not_available, notes). The part of ``specimen_volumetrics`` that
@@ -160,7 +169,18 @@ def level_volumetrics(curve: SpecimenCurve, mix: Mix, levels: Levels | None) -> 
         notes.append(f"specimen Gmm {curve.gmm:g} differs from mix Gmm {mix.gmm:g}; "
                      "the specimen's (the one its %Gmm used) is used")
     pct_ndes = out["pct_gmm_ndes"]
-    if pct_ndes is None:
+    gmb_heights = _gmb_at_ndes_from_heights(curve, levels) if no_pct else None
+    if gmb_heights is not None:
+        # no Gmm, but Gmb at Ndes from the heights (C·Gmb_est, AASHTO T 312) gives VMA; Va and VFA need Gmm
+        out["gmb_ndes"] = gmb_heights
+        out["va"] = out["vfa"] = None
+        na["va"] = no_pct
+        why = _lacking(Gsb=mix.gsb, Pb=mix.pb_pct)
+        out["vma"] = f.vma_pct(gmb_heights, mix.gsb, mix.pb_pct) if why is None else None
+        if why is not None:
+            na["vma"] = why
+        na["vfa"] = _needs("Va", no_pct)
+    elif pct_ndes is None:
         out["gmb_ndes"] = out["va"] = out["vma"] = out["vfa"] = None
         for key in ("gmb_ndes", "va", "vma", "vfa"):
             na[key] = _needs("%Gmm at Ndes", na["pct_gmm_ndes"])
