@@ -302,6 +302,21 @@ class Store:
     def __repr__(self) -> str:
         return f"labtool.Store({str(self.path)!r})"
 
+    def _id(self, text: str | None, *kinds: str) -> str | None:
+        """The stored id a user typed (``labtool.store.ids``: exact, else the one id equal
+        ignoring case, else an error naming the nearest ids); an id like no stored one is
+        passed on as typed, for the command's own message."""
+        from labtool.store.ids import UnknownId, resolve
+
+        if text is None:
+            return None
+        try:
+            return resolve(self.conn, text, kinds or ("specimen",))[1]
+        except UnknownId as exc:
+            if exc.suggestions:
+                raise
+            return text
+
     def close(self) -> None:
         self.conn.close()
 
@@ -391,6 +406,7 @@ class Store:
         (list of notes), metadata (the log's other label/value rows, a dict), excluded (the
         reason given to ``exclude``, or None). Raises LabtoolError for an unknown mix.
         """
+        mix = self._id(mix, 'mix')
         import json
 
         from labtool.store.queries import load_curve, load_mix, specimen_rows
@@ -433,6 +449,7 @@ class Store:
     def curve(self, specimen: str) -> Curve:
         """One specimen's curve, recomputed from its stored heights and gravities (AASHTO
         T 312 correction; docs/volumetrics.md). Raises LabtoolError for an unknown id."""
+        specimen = self._id(specimen)
         from labtool.store.queries import load_curve
 
         return Curve(load_curve(self.conn, specimen))
@@ -453,6 +470,7 @@ class Store:
             specimen, mix, gyration, height_mm [mm], gmb_est [-], pct_gmm [% of Gmm],
             phi_mix [-]; ordered by mix, specimen and gyration.
         """
+        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         from labtool.store.queries import load_mix, specimen_rows
 
         if specimen is not None:
@@ -469,6 +487,8 @@ class Store:
     def history(self, target: str | None = None):
         """The audit trail (of one specimen or mix, or of the store), oldest first: one
         entry per import, replace, calibration, activation, deletion and migration."""
+        if target is not None and self.conn.execute("SELECT 1 FROM audit_log WHERE entity_id = ? LIMIT 1", (target,)).fetchone() is None:
+            target = self._id(target, 'specimen', 'mix')  # an id deleted or renamed keeps its history under its own name
         from labtool.store.audit import history
 
         return history(self.conn, target)
@@ -492,6 +512,7 @@ class Store:
             Average specimens flagged for no measured Gmb or water absorption > 2 % too
             (excluded specimens are never averaged; ``result["left_out"]`` lists them).
         """
+        target = self._id(target, 'mix', 'specimen')
         from labtool.store.queries import load_curve, load_curves, load_mix
         from labtool.store.status import split_specimens
         from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics, specimen_volumetrics
@@ -536,6 +557,7 @@ class Store:
         ndes : int, optional
             Design gyrations instead of the mix's.
         """
+        mix = self._id(mix, 'mix')
         from labtool.qc import qc_charts
 
         return qc_charts(self.conn, mix, criteria, date_from, date_to, ndes)
@@ -563,6 +585,7 @@ class Store:
         calibration : int, optional
             A stored calibration version instead of the active one.
         """
+        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         from labtool.calibration.predict import predict_mix
 
         phi0_source = "--phi0"
@@ -660,6 +683,7 @@ class Store:
         checks there, and with a calibration the model's predicted series (docs/design.md).
         JSON-ready dict; raises LabtoolError when the target is not bracketed (unless
         ``extrapolate``) or the design is unknown."""
+        design_id = self._id(design_id, 'design')
         from labtool.design import design_series, json_ready
 
         return json_ready(design_series(self.conn, design_id, target_va=target_va, criteria=criteria,
@@ -667,12 +691,14 @@ class Store:
 
     def exclude(self, specimen: str, reason: str) -> dict:
         """Leave ``specimen`` out of every mean, with the reason (audited)."""
+        specimen = self._id(specimen)
         from labtool.store.status import exclude
 
         return exclude(self.conn, specimen, reason)
 
     def include(self, specimen: str) -> dict:
         """Count an excluded ``specimen`` again (audited)."""
+        specimen = self._id(specimen)
         from labtool.store.status import include
 
         return include(self.conn, specimen)
@@ -710,6 +736,7 @@ class Store:
         force : bool
             Replace an existing sheet that labtool wrote (never any other file).
         """
+        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         import datetime as dt
 
         from labtool.report.render import path_inside, render_html, render_pdf, safe_name

@@ -75,6 +75,8 @@ LAZY_COMMANDS = {
     "backup": ("labtool.store.cli", "backup"),
     "check": ("labtool.store.cli", "check"),
     "restore": ("labtool.store.cli", "restore"),
+    "rename": ("labtool.store.cli", "rename"),
+    "delete": ("labtool.store.cli", "delete"),
     "restore-backup": ("labtool.store.cli", "restore_backup"),
     "dem": ("labtool.dem.cli", "dem_group"),
     "browse": ("labtool.store.cli", "browse"),

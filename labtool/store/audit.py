@@ -15,6 +15,8 @@ Actions in use (an action is free text; keep to these words so that ``history`` 
 - ``activate``: a calibration version made the active one (``replaced``: the previous one).
 - ``delete``: a record removed (call :func:`record` *before* the DELETE; a DELETE that was
   not announced is recorded by a trigger with user ``unknown``).
+- ``rename``: a specimen (and its Gmb) stored under a new id by ``labtool rename``
+  (``labtool.store.correct``); the old id gets a ``delete`` row naming the superseded copy.
 - ``restore``: a superseded record put back by ``labtool restore`` (``replaced`` names the
   ``superseded`` row now keeping the record it replaced), or a store restored from a backup
   by ``labtool restore-backup`` (entity ``store``).
@@ -37,7 +39,7 @@ from datetime import datetime, timezone
 from labtool import __version__
 from labtool.errors import LabtoolError
 
-ACTIONS = ("import", "replace", "restore", "calibrate", "activate", "delete", "migrate", "exclude", "include",
+ACTIONS = ("import", "replace", "restore", "calibrate", "activate", "delete", "rename", "migrate", "exclude", "include",
            "simulate")
 ENTITIES = ("file", "mix", "specimen", "gmm", "gmb", "calibration", "store", "dem_run")
 
@@ -145,7 +147,7 @@ def history(conn: sqlite3.Connection, target: str | None = None) -> list[dict]:
         if sup_id is not None:
             snap = conn.execute("SELECT snapshot FROM superseded WHERE id = ?", (sup_id,)).fetchone()
             entry["superseded"] = json.loads(snap[0]) if snap else None
-            if entry["superseded"] is not None and r["entity"] in SNAPSHOT_TABLES:
+            if entry["superseded"] is not None and r["entity"] in SNAPSHOT_TABLES and r["action"] != "delete":
                 entry["changes"] = changes_after(conn, r["entity"], r["entity_id"], sup_id, entry["superseded"])
         out.append(entry)
     return out
@@ -221,6 +223,10 @@ def describe(entry: dict) -> str:
     details = entry.get("details") or {}
     if "reason" in details:
         bits.append(f"reason: {details['reason']}")
+    if "renamed_to" in details:
+        bits.append(f"renamed to {details['renamed_to']}")
+    if "renamed_from" in details:
+        bits.append(f"renamed from {details['renamed_from']}")
     if "from_version" in details:
         bits.append(f"schema {details['from_version']} -> {details['to_version']}")
     if "restored_superseded_id" in details:

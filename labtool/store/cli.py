@@ -155,6 +155,59 @@ def restore(obj, record_id, superseded_id, as_json):
     click.echo(f"{result['entity']} {result['id']}: restored superseded #{result['restored']}{kept}")
 
 
+@click.command("rename")
+@click.argument("specimen")
+@click.argument("new_id")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def rename(obj, specimen, new_id, as_json):
+    """Give a specimen imported under a wrong id its right id (with its gyrations, Gmb and
+    exclusion). The old record is kept; 'labtool restore OLD_ID' undoes the rename.
+
+    \b
+    Example:
+      labtool rename 3n50-1 3N50-1
+    """
+    from labtool.store.correct import rename_specimen
+
+    result = rename_specimen(obj.conn, specimen, new_id)
+    if as_json:
+        echo_json(result)
+        return
+    click.echo(f"specimen {result['renamed']} renamed {result['to']} (the old record is kept as superseded "
+               f"#{result['superseded_id']}; 'labtool restore {result['renamed']}' undoes it)")
+
+
+@click.command("delete")
+@click.argument("target")
+@click.option("--reason", required=True, help="What was wrong (kept in the history).")
+@click.option("--rice", "rice", default=None, metavar="SAMPLE", help="Delete this Rice (Gmm) result of mix TARGET.")
+@click.option("--gmb", is_flag=True, help="Delete the Gmb result of specimen TARGET (the specimen stays).")
+@click.option("--json", "as_json", is_flag=True)
+@click.pass_obj
+def delete(obj, target, reason, rice, gmb, as_json):
+    """Delete a specimen (with its Gmb), a mix without specimens (with its Rice results), one
+    Rice result (--rice SAMPLE) or a specimen's Gmb (--gmb). What is deleted is kept:
+    'labtool restore --superseded N' puts it back.
+
+    \b
+    Example:
+      labtool delete 3N50-9 --reason "compacted from the wrong bag"
+      labtool delete 3N50 --rice 2 --reason "bowl not de-aired"
+    """
+    from labtool.store.correct import delete as do_delete
+
+    if rice is not None and gmb:
+        raise click.UsageError("give --rice or --gmb, not both")
+    result = do_delete(obj.conn, target, reason, rice=rice, gmb=gmb)
+    if as_json:
+        echo_json(result)
+        return
+    kept = ", ".join(f"#{i}" for i in result["superseded_ids"])
+    click.echo(f"{result['deleted']} {result['id']} deleted (kept as superseded {kept}; "
+               f"'labtool restore --superseded N' puts it back)")
+
+
 @click.command("restore-backup")
 @click.argument("backup_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True)

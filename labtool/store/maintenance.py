@@ -344,7 +344,7 @@ def _check_audit(conn, report: CheckReport) -> None:
         for key, import_id in conn.execute(sql):
             report.count("audit_rows")
             hit = conn.execute("SELECT 1 FROM audit_log WHERE entity = ? AND entity_id = ? AND import_id = ? "
-                               "AND action IN ('import', 'replace') LIMIT 1", (entity, key, import_id)).fetchone()
+                               "AND action IN ('import', 'replace', 'rename') LIMIT 1", (entity, key, import_id)).fetchone()
             if hit is None:
                 report.add(f"{entity} {key}: no audit row for its import #{import_id}; expected every stored record in 'labtool history'")
 

@@ -43,7 +43,12 @@ def current_snapshot(conn: sqlite3.Connection, entity: str, entity_id: str) -> d
 
 
 def latest_superseded(conn: sqlite3.Connection, record_id: str) -> int:
-    """The newest superseded version of mix or specimen ``record_id`` (a specimen first)."""
+    """The newest superseded version of mix or specimen ``record_id`` (a specimen first; an
+    id that differs only in letter case from one kept is that one, as ``labtool.store.ids`` resolves)."""
+    from labtool.store.ids import match
+
+    kept = [r[0] for r in conn.execute("SELECT DISTINCT entity_id FROM superseded WHERE entity IN ('specimen', 'mix')")]
+    record_id = match(record_id, kept) or record_id
     for entity in ("specimen", "mix"):
         row = conn.execute("SELECT max(id) FROM superseded WHERE entity = ? AND entity_id = ?", (entity, record_id)).fetchone()
         if row[0] is not None:
@@ -100,7 +105,29 @@ def restore(conn: sqlite3.Connection, superseded_id: int, *, command: str | None
         for child_row in snap.get(snap_key, []) if child else []:
             conn.execute(f"INSERT INTO {child} ({', '.join(child_row)}) VALUES ({', '.join('?' for _ in child_row)})",
                          list(child_row.values()))
+        if current is None:
+            _put_back_attached(conn, snap, entry, command)
+        renamed_to = snap.get("renamed_to")
+        if renamed_to is not None and _row_of(conn, table, keys, (renamed_to,)) is not None:
+            # undoing a rename: the record under the new id is kept in turn (restoring it renames again)
+            from labtool.store.correct import remove_specimen
+
+            kept = remove_specimen(conn, renamed_to, entry, command, {"renamed_to": key}, renamed_to=key)
+            replaced = {"superseded_id": kept, "renamed_to": renamed_to}
         audit.record(conn, "restore", entity, key, import_id=entry, command=command, replaced=replaced,
                      details={"restored_superseded_id": superseded_id, "restored_import_id": row.get("import_id")})
     return {"entity": entity, "id": key, "restored": superseded_id,
             "kept_as": None if replaced is None else replaced["superseded_id"], "entry": entry}
+
+
+def _put_back_attached(conn, snap: dict, entry: int, command: str) -> None:
+    """A deleted or renamed specimen's Gmb result and exclusion, kept with it (``labtool.store.correct``)."""
+    row = snap["row"]
+    for table, rows in snap.get("attached", {}).items():
+        for r in rows:
+            if conn.execute(f"SELECT 1 FROM {table} WHERE specimen_id = ?", (r["specimen_id"],)).fetchone() is not None:
+                continue  # a newer result was imported since: it stays
+            conn.execute(f"INSERT INTO {table} ({', '.join(r)}) VALUES ({', '.join('?' for _ in r)})", list(r.values()))
+            if table == "gmb_results":
+                audit.record(conn, "restore", "gmb", r["specimen_id"], mix_id=row["mix_id"], import_id=entry, command=command,
+                             details={"restored_import_id": r.get("import_id")})
