@@ -194,3 +194,9 @@ def test_a_warning_repeated_across_files_is_printed_once_with_a_count(run, tmp_p
                         f"[5 files: also {paths[1]}, {paths[2]}, {paths[3]} and 1 more]"]
     listed = json.loads(run("import", *_dated_logs(tmp_path, "14/06/2024", prefix="E"), "--json", "--dry-run").stdout)
     assert sum(len(f["warnings"]) for f in listed["files"]) == 3  # --json keeps every warning
+
+
+def test_docs_list_every_spelling():
+    docs = (ROOT / "docs" / "import-formats.md").read_text()
+    missing = [s for key in LOG_FIELDS for s in BY_KEY[key].spellings if f"`{s}`" not in docs]
+    assert missing == []
