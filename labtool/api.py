@@ -303,19 +303,10 @@ class Store:
         return f"labtool.Store({str(self.path)!r})"
 
     def _id(self, text: str | None, *kinds: str) -> str | None:
-        """The stored id a user typed (``labtool.store.ids``: exact, else the one id equal
-        ignoring case, else an error naming the nearest ids); an id like no stored one is
-        passed on as typed, for the command's own message."""
-        from labtool.store.ids import UnknownId, resolve
+        """The stored id a user typed (``labtool.store.ids.resolve_id``)."""
+        from labtool.store.ids import resolve_id
 
-        if text is None:
-            return None
-        try:
-            return resolve(self.conn, text, kinds or ("specimen",))[1]
-        except UnknownId as exc:
-            if exc.suggestions:
-                raise
-            return text
+        return resolve_id(self.conn, text, *kinds)
 
     def close(self) -> None:
         self.conn.close()
@@ -513,7 +504,7 @@ class Store:
             (excluded specimens are never averaged; ``result["left_out"]`` lists them).
         """
         target = self._id(target, 'mix', 'specimen')
-        from labtool.store.queries import load_curve, load_curves, load_mix
+        from labtool.store.queries import load_curve, load_curves, load_mix_as_used
         from labtool.store.status import split_specimens
         from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics, specimen_volumetrics
 
@@ -526,7 +517,7 @@ class Store:
             if not every:
                 raise LabtoolError(f"mix '{target}' has no specimens; expected compacted specimens to compute volumetrics")
             curves, left_out = split_specimens(self.conn, target, every, include_flagged=include_flagged)
-            result = mix_volumetrics(load_mix(self.conn, target), curves, crit, ndes)
+            result = mix_volumetrics(load_mix_as_used(self.conn, target), curves, crit, ndes)
             result["left_out"] = left_out
             if not curves:  # every specimen left out: say which and why, not "no specimens"
                 why = (f"not available: its {len(left_out)} specimen{'s are' if len(left_out) > 1 else ' is'} left out "
@@ -539,7 +530,7 @@ class Store:
             raise LabtoolError(f"'{target}' is neither a mix nor a specimen in the store; "
                                "expected an id from 'labtool mixes' or 'labtool specimens'")
         curve = load_curve(self.conn, target)
-        return Volumetrics("specimen", target, specimen_volumetrics(curve, load_mix(self.conn, curve.mix_id), crit, ndes))
+        return Volumetrics("specimen", target, specimen_volumetrics(curve, load_mix_as_used(self.conn, curve.mix_id), crit, ndes))
 
     def qc(self, mix: str, date_from: str | None = None, date_to: str | None = None, *,
            criteria: str | None = None, ndes: int | None = None) -> dict:
@@ -740,7 +731,7 @@ class Store:
         import datetime as dt
 
         from labtool.report.render import path_inside, render_html, render_pdf, safe_name
-        from labtool.report.sheet import mix_sheet, specimen_sheet
+        from labtool.report.sheet import mix_sheet, nothing_to_show, specimen_sheet
 
         if (mix is None) == (specimen is None):
             raise LabtoolError("report: give a mix or a specimen (one of them)")
@@ -763,6 +754,8 @@ class Store:
             except ValueError as exc:
                 raise LabtoolError(f"report: specimens {exc}") from None
             sheet = mix_sheet(self.conn, mix, specimens=chosen, **common)
+            if not force and (empty := nothing_to_show(sheet)):
+                raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
         target = Path(path) if path is not None else Path(".")
         if target.exists() and not target.is_dir() and target.suffix.lower() not in (".pdf", ".html"):
             raise LabtoolError(f"{target}: an existing file that is not a sheet; expected a folder, "

@@ -127,7 +127,7 @@ def test_log_without_gmm_is_reported_once_and_vma_is_computed(run, tmp_path):
     log.write_text(make.log("LAY-NG"))
     warnings = warning_lines(run("import", design, log))
     assert warnings == [f"warning: {log}: mix LAY has no Gmm (no Rice result in the store or this import): %Gmm, air "
-                        "voids and VFA of its specimen LAY-NG will not be computed (VMA and the Gmb-based values will); "
+                        "voids and VFA of its specimen LAY-NG will not be computed (Gmb at Ndes and VMA still are, from a measured Gmb); "
                         "import a Rice result for the mix"]
     out = json.loads(run("volumetrics", "LAY", "--ndes", "8", "--json").stdout)
     gmb_8 = 2.370 * H1[-1] / H1[8]  # Gmb measured·h_final/h_Ndes
@@ -200,3 +200,38 @@ def test_docs_list_every_spelling():
     docs = (ROOT / "docs" / "import-formats.md").read_text()
     missing = [s for key in LOG_FIELDS for s in BY_KEY[key].spellings if f"`{s}`" not in docs]
     assert missing == []
+
+
+# ---------------------------------------------------------------- one Gmm rule, empty sheets
+
+def test_trials_without_rice_use_the_design_rule_in_every_command(run, store):
+    run("import", ROOT / "sample_data" / "design-3N50" / "trials.xlsx")
+    rice = store.execute("SELECT avg(gmm) FROM gmm_results WHERE mix_id = '3N50-Pb5.5'").fetchone()[0]
+    gb, = {r[0] for r in store.execute("SELECT gb FROM mixes")}
+    gse = (100 - 5.5) / (100 / rice - 5.5 / gb)  # effective gravity of the trial with a Rice test (AASHTO R 35)
+    gmm_5 = 100 / ((100 - 5.0) / gse + 5.0 / gb)  # carried to Pb 5.0 %
+    listed = {r["id"]: r for r in json.loads(run("specimens", "--mix", "3N50-Pb5.0", "--json").stdout)}
+    assert listed["3N50-Pb5.0-1"]["gmm"] == pytest.approx(gmm_5, abs=1e-12)
+    design = json.loads(run("design", "3N50D", "--json").stdout)
+    trial = next(t for t in design["trials"] if t["mix"] == "3N50-Pb5.0")
+    assert trial["gmm"] == pytest.approx(gmm_5, abs=1e-12)
+    vol = json.loads(run("volumetrics", "3N50-Pb5.0", "--json").stdout)
+    assert vol["va"] == pytest.approx(trial["va"], abs=1e-9) and vol["dp"] == pytest.approx(trial["dp"], abs=1e-9)
+    assert load_curve(store, "3N50-Pb5.0-1").gmm == pytest.approx(gmm_5, abs=1e-12)  # what calibrate and sheets read
+    run("check")  # the SQL views keep the mix's own Rice results: check still agrees with them
+
+
+def test_a_sheet_with_nothing_to_show_is_not_written_unless_forced(run, tmp_path):
+    design = tmp_path / "design.csv"
+    design.write_text(MIX.read_text().replace("Gmm,2.486\n", ""))
+    log = tmp_path / "log.csv"
+    log.write_text(make.log("LAY-E", gmb_rows=()))
+    run("import", design, log)
+    sheet = tmp_path / "LAY.html"
+    err = run("report", "LAY", "-o", sheet, "--format", "html", expect=1).stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("labtool: report: mix LAY: nothing to show: its specimens give no %Gmm, "
+                                               "Gmb or volumetric value (LAY-E left out: no measured Gmb")
+    assert err[0].endswith("the sheet is not written (--force writes it anyway)")
+    assert not sheet.exists()
+    run("report", "LAY", "-o", sheet, "--format", "html", "--force")
+    assert sheet.exists()

@@ -170,12 +170,14 @@ def _selection(text: str | None):
 
 def _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, page_size, common,
             ndes, units, design_options, selection, force) -> list[dict]:
-    from labtool.report.sheet import mix_sheet, specimen_sheet
-
+    from labtool.report.sheet import mix_sheet, nothing_to_show, specimen_sheet
     from labtool.store.db import db_file
+    from labtool.store.ids import resolve_id
 
     suffix = "." + fmt
     conn = obj.conn
+    mix_id, specimen_id, design_id = (resolve_id(conn, mix_id, "mix"), resolve_id(conn, specimen_id),
+                                      resolve_id(conn, design_id, "design"))
     flagged = dict(include_flagged=design_options["include_flagged"])
     if specimen_id is not None:
         sheet, kind, ident = specimen_sheet(conn, specimen_id, ndes=ndes, **common), "specimen", specimen_id
@@ -184,6 +186,8 @@ def _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, pa
         sheet, kind, ident = design_sheet(conn, design_id, **common, **design_options), "design", design_id
     else:
         sheet, kind, ident = mix_sheet(conn, mix_id, ndes=ndes, specimens=selection, **common, **flagged), "mix", mix_id
+        if not force and (empty := nothing_to_show(sheet)):
+            raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
     path = _target(output, ident, suffix)
     out = OutputFile(path, fmt, force=force, store=db_file(conn))
     pages = _write(sheet, out, fmt, linear, page_size, worker, units)()

@@ -507,13 +507,13 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     from labtool.importers import limits
     from labtool.qc.series import log_gmm, mix_limits, point, quantity_charts
     from labtool.store.imports import replicate_warnings
-    from labtool.store.queries import compaction_date, iter_curves, load_mix, specimen_rows
+    from labtool.store.queries import compaction_date, iter_curves, load_mix_as_used, specimen_rows
     from labtool.store.status import exclusions, left_out_sentence, status_of
     from labtool.volumetrics import CriteriaError, load_criteria, specimen_volumetrics
     from labtool.volumetrics.analysis import combine_specimens
 
     selection = specimens if isinstance(specimens, Selection) else Selection.parse(specimens)
-    mix = load_mix(conn, mix_id)
+    mix = load_mix_as_used(conn, mix_id)
     try:
         crit = load_criteria(criteria)
     except CriteriaError as exc:
@@ -605,6 +605,25 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
                  drawn=tuple(latest) if latest is not None else None)
 
 
+def nothing_to_show(sheet: Sheet) -> str | None:
+    """Why a mix sheet would show no measured number (the mix has specimens, but none gives
+    %Gmm, Gmb at Ndes or any volumetric quantity); None when it has something to show."""
+    d = sheet.data
+    if d["header"].get("kind") != "mix" or (not d["specimens"] and not d["left_out"]):
+        return None
+    from labtool.volumetrics.analysis import SPECIMEN_QUANTITIES
+
+    vol = d["volumetrics"]
+    if any(vol.get(k) is not None for k in SPECIMEN_QUANTITIES):
+        return None
+    na = vol.get("not_available", {})
+    why = na.get("pct_gmm_ndes") or na.get("vma") or "no specimen gives a value"
+    if not vol.get("n_specimens") and d["left_out"]:
+        why = "; ".join(f"{x['id']} left out: {x['reason']}" for x in d["left_out"][:LISTED_IDS])
+    return (f"mix {d['mix']['id']}: nothing to show: its specimens give no %Gmm, Gmb or volumetric value "
+            f"({why.removeprefix('not available: ')})")
+
+
 def _residual_summary(residuals: list[dict]) -> dict | None:
     """RMSE over every specimen of the mix: count, mean, largest and how many exceed
     REPRESENT_RMSE_PCT."""
@@ -627,9 +646,9 @@ def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: dict | str | N
     d = full.data
     vol = next((v for v in d["specimen_volumetrics"] if v["specimen_id"] == specimen_id), None)
     if vol is None:  # left out of the mix's means: its own numbers still belong on its sheet
-        from labtool.store.queries import load_mix
+        from labtool.store.queries import load_mix_as_used
         from labtool.volumetrics import specimen_volumetrics
-        vol = specimen_volumetrics(curve, load_mix(conn, curve.mix_id), criteria, ndes)
+        vol = specimen_volumetrics(curve, load_mix_as_used(conn, curve.mix_id), criteria, ndes)
     spec = next(s for s in d["specimens"] if s["id"] == specimen_id)
     residuals = [r for r in d["residuals"] if r["specimen_id"] == specimen_id]
     mix = d["mix"]

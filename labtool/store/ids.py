@@ -79,6 +79,14 @@ def resolve(conn: sqlite3.Connection, text: str, kinds: tuple[str, ...] = ("spec
     raise UnknownId(f"{what} '{text}' is not in the store{hint}", near)
 
 
-def resolve_id(conn: sqlite3.Connection, text: str | None, kind: str = "specimen") -> str | None:
-    """The stored id of one kind (None stays None); see :func:`resolve`."""
-    return None if text is None else resolve(conn, text, (kind,))[1]
+def resolve_id(conn: sqlite3.Connection, text: str | None, *kinds: str) -> str | None:
+    """The stored id a command was given (None stays None): as :func:`resolve`, except that an
+    id like no stored one is passed on as typed, for the command's own message about it."""
+    if text is None:
+        return None
+    try:
+        return resolve(conn, text, kinds or ("specimen",))[1]
+    except UnknownId as exc:
+        if exc.suggestions:
+            raise
+        return text

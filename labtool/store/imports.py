@@ -369,7 +369,7 @@ def _door_warnings(conn, pending) -> None:
     for mix_id, (o, ids) in no_gmm.items():
         o.warnings.append(f"{o.file}: mix {mix_id} has no Gmm (no Rice result in the store or this import): %Gmm, air voids "
                           f"and VFA of its specimen{'s' if len(ids) > 1 else ''} {', '.join(natural_sorted(ids))} will not be "
-                          "computed (VMA and the Gmb-based values will); import a Rice result for the mix")
+                          "computed (Gmb at Ndes and VMA still are, from a measured Gmb); import a Rice result for the mix")
 
 
 def _kept_gmb_warnings(conn, files: list[ParsedFile], pending, events: dict) -> None:

@@ -379,7 +379,7 @@ def _check_views(conn, report: CheckReport) -> None:
     # a specimen without gyration rows is reported by the orphan check
     for (sid,) in conn.execute("SELECT id FROM specimens s WHERE EXISTS (SELECT 1 FROM gyrations g "
                                "WHERE g.specimen_id = s.id) ORDER BY id").fetchall():
-        c = load_curve(conn, sid)
+        c = load_curve(conn, sid, own_rice_only=True)  # the views use the mix's own Rice results only
         rows = conn.execute("SELECT gyration, height_mm, gmb_est, pct_gmm, phi_mix FROM curves WHERE specimen_id = ? "
                             "ORDER BY gyration", (sid,)).fetchall()
         report.count("view_curve_rows", len(rows))

@@ -35,6 +35,42 @@ def mix_gmm(conn: sqlite3.Connection, mix_id: str) -> float | None:
     return row[0] if row[1] else None
 
 
+def specimen_gmm(conn: sqlite3.Connection, mix_id: str) -> tuple[float | None, str]:
+    """(Gmm, where it came from) that the specimens of a mix use: the one rule every command
+    follows (specimens, volumetrics, calibrate, design, sheets, export; docs/volumetrics.md).
+
+    The mean of the mix's Rice results (AASHTO T 209); for a trial of a design series (a mix
+    with a Design ID) without a Rice result of its own, the design rule of
+    ``labtool.design.series.trial_gmm`` (its own Gse, else the Gse of the series' trial with a
+    Rice test nearest in Pb, carried to its Pb); otherwise none. Design mode only: a mix
+    without a Design ID (production) uses its own Rice results alone."""
+    rice = mix_gmm(conn, mix_id)
+    if rice is not None:
+        return rice, "Rice test of this mix"
+    row = conn.execute("SELECT design_id FROM mixes WHERE id = ?", (mix_id,)).fetchone()
+    if row is None or row["design_id"] is None:
+        return None, "no Rice result"
+    from labtool.design.series import trial_gmm, trial_mixes
+
+    try:
+        trials = trial_mixes(conn, row["design_id"])
+    except LabtoolError:  # a series that is no series (mixed Ndes): each trial on its own Rice
+        return None, "no Rice result"
+    mix = next(t for t in trials if t.id == mix_id)
+    return trial_gmm(mix, trials)
+
+
+def load_mix_as_used(conn: sqlite3.Connection, mix_id: str) -> Mix:
+    """:func:`load_mix` with the Gmm its specimens use (:func:`specimen_gmm`), for the
+    volumetrics of a mix (Gse, Pba, Pbe and DP follow from it)."""
+    mix = load_mix(conn, mix_id)
+    if mix.gmm is None:
+        from dataclasses import replace
+
+        mix = replace(mix, gmm=specimen_gmm(conn, mix_id)[0])
+    return mix
+
+
 def load_mix(conn: sqlite3.Connection, mix_id: str) -> Mix:
     """One stored mix design as a :class:`labtool.records.Mix`.
 
@@ -97,18 +133,21 @@ def specimen_rows(conn: sqlite3.Connection, mix_id: str | None = None) -> list[s
     return natural_sorted(conn.execute(sql, args).fetchall(), key=lambda r: (r["mix_id"], r["id"]))
 
 
-def load_curve(conn: sqlite3.Connection, specimen_id: str, gmm: float | None = None) -> SpecimenCurve:
+def load_curve(conn: sqlite3.Connection, specimen_id: str, gmm: float | None = None, *,
+               own_rice_only: bool = False) -> SpecimenCurve:
     """A specimen with its %Gmm at every gyration, recomputed from heights and gravities.
 
-    ``gmm`` replaces the mix's Gmm (the mean of its Rice results), e.g. a trial mix's Gmm
-    estimated from another trial's effective gravity."""
+    ``gmm`` replaces the Gmm the mix's specimens use (:func:`specimen_gmm`); ``own_rice_only``:
+    the mix's own Rice results only, as the SQL views compute it."""
     row = conn.execute(
         "SELECT s.*, b.gmb, b.absorption_pct FROM specimens s LEFT JOIN gmb_results b ON b.specimen_id = s.id WHERE s.id = ?",
         (specimen_id,)).fetchone()
     if row is None:
         raise LabtoolError(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
     g = conn.execute("SELECT n, height_mm, pct_gmm_reported FROM gyrations WHERE specimen_id = ? ORDER BY n", (specimen_id,)).fetchall()
-    return _curve(row, g, gmm if gmm is not None else mix_gmm(conn, row["mix_id"]))
+    if gmm is None:
+        gmm = mix_gmm(conn, row["mix_id"]) if own_rice_only else specimen_gmm(conn, row["mix_id"])[0]
+    return _curve(row, g, gmm)
 
 
 def _curve(row, g: list, gmm: float | None) -> SpecimenCurve:
@@ -188,7 +227,7 @@ def iter_curves(conn: sqlite3.Connection, mix_id: str, specimen_ids=None):
     """The curves of a mix one at a time (``specimen_ids``: only these, in this order;
     default every specimen in id order), so that a mix of thousands of specimens is never
     held in memory at once. Same values as ``load_curve``."""
-    gmm = mix_gmm(conn, mix_id)
+    gmm = specimen_gmm(conn, mix_id)[0]
     if specimen_ids is None:
         specimen_ids = natural_sorted(r[0] for r in conn.execute("SELECT id FROM specimens WHERE mix_id = ?", (mix_id,)))
     for specimen_id in specimen_ids:

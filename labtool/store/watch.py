@@ -46,16 +46,18 @@ def warning_lines(outcomes: list[FileOutcome]) -> list[str]:
     """The warnings of an import, each kind once: a warning that repeats in other files (the
     same message but for its numbers and place) is given for the first file, with the count
     and the next few files (``labtool.errors.fold_repeats`` already folded repeats within a file)."""
-    groups: dict[str, list[tuple[str, str]]] = {}
+    groups: dict[str, dict[str, list[str]]] = {}  # message with its numbers blanked -> file -> its warnings
     for o in outcomes:
         for w in o.warnings:
             rest = w[len(o.file):] if w.startswith(o.file) else w
-            groups.setdefault(NUMBER.sub("#", rest), []).append((o.file, w))
+            groups.setdefault(NUMBER.sub("#", rest), {}).setdefault(o.file, []).append(w)
     lines = []
-    for group in groups.values():
-        files = list(dict.fromkeys(f for f, _ in group[1:]))
-        shown = ", ".join(files[:SHOWN_PLACES]) + (f" and {len(files) - SHOWN_PLACES} more" if len(files) > SHOWN_PLACES else "")
-        lines.append(group[0][1] + (f" [{len(group)} files: also {shown}]" if files else ""))
+    for by_file in groups.values():
+        first, *others = by_file
+        shown = ", ".join(others[:SHOWN_PLACES]) + (f" and {len(others) - SHOWN_PLACES} more" if len(others) > SHOWN_PLACES else "")
+        own = by_file[first]  # the first file's own warnings (several mixes, say) each keep their line
+        lines.append(own[0] + (f" [{len(by_file)} files: also {shown}]" if others else ""))
+        lines.extend(own[1:])
     return lines + [w for o in outcomes for w in o.replicate]
 
 
