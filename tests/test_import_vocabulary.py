@@ -10,6 +10,7 @@ import json
 import math
 import re
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -120,12 +121,18 @@ def warning_lines(result) -> list[str]:
     return [line for line in result.stderr.splitlines() if line.startswith("warning:")]
 
 
-def test_log_without_gmm_is_reported_once_and_vma_is_computed(run, tmp_path):
+def _mix_without_gmm(run, tmp_path, specimen: str, gmb_rows=(("Gmb", "2.370"),)):
+    """Mix LAY without its Gmm row and one log of it; returns (design, log, import result)."""
     design = tmp_path / "design.csv"
     design.write_text(MIX.read_text().replace("Gmm,2.486\n", ""))
     log = tmp_path / "log.csv"
-    log.write_text(make.log("LAY-NG"))
-    warnings = warning_lines(run("import", design, log))
+    log.write_text(make.log(specimen, gmb_rows=gmb_rows))
+    return design, log, run("import", design, log)
+
+
+def test_log_without_gmm_is_reported_once_and_vma_is_computed(run, tmp_path):
+    _, log, result = _mix_without_gmm(run, tmp_path, "LAY-NG")
+    warnings = warning_lines(result)
     assert warnings == [f"warning: {log}: mix LAY has no Gmm (no Rice result in the store or this import): %Gmm, air "
                         "voids and VFA of its specimen LAY-NG will not be computed (Gmb at Ndes and VMA still are, from a measured Gmb); "
                         "import a Rice result for the mix"]
@@ -137,11 +144,7 @@ def test_log_without_gmm_is_reported_once_and_vma_is_computed(run, tmp_path):
 
 
 def test_a_mix_whose_only_specimen_is_left_out_says_so(run, tmp_path):
-    design = tmp_path / "design.csv"
-    design.write_text(MIX.read_text().replace("Gmm,2.486\n", ""))
-    log = tmp_path / "log.csv"
-    log.write_text(make.log("LAY-NB", gmb_rows=()))
-    run("import", design, log)
+    _mix_without_gmm(run, tmp_path, "LAY-NB", gmb_rows=())
     out = json.loads(run("volumetrics", "LAY", "--json").stdout)
     assert out["not_available"]["pct_gmm_ndes"] == ("not available: its 1 specimen is left out (no measured Gmb: %Gmm not corrected (C = 1); "
                                                     "--include-flagged averages flagged ones)")
@@ -222,11 +225,7 @@ def test_trials_without_rice_use_the_design_rule_in_every_command(run, store):
 
 
 def test_a_sheet_with_nothing_to_show_is_not_written_unless_forced(run, tmp_path):
-    design = tmp_path / "design.csv"
-    design.write_text(MIX.read_text().replace("Gmm,2.486\n", ""))
-    log = tmp_path / "log.csv"
-    log.write_text(make.log("LAY-E", gmb_rows=()))
-    run("import", design, log)
+    _mix_without_gmm(run, tmp_path, "LAY-E", gmb_rows=())
     sheet = tmp_path / "LAY.html"
     err = run("report", "LAY", "-o", sheet, "--format", "html", expect=1).stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("labtool: report: mix LAY: nothing to show: its specimens give no %Gmm, "
@@ -235,3 +234,31 @@ def test_a_sheet_with_nothing_to_show_is_not_written_unless_forced(run, tmp_path
     assert not sheet.exists()
     run("report", "LAY", "-o", sheet, "--format", "html", "--force")
     assert sheet.exists()
+
+
+def test_export_design_writes_the_design_workbook(run, tmp_path):
+    from openpyxl import load_workbook
+
+    run("import", ROOT / "sample_data" / "design-3N50" / "trials.xlsx")
+    design = json.loads(run("design", "3N50D", "--json").stdout)
+    out = tmp_path / "3N50D.xlsx"
+    assert "workbook of design 3N50D" in run("export", "--design", "3n50d", "-o", out).stdout
+    wb = load_workbook(out)
+    assert wb.sheetnames == ["Optimum", "Trials", "Properties vs Pb", "Specimens"]
+    optimum = {r[0]: r[1] for r in wb["Optimum"].iter_rows(min_row=2, values_only=True)}
+    assert optimum["optimum Pb (%)"] == pytest.approx(design["optimum_pb"], abs=1e-12)
+    trials = list(wb["Trials"].iter_rows(min_row=2, values_only=True))
+    assert [(t[0], t[1]) for t in trials] == [(t["mix"], t["pb_pct"]) for t in design["trials"]]
+    assert [t[5] for t in trials] == pytest.approx([t["va"] for t in design["trials"]], abs=1e-12)
+    fitted = {round(r[0], 2): r for r in wb["Properties vs Pb"].iter_rows(min_row=2, values_only=True)
+              if isinstance(r[0], float | int)}
+    va_fit, vma_fit = design["fits"]["va"], design["fits"]["vma"]
+
+    def at_5_5(fit):  # a polynomial fit by its coefficients; a piecewise-linear one passes through the trial at 5.5 %
+        return float(np.polyval(fit["coefficients"], 5.5)) if fit["coefficients"] else fit["values"][fit["pb_pct"].index(5.5)]
+
+    va, vma = at_5_5(va_fit), at_5_5(vma_fit)
+    assert fitted[5.5][1] == pytest.approx(va, abs=1e-12) and fitted[5.5][2] == pytest.approx(vma, abs=1e-12)
+    assert fitted[5.5][3] == pytest.approx(100 * (vma - va) / vma, abs=1e-12)  # VFA from the fits
+    assert len(list(wb["Specimens"].iter_rows(min_row=2))) == 12
+    assert "did you mean '3N50D'?" in run("export", "--design", "3N50", "-o", out, expect=1).stderr

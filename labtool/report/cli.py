@@ -256,7 +256,9 @@ class _plain:
 
 
 @click.command("export")
-@click.argument("mix_id")
+@click.argument("mix_id", required=False)
+@click.option("--design", "design_id", default=None, help="Export this trial series' design workbook instead of a mix's.")
+@click.option("--target-va", type=float, default=4.0, show_default=True, help="With --design: air voids at Ndes to design for, %.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Workbook to write (.xlsx).")
 @click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
@@ -265,23 +267,37 @@ class _plain:
 @click.option("--date", "date_text", default=None, help="Date recorded in the workbook, YYYY-MM-DD.")
 @click.option("--force", is_flag=True, help="Replace an existing workbook that labtool exported (never other files).")
 @click.pass_obj
-def export_cmd(obj, mix_id, output, criteria, ndes, lab, date_text, force):
+def export_cmd(obj, mix_id, design_id, target_va, output, criteria, ndes, lab, date_text, force):
     """Write the numbers of MIX's sheet to an Excel workbook, one worksheet per section
-    (unrounded values; curves gyration by gyration; every specimen, however many).
+    (unrounded values; curves gyration by gyration; every specimen, however many). With
+    --design, the design workbook of a trial series: the optimum with its checks, the trials,
+    the six properties against Pb (fitted) and the specimens.
 
     \b
     Example:
       labtool export 3N50 -o 3N50.xlsx
+      labtool export --design 3N50D -o 3N50D.xlsx
     """
-    from labtool.report.export import write_workbook
+    from labtool.report.export import write_design_workbook, write_workbook
     from labtool.report.sheet import mix_sheet
     from labtool.store.db import db_file
+    from labtool.store.ids import resolve_id
 
+    if (mix_id is None) == (design_id is None):
+        raise click.UsageError("give MIX or --design ID (one of them)")
     if output.suffix.lower() != ".xlsx":
         raise click.BadParameter(f"{output}: expected a .xlsx file name", param_hint="-o")
-    sheet = mix_sheet(obj.conn, mix_id, criteria=criteria, lab=lab, date=_date(date_text), ndes=ndes,
-                      specimens="all")
+    if design_id is not None:
+        from labtool.report.design_sheet import design_sheet
+
+        design_id = resolve_id(obj.conn, design_id, "design")
+        sheet, write, what = (design_sheet(obj.conn, design_id, criteria=criteria, lab=lab, date=_date(date_text),
+                                           target_va=target_va), write_design_workbook, f"design {design_id}")
+    else:
+        mix_id = resolve_id(obj.conn, mix_id, "mix")
+        sheet, write, what = (mix_sheet(obj.conn, mix_id, criteria=criteria, lab=lab, date=_date(date_text), ndes=ndes,
+                                        specimens="all"), write_workbook, f"mix {mix_id}")
     output.parent.mkdir(parents=True, exist_ok=True)
     with removed_on_terminate(), OutputFile(output, "xlsx", force=force, store=db_file(obj.conn)) as tmp:
-        write_workbook(sheet, tmp)
-    click.echo(f"{output}: workbook of mix {mix_id}")
+        write(sheet, tmp)
+    click.echo(f"{output}: workbook of {what}")

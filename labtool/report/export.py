@@ -193,3 +193,72 @@ def _curves(ws, sheet: Sheet) -> None:
             pred[int(n)] = (float(p["pct_gmm"][k]), lo, hi)
     rows = [[n, *pred.get(n, (None, None, None)), *[mv.get(n) for mv in measured]] for n in sorted(ns)]
     _table(ws, header, rows, ["0"] + ["0.000"] * (len(header) - 1))
+
+
+DESIGN_TRIAL_COLUMNS = (
+    ("mix", "trial", None), ("pb_pct", "Pb (%)", "0.00"), ("gmm", "Gmm", "0.000"), ("gmm_source", "Gmm from", None),
+    ("n_specimens", "specimens", "0"), ("va", "Va (%)", "0.00"), ("vma", "VMA (%)", "0.00"), ("vfa", "VFA (%)", "0.0"),
+    ("pct_gmm_nini", "%Gmm at Nini", "0.00"), ("pct_gmm_ndes", "%Gmm at Ndes", "0.00"),
+    ("pct_gmm_nmax", "%Gmm at Nmax", "0.00"), ("dp", "DP", "0.00"), ("gmb", "Gmb at Ndes", "0.000"),
+)
+PB_STEP_PCT = 0.05
+"""Pb step of the fitted properties table [% by mass of mix]."""
+
+
+def write_design_workbook(sheet: Sheet, path: Path) -> None:
+    """Write a design sheet's numbers (``labtool.report.design_sheet``) to ``path`` (.xlsx):
+    the trials, the six properties against Pb (each trial's value and the fitted line, every
+    PB_STEP_PCT), the optimum with its checks, and the specimens."""
+    from openpyxl import Workbook
+
+    from labtool.design.series import evaluate
+    from labtool.report.design_sheet import PLOTTED
+
+    d = sheet.data
+    design = d["design"]
+    wb = Workbook()
+    ws = wb.active
+    ws.title = "Optimum"
+    rows = [["design", d["header"]["id"], None, None, None], ["target Va (%)", design["target_va"], None, None, None],
+            ["optimum Pb (%)", design["optimum_pb"], None, None, None],
+            ["extrapolated", "yes" if design["extrapolated"] else "no", None, None, None],
+            ["Gmm of the trials", design["gmm_method"], None, None, None]]
+    rows += [[r["label"], r["value"], r["unit"], (r["check"] or {}).get("limit"),
+              None if r["check"] is None else {True: "pass", False: "FAIL", None: "n/a"}[r["check"]["pass"]]]
+             for r in d["optimum_rows"]]
+    _table(ws, ["quantity", "value", "unit", "limit", "check"], rows, [None, "0.000", None, None, None])
+
+    ws = wb.create_sheet("Trials")
+    _table(ws, [label for _, label, _ in DESIGN_TRIAL_COLUMNS],
+           [[t.get(key) for key, _, _ in DESIGN_TRIAL_COLUMNS] for t in d["trials"]],
+           [fmt for _, _, fmt in DESIGN_TRIAL_COLUMNS])
+
+    ws = wb.create_sheet("Properties vs Pb")
+    fits = design["fits"]
+    pbs = [t["pb_pct"] for t in d["trials"]]
+    steps = int(round((max(pbs) - min(pbs)) / PB_STEP_PCT))
+    grid = [min(pbs) + k * PB_STEP_PCT for k in range(steps + 1)]
+    header = ["Pb (%)"] + [f"{label} ({unit}), fitted" for _, label, unit, _ in PLOTTED]
+    table = [[pb] + [_fitted(fits, key, pb, evaluate) for key, *_ in PLOTTED] for pb in grid]
+    end = _table(ws, header, table, ["0.00"] + [_decimals(dg) for *_, dg in PLOTTED])
+    kinds = [["fit"] + [fits[key]["kind"] if fits.get(key) else "100·(VMA − Va)/VMA" if key == "vfa" else None
+                        for key, *_ in PLOTTED]]
+    _table(ws, ["", *(label for _, label, _, _ in PLOTTED)], kinds, start=end + 1)
+
+    ws = wb.create_sheet("Specimens")
+    specimens = d["specimens"]
+    keys = list(dict.fromkeys(k for s in specimens for k in s if not isinstance(s[k], (dict, list))))
+    _table(ws, keys, [[s.get(k) for k in keys] for s in specimens])
+    buffer = io.BytesIO()
+    wb.save(buffer)
+    Path(path).write_bytes(buffer.getvalue())
+
+
+def _fitted(fits: dict, key: str, pb: float, evaluate) -> float | None:
+    """A property's fitted value at ``pb``; VFA from the Va and VMA fits, VFA = 100·(VMA − Va)/VMA."""
+    if fits.get(key) is not None:
+        return evaluate(fits[key], pb)
+    if key == "vfa" and fits.get("va") and fits.get("vma"):
+        vma = evaluate(fits["vma"], pb)
+        return 100.0 * (vma - evaluate(fits["va"], pb)) / vma
+    return None
