@@ -640,7 +640,7 @@ class Store:
 
         free_list = parse_list(names(free) if free else None, FREE_CHOICES, "--free parameter")
         pooled = DEFAULT_POOL if pool is None else parse_list(names(pool), POOL_CHOICES, "--pool parameter")
-        run = calibrate(self.conn, mix_ids=tuple(mixes), free=free_list, curve=curve, pooled=pooled,
+        run = calibrate(self.conn, mix_ids=tuple(self._id(m, "mix") for m in mixes), free=free_list, curve=curve, pooled=pooled,
                         phi0_basis=phi0_basis or DEFAULT_PHI0_BASIS, overrides=tuple(options),
                         include_plateau=include_plateau, dry_run=dry_run, activate_anyway=activate_anyway,
                         progress=progress, eq7_source=eq7_source)

@@ -309,7 +309,7 @@ def volumetrics_cmd(obj, target, ndes, criteria_name, include_flagged, as_json):
     if as_json:
         echo_json(result)
         return
-    click.echo(f"{'mix' if is_mix else 'specimen'} {target}: criteria {result['criteria']['name']} "
+    click.echo(f"{'mix' if is_mix else 'specimen'} {v.target}: criteria {result['criteria']['name']} "
                f"(Nini {result.get('nini')}, Ndes {result.get('ndes')}, Nmax {result.get('nmax')}; {result.get('levels_source')})")
     for key, label, digits in (("pct_gmm_nini", "%Gmm at Nini", 2), ("pct_gmm_ndes", "%Gmm at Ndes", 2),
                                ("pct_gmm_nmax", "%Gmm at Nmax", 2), ("va", "Va %", 2), ("vma", "VMA %", 2),

@@ -262,3 +262,14 @@ def test_export_design_writes_the_design_workbook(run, tmp_path):
     assert fitted[5.5][3] == pytest.approx(100 * (vma - va) / vma, abs=1e-12)  # VFA from the fits
     assert len(list(wb["Specimens"].iter_rows(min_row=2))) == 12
     assert "did you mean '3N50D'?" in run("export", "--design", "3N50", "-o", out, expect=1).stderr
+
+
+def test_unrecognised_bench_sheet_names_the_nearest_mass_column(run, db_path, tmp_path):
+    path = tmp_path / "bench.csv"
+    path.write_text("Specimen,Wgt in air (g),Wt SSD (g),Wgt in wtr (g)\nLAY-G1,4857.2,4865.4,2815.6\n")
+    err = run("import", MIX, path, expect=1).stderr.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"{path}:1: content not recognised: the table header has columns 'Specimen', "
+                             "'Wgt in air (g)', 'Wt SSD (g)', 'Wgt in wtr (g)' ('Wgt in wtr (g)' is nearest to the "
+                             "accepted 'Wt in water'); expected")
+    assert "'Wt in water (g)'" in err[0] and not db_path.exists()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from labtool.importers import vocabulary
 from labtool.importers.fhwa import looks_like_fhwa, parse_fhwa
 from labtool.importers.gravities import looks_like_gravities, parse_gravities
 from labtool.importers.mix_design import looks_like_mix_design, missing_gradation, parse_mix_design
@@ -84,14 +85,42 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
 
 def not_recognised(sheet, name: str) -> Problem:
     """What a sheet that is none of the known layouts holds, and what would have been accepted."""
-    accepted = (f"expected an SGC log ({ACCEPTED_HEADERS}), a gravities table ('Test' and 'Value' or mass columns) "
+    accepted = (f"expected an SGC log ({ACCEPTED_HEADERS}), a gravities table ('Test' and 'Value', or 'Specimen' "
+                "with the masses in air, SSD and in water such as 'Wt in air (g)', 'Wt SSD (g)', 'Wt in water (g)') "
                 "or a mix design ('Mix ID' and 'Sieve (mm)' rows)")
-    seen = header_candidate(sheet.rows)
+    seen = header_candidate(sheet.rows) or _near_header(sheet.rows)
     if seen is None:
         return Problem(name, f"content not recognised; {accepted}", sheet.name)
     r, cells = seen
     columns = ", ".join(f"'{c}'" for c in cells)
-    return Problem(name, f"content not recognised: the table header has columns {columns}; {accepted}", sheet.name, r + 1)
+    near = _nearest_labels(cells)
+    hint = f" ({'; '.join(f'{a!r} is nearest to the accepted {b!r}' for a, b in near)})" if near else ""
+    return Problem(name, f"content not recognised: the table header has columns {columns}{hint}; {accepted}", sheet.name, r + 1)
+
+
+def _nearest_labels(cells: list[str]) -> list[tuple[str, str]]:
+    """(label, accepted spelling) for header cells no field claims but one nearly does."""
+    out = []
+    for cell in cells:
+        if vocabulary.field_of(cell, HEADER_FIELDS) is None:
+            hits = [hit for key in HEADER_FIELDS if (hit := vocabulary.nearest(key, [cell])) is not None]
+            if hits:
+                out.append(max(hits, key=lambda h: vocabulary.closeness(h[0], h[1])))
+    return out
+
+
+def _near_header(rows) -> tuple[int, list[str]] | None:
+    """A row of the first 20 whose labels nearly name header columns (a bench sheet's
+    'Wgt in wtr (g)'), for the message; None when there is none."""
+    for r, row in enumerate(rows[:20]):
+        texts = [t for c in row if isinstance(c, str) and (t := " ".join(c.split()))]
+        if len(texts) >= 2 and _nearest_labels(texts):
+            return r, texts
+    return None
+
+
+HEADER_FIELDS = ("gyration", "height", "mass", "mass_ssd", "mass_in_water", "specimen_id", "mix_id")
+"""The vocabulary fields a table header of a log or a bench sheet is made of."""
 
 
 def once_per_cell(problems: list[Problem]) -> list[Problem]:

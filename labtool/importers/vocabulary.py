@@ -49,7 +49,8 @@ FIELDS: tuple[Field, ...] = (
                      rf"^{_WEIGHT}( in)? (ssd|surface dry|saturated surface dry)\b"),
           ("SSD mass", "Mass SSD", "Wt SSD", "Surface dry", "Saturated surface dry mass")),
     Field("mass", "Mass (g)",
-          re.compile(rf"^{_NOT_WATER_OR_SSD}((specimen|sample|dry) )?(dry )?{_WEIGHT}( in air)?( dry)?\b"),
+          re.compile(rf"^{_NOT_WATER_OR_SSD}((specimen|sample|dry) )?(dry )?{_WEIGHT}( in air)?( dry)?"
+                     rf"( of (the )?(specimen|sample))?( g| kg| gr| gram| grams| lb| lbs)?$"),
           ("Mass", "Sample Weight", "Weight", "Wt", "Specimen mass", "Dry weight", "Wt in air", "Mass in air")),
     Field("diameter", "Diameter (mm)", re.compile(r"^(mould |mold |specimen )?(diameter|dia)\b"),
           ("Diameter", "Mould diameter", "Dia")),
@@ -133,10 +134,15 @@ def nearest(key: str, seen: list[str]) -> tuple[str, str] | None:
     for label in seen:
         norm = _without_units(norm_label(label))
         for close in difflib.get_close_matches(norm, list(spellings), n=1, cutoff=0.6):
-            ratio = difflib.SequenceMatcher(None, norm, close).ratio()
+            ratio = closeness(label, spellings[close])
             if best is None or ratio > best[0]:
                 best = (ratio, label, spellings[close])
     return None if best is None else (best[1], best[2])
+
+
+def closeness(label: str, spelling: str) -> float:
+    """How alike a label and a spelling are (difflib ratio of the normalised words, units left out)."""
+    return difflib.SequenceMatcher(None, _without_units(norm_label(label)), norm_label(spelling)).ratio()
 
 
 _UNIT_WORDS = {"g", "kg", "mm", "in", "kpa", "deg", "c", "f"}
