@@ -96,15 +96,18 @@ NUMBER = re.compile(r"\d+(?:[.,]\d+)?")
 
 
 def fold_repeats(problems: list[Problem]) -> list[Problem]:
-    """Each kind of problem once per file, sheet and column: problems whose messages differ only
-    in their numbers (one unit mistake down a column, one date style in every row) become the
-    first of them, with the count and the next few rows. Order is kept."""
-    groups: dict[tuple, list[Problem]] = {}
+    """Each kind of problem once per file, sheet and column: problems at rows whose messages
+    differ only in their numbers (one unit mistake down a column, one date style in every row)
+    become the first of them, with the count and the next few rows. Order is kept."""
+    def key(p: Problem):  # a problem without a row (a store check, say) is its own
+        return (p.file, p.sheet, p.column, NUMBER.sub("#", p.message)) if p.row is not None else id(p)
+
+    groups: dict = {}
     for p in problems:
-        groups.setdefault((p.file, p.sheet, p.column, NUMBER.sub("#", p.message)), []).append(p)
+        groups.setdefault(key(p), []).append(p)
     out = []
     for p in problems:
-        group = groups[(p.file, p.sheet, p.column, NUMBER.sub("#", p.message))]
+        group = groups[key(p)]
         if group[0] is not p:
             continue
         out.append(p if len(group) == 1 else Problem(p.file, f"{p.message} [{len(group)} times: {places(group)}]",
@@ -115,6 +118,6 @@ def fold_repeats(problems: list[Problem]) -> list[Problem]:
 def places(group: list[Problem]) -> str:
     """'rows 8, 9, 10 and 48 more' for the repeats after the first of a group."""
     rest = group[1:]
-    shown = [str(q.row) if q.row is not None else "?" for q in rest[:SHOWN_PLACES]]
+    shown = [str(q.row) for q in rest[:SHOWN_PLACES]]
     more = f" and {len(rest) - SHOWN_PLACES} more" if len(rest) > SHOWN_PLACES else ""
     return f"also row{'s' if len(rest) > 1 else ''} {', '.join(shown)}{more}"
