@@ -130,9 +130,10 @@ def browse(obj, port, host):
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def restore(obj, record_id, superseded_id, as_json):
-    """Put back a record that 'import --replace' superseded: the newest superseded version of
-    mix or specimen RECORD_ID, or exactly version --superseded N. The record it replaces is
-    kept as superseded in turn (a restore can itself be undone); recorded in the history.
+    """Put back a record that 'import --replace', 'rename' or 'delete' superseded: the newest
+    superseded version of mix or specimen RECORD_ID, or exactly version --superseded N. The
+    record it replaces (for a rename, the specimen under its new id) is kept as superseded in
+    turn (a restore can itself be undone); recorded in the history.
 
     \b
     Example:
