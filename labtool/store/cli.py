@@ -259,7 +259,7 @@ def exclude_cmd(obj, specimen, reason, as_json):
         echo_json(out)
         return
     was = f" (was: {out['was']})" if out["was"] else ""
-    click.echo(f"specimen {specimen} (mix {out['mix']}) excluded: {out['reason']}{was}")
+    click.echo(f"specimen {out['specimen']} (mix {out['mix']}) excluded: {out['reason']}{was}")
 
 
 @click.command("include")
@@ -277,7 +277,7 @@ def include_cmd(obj, specimen, as_json):
     if as_json:
         echo_json(out)
         return
-    click.echo(f"specimen {specimen} (mix {out['mix']}) included again (was excluded: {out['was']})")
+    click.echo(f"specimen {out['specimen']} (mix {out['mix']}) included again (was excluded: {out['was']})")
 
 
 COMMANDS = (history, backup, check, browse, exclude_cmd, include_cmd, restore, restore_backup)
