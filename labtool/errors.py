@@ -99,8 +99,10 @@ def fold_repeats(problems: list[Problem]) -> list[Problem]:
     """Each kind of problem once per file, sheet and column: problems at rows whose messages
     differ only in their numbers (one unit mistake down a column, one date style in every row)
     become the first of them, with the count and the next few rows. Order is kept."""
-    def key(p: Problem):  # a problem without a row (a store check, say) is its own
-        return (p.file, p.sheet, p.column, NUMBER.sub("#", p.message)) if p.row is not None else id(p)
+    def key(p):  # a problem without a row (a store check, say), or a plain line, is its own
+        if isinstance(p, Problem) and p.row is not None:
+            return (p.file, p.sheet, p.column, NUMBER.sub("#", p.message))
+        return id(p)
 
     groups: dict = {}
     for p in problems:
