@@ -308,6 +308,12 @@ class Store:
     def __repr__(self) -> str:
         return f"labtool.Store({str(self.path)!r})"
 
+    def _id(self, text: str | None, *kinds: str) -> str | None:
+        """The stored id a user typed (``labtool.store.ids.resolve_id``)."""
+        from labtool.store.ids import resolve_id
+
+        return resolve_id(self.conn, text, *kinds)
+
     def close(self) -> None:
         self.conn.close()
 
@@ -403,6 +409,7 @@ class Store:
         ``day``, ``earlier``, ``design``; ``labtool.qc.gmm``, default window), while gmm and
         the %Gmm columns use the mix's Gmm. Raises LabtoolError for an unknown mix.
         """
+        mix = self._id(mix, 'mix')
         import json
 
         from labtool.qc.gmm import specimen_gmms
@@ -450,6 +457,7 @@ class Store:
     def curve(self, specimen: str) -> Curve:
         """One specimen's curve, recomputed from its stored heights and gravities (AASHTO
         T 312 correction; docs/volumetrics.md). Raises LabtoolError for an unknown id."""
+        specimen = self._id(specimen)
         from labtool.store.queries import load_curve
 
         return Curve(load_curve(self.conn, specimen))
@@ -470,6 +478,7 @@ class Store:
             specimen, mix, gyration, height_mm [mm], gmb_est [-], pct_gmm [% of Gmm],
             phi_mix [-]; ordered by mix, specimen and gyration.
         """
+        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         from labtool.store.queries import load_mix, specimen_rows
 
         if specimen is not None:
@@ -486,6 +495,8 @@ class Store:
     def history(self, target: str | None = None):
         """The audit trail (of one specimen or mix, or of the store), oldest first: one
         entry per import, replace, calibration, activation, deletion and migration."""
+        if target is not None and self.conn.execute("SELECT 1 FROM audit_log WHERE entity_id = ? LIMIT 1", (target,)).fetchone() is None:
+            target = self._id(target, 'specimen', 'mix')  # an id deleted or renamed keeps its history under its own name
         from labtool.store.audit import history
 
         return history(self.conn, target)
@@ -509,9 +520,10 @@ class Store:
             Average specimens flagged for no measured Gmb or water absorption > 2 % too
             (excluded specimens are never averaged; ``result["left_out"]`` lists them).
         """
+        target = self._id(target, 'mix', 'specimen')
         from labtool.qc.gmm import specimen_gmms
         from labtool.qc.series import settings
-        from labtool.store.queries import load_curve, load_curves, load_mix
+        from labtool.store.queries import load_curve, load_curves, load_mix_as_used
         from labtool.store.status import split_specimens
         from labtool.volumetrics import CriteriaError, load_criteria, mix_volumetrics, specimen_volumetrics
 
@@ -524,15 +536,20 @@ class Store:
             if not every:
                 raise LabtoolError(f"mix '{target}' has no specimens; expected compacted specimens to compute volumetrics")
             curves, left_out = split_specimens(self.conn, target, every, include_flagged=include_flagged)
-            result = mix_volumetrics(load_mix(self.conn, target), curves, crit, ndes)
+            result = mix_volumetrics(load_mix_as_used(self.conn, target), curves, crit, ndes)
             result["left_out"] = left_out
+            if not curves:  # every specimen left out: say which and why, not "no specimens"
+                why = (f"not available: its {len(left_out)} specimen{'s are' if len(left_out) > 1 else ' is'} left out "
+                       f"({'; '.join(sorted({x['reason'] for x in left_out}))}; --include-flagged averages flagged ones)")
+                result["not_available"] = {k: why if v == "not available: mix has no specimens" else v
+                                           for k, v in result["not_available"].items()}
             result["notes"] = result["notes"] + [f"specimen {x['id']} not averaged: {x['reason']}" for x in left_out]
             return Volumetrics("mix", target, result)
         if self.conn.execute("SELECT 1 FROM specimens WHERE id = ?", (target,)).fetchone() is None:
             raise LabtoolError(f"'{target}' is neither a mix nor a specimen in the store; "
                                "expected an id from 'labtool mixes' or 'labtool specimens'")
         curve = load_curve(self.conn, target)
-        result = specimen_volumetrics(curve, load_mix(self.conn, curve.mix_id), crit, ndes)
+        result = specimen_volumetrics(curve, load_mix_as_used(self.conn, curve.mix_id), crit, ndes)
         # design mode uses the mix's Gmm; say what production QC judges the specimen against
         own = specimen_gmms(self.conn, curve.mix_id, settings(crit)[0])[target]
         result["production_gmm"] = own.to_dict()
@@ -558,6 +575,7 @@ class Store:
         ndes : int, optional
             Design gyrations instead of the mix's.
         """
+        mix = self._id(mix, 'mix')
         from labtool.qc import qc_charts
 
         return qc_charts(self.conn, mix, criteria, date_from, date_to, ndes)
@@ -585,6 +603,7 @@ class Store:
         calibration : int, optional
             A stored calibration version instead of the active one.
         """
+        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         from labtool.calibration.predict import predict_mix
 
         phi0_source = "--phi0"
@@ -648,7 +667,7 @@ class Store:
 
         free_list = parse_list(names(free) if free else None, FREE_CHOICES, "--free parameter")
         pooled = DEFAULT_POOL if pool is None else parse_list(names(pool), POOL_CHOICES, "--pool parameter")
-        run = calibrate(self.conn, mix_ids=tuple(mixes), free=free_list, curve=curve, pooled=pooled,
+        run = calibrate(self.conn, mix_ids=tuple(self._id(m, "mix") for m in mixes), free=free_list, curve=curve, pooled=pooled,
                         phi0_basis=phi0_basis or DEFAULT_PHI0_BASIS, overrides=tuple(options),
                         include_plateau=include_plateau, dry_run=dry_run, activate_anyway=activate_anyway,
                         progress=progress, eq7_source=eq7_source)
@@ -682,6 +701,7 @@ class Store:
         checks there, and with a calibration the model's predicted series (docs/design.md).
         JSON-ready dict; raises LabtoolError when the target is not bracketed (unless
         ``extrapolate``) or the design is unknown."""
+        design_id = self._id(design_id, 'design')
         from labtool.design import design_series, json_ready
 
         return json_ready(design_series(self.conn, design_id, target_va=target_va, criteria=criteria,
@@ -689,12 +709,14 @@ class Store:
 
     def exclude(self, specimen: str, reason: str) -> dict:
         """Leave ``specimen`` out of every mean, with the reason (audited)."""
+        specimen = self._id(specimen)
         from labtool.store.status import exclude
 
         return exclude(self.conn, specimen, reason)
 
     def include(self, specimen: str) -> dict:
         """Count an excluded ``specimen`` again (audited)."""
+        specimen = self._id(specimen)
         from labtool.store.status import include
 
         return include(self.conn, specimen)
@@ -734,10 +756,11 @@ class Store:
         model : bool
             False leaves the model's curve off a mix sheet (``labtool report --no-model``).
         """
+        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         import datetime as dt
 
         from labtool.report.render import path_inside, render_html, render_pdf, safe_name
-        from labtool.report.sheet import mix_sheet, specimen_sheet
+        from labtool.report.sheet import mix_sheet, nothing_to_show, specimen_sheet
 
         if (mix is None) == (specimen is None):
             raise LabtoolError("report: give a mix or a specimen (one of them)")
@@ -760,6 +783,8 @@ class Store:
             except ValueError as exc:
                 raise LabtoolError(f"report: specimens {exc}") from None
             sheet = mix_sheet(self.conn, mix, specimens=chosen, model=model, **common)
+            if not force and (empty := nothing_to_show(sheet)):
+                raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
         target = Path(path) if path is not None else Path(".")
         if target.exists() and not target.is_dir() and target.suffix.lower() not in (".pdf", ".html"):
             raise LabtoolError(f"{target}: an existing file that is not a sheet; expected a folder, "

@@ -75,6 +75,8 @@ LAZY_COMMANDS = {
     "backup": ("labtool.store.cli", "backup"),
     "check": ("labtool.store.cli", "check"),
     "restore": ("labtool.store.cli", "restore"),
+    "rename": ("labtool.store.cli", "rename"),
+    "delete": ("labtool.store.cli", "delete"),
     "restore-backup": ("labtool.store.cli", "restore_backup"),
     "dem": ("labtool.dem.cli", "dem_group"),
     "browse": ("labtool.store.cli", "browse"),
@@ -169,7 +171,7 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
     """
     from labtool.importers import limits
     from labtool.store.imports import import_checked
-    from labtool.store.watch import importable_files, outcome_line
+    from labtool.store.watch import importable_files, outcome_line, warning_lines
 
     obj.all_problems = all_problems
     options = dict(replace=replace, gmm_d2s=limits.GMM_D2S if gmm_d2s is None else gmm_d2s,
@@ -196,7 +198,7 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
     else:
         for o in outcomes:
             click.echo(outcome_line(o))
-    for w in [w for o in outcomes for w in o.warnings] + flags:
+    for w in warning_lines(outcomes):
         click.echo(terminal_safe(f"warning: {w}"), err=True)
 
 
@@ -314,7 +316,7 @@ def volumetrics_cmd(obj, target, ndes, criteria_name, include_flagged, as_json):
     if as_json:
         echo_json(result)
         return
-    click.echo(f"{'mix' if is_mix else 'specimen'} {target}: criteria {result['criteria']['name']} "
+    click.echo(f"{'mix' if is_mix else 'specimen'} {v.target}: criteria {result['criteria']['name']} "
                f"(Nini {result.get('nini')}, Ndes {result.get('ndes')}, Nmax {result.get('nmax')}; {result.get('levels_source')})")
     for key, label, digits in (("pct_gmm_nini", "%Gmm at Nini", 2), ("pct_gmm_ndes", "%Gmm at Ndes", 2),
                                ("pct_gmm_nmax", "%Gmm at Nmax", 2), ("va", "Va %", 2), ("vma", "VMA %", 2),

@@ -469,7 +469,7 @@ def _check_audit(conn, report: CheckReport) -> None:
         for key, import_id in conn.execute(sql):
             report.count("audit_rows")
             hit = conn.execute("SELECT 1 FROM audit_log WHERE entity = ? AND entity_id = ? AND import_id = ? "
-                               "AND action IN ('import', 'replace') LIMIT 1", (entity, key, import_id)).fetchone()
+                               "AND action IN ('import', 'replace', 'rename') LIMIT 1", (entity, key, import_id)).fetchone()
             if hit is None:
                 report.add(f"{entity} {key}: no audit row for its import #{import_id}; expected every stored record in 'labtool history'")
 
@@ -504,7 +504,7 @@ def _check_views(conn, report: CheckReport) -> None:
     # a specimen without gyration rows is reported by the orphan check
     for (sid,) in conn.execute("SELECT id FROM specimens s WHERE EXISTS (SELECT 1 FROM gyrations g "
                                "WHERE g.specimen_id = s.id) ORDER BY id").fetchall():
-        c = load_curve(conn, sid)
+        c = load_curve(conn, sid, own_rice_only=True)  # the views use the mix's own Rice results only
         rows = conn.execute("SELECT gyration, height_mm, gmb_est, pct_gmm, phi_mix FROM curves WHERE specimen_id = ? "
                             "ORDER BY gyration", (sid,)).fetchall()
         report.count("view_curve_rows", len(rows))

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from labtool.errors import LabtoolError, Problem, terminal_safe
+from labtool.errors import NUMBER, SHOWN_PLACES, LabtoolError, Problem, terminal_safe
 from labtool.importers.tables import TEXT_EXTENSIONS, WORKBOOK_EXTENSIONS
 from labtool.store.imports import FileOutcome, import_checked
 
@@ -140,6 +140,25 @@ def outcome_line(o: FileOutcome) -> str:
     added = ", ".join(f"{v} {k}" for k, v in o.added.items()) or "nothing new"
     extra = "".join(f"; replaced {v} {k}" for k, v in o.replaced.items())
     return terminal_safe(f"{o.file}: {o.status} ({o.kind}): {added}{extra}")
+
+
+def warning_lines(outcomes: list[FileOutcome]) -> list[str]:
+    """The warnings of an import, each kind once: a warning that repeats in other files (the
+    same message but for its numbers and place) is given for the first file, with the count
+    and the next few files (``labtool.errors.fold_repeats`` already folded repeats within a file)."""
+    groups: dict[str, dict[str, list[str]]] = {}  # message with its numbers blanked -> file -> its warnings
+    for o in outcomes:
+        for w in o.warnings:
+            rest = w[len(o.file):] if w.startswith(o.file) else w
+            groups.setdefault(NUMBER.sub("#", rest), {}).setdefault(o.file, []).append(w)
+    lines = []
+    for by_file in groups.values():
+        first, *others = by_file
+        shown = ", ".join(others[:SHOWN_PLACES]) + (f" and {len(others) - SHOWN_PLACES} more" if len(others) > SHOWN_PLACES else "")
+        own = by_file[first]  # the first file's own warnings (several mixes, say) each keep their line
+        lines.append(own[0] + (f" [{len(by_file)} files: also {shown}]" if others else ""))
+        lines.extend(own[1:])
+    return lines + [w for o in outcomes for w in o.replicate]
 
 
 def _now() -> str:
