@@ -8,6 +8,7 @@ demo: setup
 	bash scripts/demo.sh
 
 test: setup
+	.venv/bin/ruff check labtool bench tests scripts
 	.venv/bin/python -m pytest -q
 
 bench: setup

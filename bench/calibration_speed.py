@@ -28,7 +28,7 @@ PASSING = np.array([100, 94.7, 72.2, 61.3, 38.2, 24.9, 16.4, 9.9, 5.7, 4.3])
 
 def make_data(options):
     rng = np.random.default_rng(2024)
-    mixes, curves = [], []
+    curves = []
     n = np.arange(0, N_GYRATIONS + 1)
     for m in range(N_MIXES):
         shift = float(np.clip(rng.normal(0, 1.0), -2, 2))
@@ -111,7 +111,7 @@ def main() -> None:
                  t_naive, f"{naive_calls} calls on the subset"))
     print(f"Calibration speed: {N_SPECIMENS} synthetic specimens x {N_GYRATIONS} gyrations "
           f"({N_MIXES} mixes), target <= 10 s")
-    print(f"| step | time s | note |\n|---|---:|---|")
+    print("| step | time s | note |\n|---|---:|---|")
     for name, t, note in rows:
         print(f"| {name} | {t:.2f} | {note} |")
     print(f"\nratio naive / fast (tau_rp only, same task, terms included): "

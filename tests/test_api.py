@@ -16,7 +16,6 @@ import labtool
 from labtool.errors import LabtoolError
 from conftest import PAPER_RUN, SAMPLE, Runner
 from labtool.api import CURVE_COLUMNS, records
-from labtool.errors import LabtoolError
 
 # 3N50-1 by hand from the raw masses in sample_data/paper-3N/run.xlsx (as in test_import):
 GMM_3N50 = (2074.8 / (2074.8 - 1241.4) + 2113.4 / (2113.4 - 1262.2)) / 2

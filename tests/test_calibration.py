@@ -454,14 +454,13 @@ def test_predict_band_from_the_two_level_heldout_errors(store):
     from labtool.calibration.data import load_specimens
 
     import_files(store, [FHWA])
-    cal = calibrate(store, overrides=ADDITIVE).calibration
+    calibrate(store, overrides=ADDITIVE)
     mp = predict_mix(store, "20RAP", 60)
     half = mp.prediction.pct_gmm - mp.band_low_pct_gmm
     # symmetric, except that no specimen can exceed 100 %Gmm: the upper limit is capped there
     assert_allclose(mp.band_high_pct_gmm, np.minimum(mp.prediction.pct_gmm + half, 100.0), rtol=1e-12)
     assert mp.band_high_pct_gmm.max() <= 100.0
     # by hand: leave each mix out, predict it, collect the errors at N = 10 and N = 50
-    options = cal.model_options()
     specimens, _ = load_specimens(store, ModelOptions(compaction="additive"))
     errors = {10: {}, 50: {}}
     for held in ("20RAP", "40RAP-B", "40RAP-P"):

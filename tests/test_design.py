@@ -188,7 +188,7 @@ def test_sheet_shows_the_excluded_specimen_and_leaves_it_out(run, tmp_path, stor
 
 def test_specimen_without_measured_gmb_is_flagged_out_of_means(run, tmp_path):
     path = tmp_path / "g.xlsx"
-    mixes = write_series(path, "NOG", [5.0, 5.5], hidden_va, no_gmb=("NOG-5.00-2",))
+    write_series(path, "NOG", [5.0, 5.5], hidden_va, no_gmb=("NOG-5.00-2",))
     run("import", path)
     t = json.loads(run("design", "NOG", "--json").stdout)["trials"][0]
     assert t["n_specimens"] == 2 and t["left_out"][0]["kind"] == "no measured Gmb"

@@ -5,7 +5,6 @@ may take more than 1 GB of memory (imports run in a child process under RLIMIT_A
 
 from __future__ import annotations
 
-import io
 import os
 import resource
 import subprocess

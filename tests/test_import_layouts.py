@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from openpyxl import Workbook
 
-from conftest import dump_store
 from labtool.importers.mix_design import sieve_size_mm
 from labtool.store.queries import load_curve, load_mix
 

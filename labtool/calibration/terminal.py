@@ -26,7 +26,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from labtool.model import voids_bound
-from labtool.model.terminal import progress, rp_progress, unbounded_curve, vp_progress
+from labtool.model.terminal import progress, rp_progress, unbounded_curve
 
 from .data import SpecimenData
 from .fit import g_vp_scaled

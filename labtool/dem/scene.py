@@ -434,7 +434,7 @@ def input_script(s: SceneSettings, geo: Geometry, plugin_path: str, *, start_gyr
             f"variable fz equal -{per_atom_load:.9e}*ternary(step*dt<{PREP_RAMP_S:.6g},step*dt/{PREP_RAMP_S:.6g},1.0)",
             "fix load plate addforce 0.0 0.0 v_fz",
             f"fix damp plate viscous {load_n / PREP_SPEED_M_S / geo.n_plate:.9e}",
-            f"variable k loop 1000",
+            "variable k loop 1000",
             "label prepare",
             "run 2000",
             f"if \"$(step*dt) > {2 * PREP_RAMP_S:.6g} && $(abs(v_vzp)) < {PREP_SETTLED_M_S:.6g}\" then \"jump SELF prepared\"",

@@ -172,7 +172,7 @@ def _quantity_table(ws, rows: list[dict], checks: bool) -> int:
     header = ["quantity", "value", "unit", "n", "min", "max", "sd", "not available because"]
     if checks:
         header += ["limit", "verdict"]
-    body, formats = [], []
+    body = []
     for r in rows:
         line = [r["label"], r["value"], r["unit"], r["n"], r["min"], r["max"], r["sd"], r["missing"]]
         if checks:

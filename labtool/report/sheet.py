@@ -661,7 +661,7 @@ def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: dict | str | N
                    ndes: int | None = None) -> Sheet:
     """A one-specimen sheet: the specimen's curve against its mix's prediction, and its
     own volumetrics and checks."""
-    from labtool.store.queries import load_curve, specimen_rows
+    from labtool.store.queries import load_curve
 
     curve = load_curve(conn, specimen_id)
     full = mix_sheet(conn, curve.mix_id, criteria=criteria, lab=lab, date=date, ndes=ndes,

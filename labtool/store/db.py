@@ -204,9 +204,9 @@ def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write
                     "(SQLite keeps -wal and -shm files next to the store)",
         "full": f"the disk holding {folder} is full; expected free space (nothing of this command was written)",
         "cantopen": f"the file cannot be opened; expected a readable and writable store in an existing folder {folder}",
-        "ioerr": f"the disk reported an I/O error; expected a working disk (nothing of this command was written; "
+        "ioerr": "the disk reported an I/O error; expected a working disk (nothing of this command was written; "
                  "run 'labtool check')",
-        "busy": f"another labtool process kept the store busy for too long; expected it to finish (retry the command)",
+        "busy": "another labtool process kept the store busy for too long; expected it to finish (retry the command)",
         "corrupt": "the store file is damaged; expected an intact SQLite file (restore the last 'labtool backup')",
     }.get(kind, "expected a working labtool store")
     return LabtoolError([Problem(str(path), f"{doing} ({exc}); {hint}")])
