@@ -143,8 +143,10 @@ def cli(ctx, db):
 @click.option("--replace", is_flag=True, help="Supersede stored records whose values changed (the old ones stay retrievable).")
 @click.option("--json", "as_json", is_flag=True, help="Print the outcome as JSON (on failure: the problems, exit 1).")
 @click.option("--all-problems", is_flag=True, help="List every problem (default: the first 50).")
-@click.option("--gmm-d2s", type=click.FloatRange(min=0), default=None, help="Acceptable range of two Rice results (default 0.014).")
-@click.option("--gmb-d2s", type=click.FloatRange(min=0), default=None, help="Acceptable range of replicate Gmb (default 0.02).")
+@click.option("--gmm-d2s", type=float, default=None, callback=lambda c, p, v: _d2s(v),
+              help="Acceptable range of two Rice results (default 0.014; 0 to 1).")
+@click.option("--gmb-d2s", type=float, default=None, callback=lambda c, p, v: _d2s(v),
+              help="Acceptable range of replicate Gmb (default 0.02; 0 to 1).")
 @click.option("--watch", "watch_dir", type=click.Path(exists=True, file_okay=False, path_type=Path), default=None,
               help="Keep importing each new or changed file of this folder, one transaction per file, until stopped.")
 @click.option("--interval", type=float, default=2.0, show_default=True, callback=lambda c, p, v: _seconds(v, "interval"),
@@ -200,6 +202,19 @@ def import_cmd(obj, paths, dry_run, replace, as_json, all_problems, gmm_d2s, gmb
             click.echo(outcome_line(o))
     for w in warning_lines(outcomes):
         click.echo(terminal_safe(f"warning: {w}"), err=True)
+
+
+D2S_RANGE = (0.0, 1.0)
+"""Acceptable range of two specific gravities [-]: AASHTO's d2s are 0.014-0.02, and a range
+of 1 would accept any two gravities; NaN or infinity would silence every replicate check."""
+
+
+def _d2s(value: float | None) -> float | None:
+    """--gmm-d2s and --gmb-d2s: a finite number in D2S_RANGE (usage error otherwise)."""
+    lo, hi = D2S_RANGE
+    if value is not None and not (math.isfinite(value) and lo <= value <= hi):
+        raise click.BadParameter(f"{value!r} is not a number from {lo:g} to {hi:g}")
+    return value
 
 
 def _seconds(value: float, which: str) -> float:

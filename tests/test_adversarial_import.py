@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import FHWA, ROOT
 from labtool.store.db import connect
 
 MIX = ROOT / "tests" / "import_layouts" / "mix_lay.csv"
@@ -363,3 +363,11 @@ def test_scan_lists_only_importable_files(tmp_path):
     assert sorted(Path(p).relative_to(tmp_path).as_posix() for p in scan.files) == ["a.csv", "sub/b.txt"]
     assert scan.files[str(tmp_path / "sub" / "b.txt")][0] == 2
     assert scan.notes == []
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-0.1", "2"])
+def test_d2s_options_refuse_values_that_would_silence_the_replicate_checks(run, value):
+    result = run("import", "--gmm-d2s", value, str(FHWA), expect=2)
+    assert "--gmm-d2s" in result.output and "is not a number from 0 to 1" in result.output
+    result = run("import", "--gmb-d2s", value, str(FHWA), expect=2)
+    assert "--gmb-d2s" in result.output
