@@ -161,3 +161,11 @@ def test_transfer_fhwa_to_kytc(tmp_path):
     rmse = {m: np.sqrt(np.mean(e ** 2, axis=0)) for m, e in err.items()}
     assert np.all(rmse["model"] <= [1.2, 1.0, 1.0]), rmse["model"]
     assert np.all(rmse["model"] < rmse["volumetric anchor"]), rmse
+
+
+def test_a_terminal_density_below_phi0_is_refused():
+    # terminal_c 1.0 x packing index 0.87 = 0.87 < phi0 0.95: the mix would loosen under gyration
+    from labtool.model import ModelInputError
+
+    with pytest.raises(ModelInputError, match="terminal density 0.8.* lies below phi0 = 0.9500"):
+        predict_curve(MIX, 50, ModelOptions(terminal_c=1.0), phi0=0.95, phi0_source="test")

@@ -29,14 +29,14 @@ from labtool.model import voids_bound
 from labtool.model.terminal import progress, rp_progress, unbounded_curve
 
 from .data import SpecimenData
-from .fit import g_vp_scaled
+from .fit import dphi_rp_pooled, g_vp_scaled
 
 NAMES = ("phi0_c", "terminal_c", "eta_scale", "progress_weight", "tau_rp")
 UNITS = {"phi0_c": "-", "terminal_c": "-", "eta_scale": "-", "progress_weight": "-", "tau_rp": "gyrations"}
 LOG_PARAMS = ("eta_scale", "tau_rp")
 """Fitted in logarithms (positive, scale-like)."""
 START = {"phi0_c": 0.91, "terminal_c": 1.2, "eta_scale": 2.0, "progress_weight": 0.6, "tau_rp": 5.0}
-BOUNDS = {"phi0_c": (0.5, 1.2), "terminal_c": (0.8, 1.6), "eta_scale": (1e-2, 1e2),
+BOUNDS = {"phi0_c": (0.5, 1.2), "terminal_c": (1.0, 1.6), "eta_scale": (1e-2, 1e2),
           "progress_weight": (0.0, 1.0), "tau_rp": (0.1, 1e3)}
 
 
@@ -55,6 +55,12 @@ def vp_share(s: SpecimenData, eta_scale: float, options) -> np.ndarray:
     return (cell.cell_height_m / cell.h0_m) * (1.0 - 1.0 / g)
 
 
+def rp_unit(s: SpecimenData, options) -> np.ndarray:
+    """Eq. 8 with A = 1 at s.n [-]: the rearrangement share needs dphi_rp/A, which does not
+    depend on A (Eq. 7 is linear in it)."""
+    return s.dphi_rp / options.rp_a if options.rp_a > 0 else dphi_rp_pooled(s, 1.0, options.rp_b, options.rp_tau)
+
+
 def specimen_curve(s: SpecimenData, values: dict, options, *, own_phi0: bool = True):
     """(phi at s.n, phi0 used, phi0 from the relation) for one specimen and trial values [-].
 
@@ -64,7 +70,7 @@ def specimen_curve(s: SpecimenData, values: dict, options, *, own_phi0: bool = T
     phi0_rel = values["phi0_c"] * index
     phi0 = s.phi0_measured if (own_phi0 and s.phi0_measured is not None) else phi0_rel
     p = progress(vp_share(s, values["eta_scale"], options),
-                 rp_progress(s.n, values["tau_rp"], s.dphi_rp, options.rp_a),
+                 rp_progress(s.n, values["tau_rp"], rp_unit(s, options), 1.0),
                  values["progress_weight"])
     return voids_bound(unbounded_curve(phi0, values["terminal_c"] * index, p), options), phi0, phi0_rel
 

@@ -115,7 +115,7 @@ OPTION_RANGES: dict[str, tuple[float, float, str]] = {
     "rp_b": (0.0, 1e3, "-"),
     "rp_tau": (0.0, 1e9, "-"),
     "tau_rp": (0.0, 1e6, "gyrations"),
-    "terminal_c": (0.5, 2.0, "-"),
+    "terminal_c": (1.0, 2.0, "-"),
     "progress_weight": (0.0, 1.0, "-"),
 }
 """Physical range (lo, hi, unit) of each numeric option, inclusive; a lower bound of 0 is

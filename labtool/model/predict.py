@@ -417,6 +417,11 @@ def predict_curve(mix: Mix, gyrations, options: ModelOptions = ModelOptions(), *
     if options.compaction == "terminal":
         share = terminal_progress(terms, tau_rp)
         phi_terminal = terminal_fraction(inputs.packing_index, options.terminal_c)
+        if phi_terminal < phi0:
+            raise ModelInputError(
+                f"{where}: terminal density {phi_terminal:.4f} (terminal_c {options.terminal_c:g} × packing index "
+                f"{inputs.packing_index:.4f}) lies below phi0 = {phi0:.4f} ({phi0_source}): the mix would loosen "
+                "under gyration; give a larger terminal_c or check phi0 and the mix's gravities")
         phi_u = unbounded_curve(phi0, phi_terminal, share)
     else:
         phi_u = phi_vp + xi_n * terms.dphi_rp
@@ -455,9 +460,9 @@ def terminal_progress(terms: ModelTerms, tau_rp):
     """P(N) of the terminal reading from precomputed terms [-]: the options' progress_weight
     times the gap closed (Eq. 4) plus the rest times the rearrangement done (Eqs. 7-9)."""
     opts = terms.options
-    if not opts.rp_a > 0:
-        raise ModelInputError("option rp_a must be > 0 in the terminal reading of Eq. 10 "
-                              "(the rearrangement share is dphi_rp/(1.5·A))")
+    dphi, a = terms.dphi_rp, opts.rp_a
+    if not a > 0:  # the share does not depend on A (Eq. 8 is linear in it): take A = 1
+        dphi, a = rearrangement_total(terms.time_s, terms.inputs.groups, opts.rp_length, 1.0, opts.rp_b,
+                                      opts.rp_tau, rp_time=opts.rp_time, gyration=terms.gyration), 1.0
     return progress(vp_progress(terms.gap_m, terms.inputs.cell.h0_m),
-                    rp_progress(terms.gyration, tau_rp, terms.dphi_rp, opts.rp_a),
-                    opts.progress_weight)
+                    rp_progress(terms.gyration, tau_rp, dphi, a), opts.progress_weight)
