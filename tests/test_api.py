@@ -157,7 +157,12 @@ def test_calibrate_calibrations_and_report(tmp_path):
         assert (fits["tau_rp"] > 0).all() and (fits["rmse_pct_gmm"] < 1.0).all()
         versions = store.calibrations()
         assert list(versions["version"]) == [1] and bool(versions["active"].iloc[0]) == result.activated
-        assert result.activated or result.not_activated  # not active only with the guards' reasons
+        # the synthetic paper logs are log-linear, not the model's shape: held out, the model does
+        # worse than the other mixes' mean curve, so the version is stored but not made active,
+        # and the guard says why
+        overall = result.calibration.summary["skill"]["overall"]
+        assert overall["rmse_hybrid"] > overall["rmse_mean_curve"]
+        assert not result.activated and any("worse than the mean-curve baseline" in r for r in result.not_activated)
         assert (store.calibration() is not None) == result.activated
         assert versions["rmse_pct_gmm"].iloc[0] == pytest.approx(
             math.sqrt((fits["rmse_pct_gmm"] ** 2 * (fits["n_last"] - fits["n_first"] + 1)).sum()
