@@ -177,14 +177,18 @@ class PredictionResult:
 
     def to_frame(self):
         """One row per gyration: gyration, phi_vp, dphi_rp, xi, phi [-] (Eqs. 4-10 of the
-        paper), pct_gmm [% of Gmm] = 100·phi, and the 95 % band of the mean curve
-        band_low_pct_gmm / band_high_pct_gmm (NaN without a calibration)."""
+        paper), pct_gmm [% of Gmm] = 100·phi, the 95 % band of the mean curve
+        band_low_pct_gmm / band_high_pct_gmm (NaN without a calibration), and progress [-],
+        the terminal reading's P(N), the share of the way from phi0 to the terminal density
+        (NaN in the additive reading, where phi is phi_vp + xi·dphi_rp under the bound)."""
         pd = _pd()
         rows = self.prediction.csv_rows()
         df = pd.DataFrame(rows[1:], columns=rows[0]).replace({"": math.nan})
         df["gyration"] = df["gyration"].astype("int64")
         for name in ("band_low_pct_gmm", "band_high_pct_gmm"):
             df[name] = df[name].astype("float64")
+        share = self.prediction.prediction.progress
+        df["progress"] = math.nan if share is None else [float(v) for v in share]
         df.insert(0, "mix", self.mix)
         return df
 
