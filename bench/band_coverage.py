@@ -1,7 +1,7 @@
 """Does the prediction band cover what it says, when its own assumptions hold?
 
-Synthetic mixes are drawn from a known population: the model's curve (default readings,
-Eq. 10 with its air-voids bound) with a mix effect on phi0 (ln(phi0/packing index) with
+Synthetic mixes are drawn from a known population: the model's curve (the additive reading
+of Eq. 10 with its air-voids bound, whose per-specimen tau_rp the population varies) with a mix effect on phi0 (ln(phi0/packing index) with
 sd 0.008, the spread of the FHWA mixes' N = 0 means around their packing index), a
 specimen effect on phi0 (sd 0.007, the FHWA replicates' N = 0 scatter), ln tau_rp on a line
 in r50 with a mix effect (sd 0.3) and a specimen effect (sd 0.2), and 0.05 %Gmm of noise
@@ -92,7 +92,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--studies", type=int, default=40)
     args = parser.parse_args()
-    options, settings = ModelOptions(), Settings()
+    options, settings = ModelOptions(compaction="additive"), Settings()
     print(f"Band coverage on synthetic mixes of a known population ({args.studies} studies per row, "
           f"{NEW_MIXES} new mixes of {REPLICATES} specimens each, N = 1..{GYRATIONS})\n")
     print("| training mixes k | points inside, pooled | per study: 10 % / 50 % / 90 % quantile "

@@ -34,20 +34,21 @@ MIXES = ("20RAP", "40RAP-B", "40RAP-P")
 
 CANDIDATES = [
     # (label, options, pooled, phi0 basis[, plateau specimens in the pooled fit])
-    ("default: air-voids bound w = 0.01, pressure-imposed Eq. 6a, pool eta_scale + A, phi0 = c·packing", [], ("eta_scale", "rp_a"), "packing_index"),
-    ("unbounded Eq. 10 (voids_bound=none, the previous default)", ["voids_bound=none"], ("eta_scale", "rp_a"), "packing_index"),
-    ("air-voids bound w = 0.005", ["voids_bound_width=0.005"], ("eta_scale", "rp_a"), "packing_index"),
-    ("air-voids bound w = 0.02", ["voids_bound_width=0.02"], ("eta_scale", "rp_a"), "packing_index"),
-    ("default, plateau specimens kept in the pooled fit (--include-plateau)", [], ("eta_scale", "rp_a"), "packing_index", True),
-    ("unbounded, plateau specimens kept in the pooled fit", ["voids_bound=none"], ("eta_scale", "rp_a"), "packing_index", True),
-    ("legacy phi_s = phi_FAM Eq. 6a, same pooling", ["rheology=phi_fam"], ("eta_scale", "rp_a"), "packing_index"),
-    ("legacy Eq. 6a, A pooled only, eta_scale 1 (the old default fit)", ["rheology=phi_fam"], ("rp_a",), "packing_index"),
-    ("pool A only (eta_scale held at 1)", [], ("rp_a",), "packing_index"),
-    ("pool eta_scale only", [], ("eta_scale",), "packing_index"),
-    ("pool eta_scale + A + Eq. 7 tau", [], ("eta_scale", "rp_a", "rp_tau"), "packing_index"),
-    ("Eq. 7 time in gyrations (t* = N), pool eta_scale + A + tau", ["rp_time=gyrations"], ("eta_scale", "rp_a", "rp_tau"), "packing_index"),
-    ("phi0 from a line in r50 (the old default)", [], ("eta_scale", "rp_a"), "r50_mm"),
-    ("phi0 from a line in the FAM fraction", [], ("eta_scale", "rp_a"), "fam_fraction"),
+    ("terminal reading of Eq. 10 (default): five pooled numbers, plateaus kept", [], (), "packing_index"),
+    ("additive Eq. 10 (the paper's sum; the previous default): air-voids bound w = 0.01, pressure-imposed Eq. 6a, pool eta_scale + A, phi0 = c·packing", ["compaction=additive"], ("eta_scale", "rp_a"), "packing_index"),
+    ("additive, unbounded Eq. 10 (voids_bound=none)", ["compaction=additive", "voids_bound=none"], ("eta_scale", "rp_a"), "packing_index"),
+    ("air-voids bound w = 0.005", ["compaction=additive", "voids_bound_width=0.005"], ("eta_scale", "rp_a"), "packing_index"),
+    ("air-voids bound w = 0.02", ["compaction=additive", "voids_bound_width=0.02"], ("eta_scale", "rp_a"), "packing_index"),
+    ("additive, plateau specimens kept in the pooled fit (--include-plateau)", ["compaction=additive"], ("eta_scale", "rp_a"), "packing_index", True),
+    ("additive, unbounded, plateau specimens kept in the pooled fit", ["compaction=additive", "voids_bound=none"], ("eta_scale", "rp_a"), "packing_index", True),
+    ("legacy phi_s = phi_FAM Eq. 6a, same pooling", ["compaction=additive", "rheology=phi_fam"], ("eta_scale", "rp_a"), "packing_index"),
+    ("legacy Eq. 6a, A pooled only, eta_scale 1 (the old default fit)", ["compaction=additive", "rheology=phi_fam"], ("rp_a",), "packing_index"),
+    ("pool A only (eta_scale held at 1)", ["compaction=additive"], ("rp_a",), "packing_index"),
+    ("pool eta_scale only", ["compaction=additive"], ("eta_scale",), "packing_index"),
+    ("pool eta_scale + A + Eq. 7 tau", ["compaction=additive"], ("eta_scale", "rp_a", "rp_tau"), "packing_index"),
+    ("Eq. 7 time in gyrations (t* = N), pool eta_scale + A + tau", ["compaction=additive", "rp_time=gyrations"], ("eta_scale", "rp_a", "rp_tau"), "packing_index"),
+    ("phi0 from a line in r50 (the old default)", ["compaction=additive"], ("eta_scale", "rp_a"), "r50_mm"),
+    ("phi0 from a line in the FAM fraction", ["compaction=additive"], ("eta_scale", "rp_a"), "fam_fraction"),
 ]
 
 
@@ -162,8 +163,9 @@ def main():
         print(f"| angle deg | 0.5 / 1.16 / 1.25 / 2.5 | {row(lambda v: at100(mix, angle_deg=v))} | "
               f"{row(lambda v: at100(mix, angle_deg=v, rheology='phi_fam'))} |")
 
-        cal = calibrate(conn, mix_ids=MIXES).calibration
-        print(f"\n## What each term contributes, FHWA calibration v{cal.version}, phi0 from the packing index\n")
+        cal = calibrate(conn, mix_ids=MIXES, overrides=["compaction=additive"], activate_anyway=True).calibration
+        print(f"\n## What each term contributes (additive reading), FHWA calibration v{cal.version}, "
+              "phi0 from the packing index\n")
         print("| mix | N | phi_vp | xi·dphi_rp | sum | %Gmm (bounded) |")
         print("|---|---:|---:|---:|---:|---:|")
         for name in ("3N30", "3N50", "3N100"):

@@ -556,7 +556,8 @@ def _terminal_calibration(specimens, options, settings, *, skipped=(), other_inp
         lo = hi = None
         if se is not None and status == "fitted":
             if name in ("eta_scale", "tau_rp"):  # fitted in logs: a log-symmetric interval
-                lo, hi = value * math.exp(-1.96 * se / value), value * math.exp(1.96 * se / value)
+                z = min(1.96 * se / value, 700.0)  # an undetermined one stays finite (and is flagged)
+                lo, hi = value * math.exp(-z), value * math.exp(z)
             else:
                 lo, hi = value - 1.96 * se, value + 1.96 * se
         params[name] = Parameter(name, value, se if status == "fitted" else None, lo, hi,
