@@ -10,9 +10,9 @@ Unknowns (one value for the whole calibration):
 - ``tau_rp``: Eq. 9's balancing point, one value (the data give no r50 trend).
 
 A specimen with an N = 0 reading starts from it (its replicate's own phi0: that is what
-makes replicates converge) and also contributes phi0_c's residual packing-index relation;
-a specimen without one (a design summary: the mix's %Gmm at Nini, Ndes, Nmax) starts from
-phi0_c·index. Each mix carries the same total weight: a point's weight is 1/sqrt(points of
+makes replicates converge) and adds one residual, phi0_c·index − phi0, to the phi0
+relation; a curve without one (a design summary: the mix's %Gmm at Nini, Ndes, Nmax; or a
+log that starts at N = 1) starts from phi0_c·index. Each mix carries the same total weight: a point's weight is 1/sqrt(points of
 its mix), so one lab's 50-gyration logs do not drown a state's three-point design summaries
 (docs/calibration.md, "Terminal reading").
 """
