@@ -1,5 +1,6 @@
 """The model's view of a trial series: each trial's predicted curve (binder content enters
-the model through the volume of the fine-aggregate matrix that coats the coarse grains),
+the model through the trial's Gmm, which sets the terminal density of Eq. 10's terminal
+reading, and the volume of the fine-aggregate matrix that coats the coarse grains),
 the predicted Va(Pb) and optimum, and what predicting the trials from one compacted trial
 would have saved the lab, measured against the trials it did compact.
 
