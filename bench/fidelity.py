@@ -31,7 +31,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from labtool.calibration import calibrate, predict_mix  # noqa: E402
+from labtool.calibration import predict_mix  # noqa: E402
+from labtool.calibration.calibrate import calibrate  # noqa: E402
 from labtool.dem.eq7 import eq7_from_run  # noqa: E402
 from labtool.dem.store import import_run_files, load_run  # noqa: E402
 from labtool.model import ModelOptions, parse_option_assignments, predict_curve  # noqa: E402

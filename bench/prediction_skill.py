@@ -19,7 +19,7 @@ from scipy.stats import t as student_t
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from labtool.calibration import calibrate  # noqa: E402
+from labtool.calibration.calibrate import calibrate  # noqa: E402
 from labtool.calibration.calibrate import Settings, prepare  # noqa: E402
 from labtool.calibration.crossval import cross_validate  # noqa: E402
 from labtool.calibration.predict import predict_mix  # noqa: E402

@@ -36,7 +36,7 @@ LAUNCH = ("from labtool.cli import cli\n"
 
 
 def build_store(folder: Path) -> Path:
-    from labtool.calibration import calibrate
+    from labtool.calibration.calibrate import calibrate
     from labtool.store.db import connect
     from labtool.store.imports import import_files
 

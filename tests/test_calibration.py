@@ -10,10 +10,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from conftest import FHWA, PAPER_RUN, SAMPLE
-from labtool.calibration import (active_calibration, calibrate, fit_calibration,
-                                 list_calibrations, load_calibration, predict_mix)
+from labtool.calibration import (active_calibration, fit_calibration, list_calibrations,
+                                 load_calibration, predict_mix)
 from labtool.calibration import activate as activate_version
-from labtool.calibration.calibrate import Settings, prepare
+from labtool.calibration.calibrate import Settings, calibrate, prepare
 from labtool.calibration.crossval import cross_validate
 from labtool.calibration.cli import calibrate_cmd, calibrations_cmd, predict_cmd
 from labtool.calibration.data import specimen_data

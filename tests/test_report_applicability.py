@@ -37,6 +37,8 @@ def test_outside_the_domain_the_curve_is_an_extrapolation_with_the_reason(run, t
     text = _text(_html(run, tmp_path, "3N50"))
     assert "Dashed line: the model's curve for this mix design, shown as an extrapolation, not a prediction" in text
     assert "NMAS 9.5 mm (calibrated 12.5 mm)" in text
+    # no band: the held-out errors that size it come from mixes unlike this one
+    assert "No uncertainty band: the held-out errors that size it come from mixes unlike this one" in text
     # the paper mixes' logs are synthetic: the sheet says so
     assert "Synthetic sample data" in text
 

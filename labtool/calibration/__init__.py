@@ -6,7 +6,9 @@ Public API (stable; ``labtool predict`` and the report build on it):
   the calibration version and phi0 source it used)
 - :func:`active_calibration`, :func:`load_calibration`, :func:`list_calibrations`,
   :func:`activate` -> :class:`Calibration` (``.version``, ``.to_json_dict()``, ``.report()``)
-- :func:`calibrate` (fit, optionally store) and :func:`cross_validate`
+- :func:`fit_calibration` and :func:`cross_validate`; the store-level run is
+  ``labtool.calibration.calibrate.calibrate`` (not exported here: the package attribute
+  ``calibrate`` is the submodule of that name once anything has imported it)
 
 docs/calibration.md describes what is fitted, the versions and the diagnostics.
 """
@@ -16,7 +18,7 @@ import importlib
 # Exported names and the submodule that defines each. Loaded on first use (PEP 562), so that
 # predicting or reporting does not import scipy.optimize, which only fitting needs.
 _EXPORTS = {
-    "CalibrationRun": "calibrate", "Settings": "calibrate", "calibrate": "calibrate",
+    "CalibrationRun": "calibrate", "Settings": "calibrate",
     "fit_calibration": "calibrate", "cross_validate": "crossval",
     "DEFAULT_GYRATIONS": "predict", "MixPrediction": "predict", "predict_mix": "predict",
     "resolve_calibration": "predict",

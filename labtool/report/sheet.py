@@ -319,6 +319,10 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
     p = mp.prediction
     lo = None if mp.band_low_pct_gmm is None else np.asarray(mp.band_low_pct_gmm, dtype=float)
     hi = None if mp.band_high_pct_gmm is None else np.asarray(mp.band_high_pct_gmm, dtype=float)
+    if mp.extrapolation is not None:
+        # the band is sized from the errors on mixes like those calibrated: it says nothing
+        # about a mix outside them, so an extrapolation is drawn without one
+        lo = hi = None
     arrays = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
               "band_low": lo, "band_high": hi, "extrapolation": mp.extrapolation is not None}
     band_at = {}
