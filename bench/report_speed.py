@@ -1,4 +1,4 @@
-"""Wall time of one `labtool report` sheet, start-up included (limit 3 s), and of
+"""Wall time of one `labtool report` sheet, start-up included (limit 2.5 s on an idle machine), and of
 `report --all` per sheet against one-sheet processes run side by side (limit 0.4).
 
 Builds a store from sample_data/ in a temporary folder (with a calibration, so the band is
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LIMIT_S = 3.0
+LIMIT_S = 2.5
 MIXES = ("3N50", "20RAP")
 BATCH_RATIO_LIMIT = 0.4
 """`report --all` time per sheet over the median time of a one-sheet `report` process."""
@@ -50,10 +50,6 @@ def build_store(folder: Path) -> Path:
     return db
 
 
-def time_once(args: list[str], cwd: Path) -> float:
-    return run_once(args, cwd)[0]
-
-
 def run_once(args: list[str], cwd: Path) -> tuple[float, float]:
     """(wall s, CPU s of the process and its helpers: user + system)."""
     import resource
@@ -77,40 +73,53 @@ def main() -> int:
         folder = Path(tmp)
         db = build_store(folder)
         rows = []
-        help_s = min(time_once(["--help"], folder) for _ in range(3))
+        help_s = min(run_once(["--help"], folder)[0] for _ in range(3))
         for mix in MIXES:
             # --force: each run replaces the sheet the previous run wrote (labtool's own)
             args = ["--db", str(db), "report", mix, "-o", str(folder / f"{mix}.pdf"), "--date", "2024-05-01",
                     "--force"]
-            times = [time_once(args, folder) for _ in range(runs)]
-            rows.append((mix, times))
+            loads, times, cpus = [load_now()], [], []
+            for _ in range(runs):
+                wall, cpu = run_once(args, folder)
+                times.append(wall)
+                cpus.append(cpu)
+                loads.append(load_now())
+            rows.append((mix, times, max(loads), statistics.median(cpus)))
         batch = batch_rounds(db, folder, args_ns.batch_rounds)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"labtool report: wall time per sheet, start-up included ({runs} runs; "
           f"{os.cpu_count()} CPUs, load {load:.2f}; `labtool --help` alone {help_s:.2f} s)")
-    print(f"{'mix':<8} {'min s':>7} {'median s':>9} {'max s':>7} {'limit s':>8}  verdict")
+    print(f"{'mix':<8} {'min s':>7} {'median s':>9} {'max s':>7} {'limit s':>8} {'max load':>8}  verdict"
+          f"   {'median CPU s':>12}")
     worst = 0.0
-    for mix, times in rows:
+    for mix, times, load_max, cpu in rows:
         best = min(times)
         worst = max(worst, best)
         verdict = "ok" if statistics.median(times) <= LIMIT_S else ("ok (best run)" if best <= LIMIT_S else "OVER")
-        print(f"{mix:<8} {best:>7.2f} {statistics.median(times):>9.2f} {max(times):>7.2f} {LIMIT_S:>8.1f}  {verdict}")
+        print(f"{mix:<8} {best:>7.2f} {statistics.median(times):>9.2f} {max(times):>7.2f} {LIMIT_S:>8.1f} "
+              f"{load_max:>8.2f}  {verdict:<13} {cpu:>12.2f}")
     ok = worst <= LIMIT_S
     n_sheets, rounds = batch
     print()
     print(f"report --all ({n_sheets} mix sheets, {workers_here()} worker processes) against one-sheet processes, "
           f"side by side, {len(rounds)} rounds")
     print(f"{'round':<6} {'--all s':>8} {'per sheet s':>12} {'single median s':>16} {'ratio':>6} {'limit':>6}  verdict"
-          f"   {'CPU per sheet s':>15} {'single CPU s':>12} {'CPU ratio':>9}")
+          f"   {'CPU per sheet s':>15} {'single CPU s':>12} {'CPU ratio':>9} {'load':>5}")
     best = min(r[1] / r[2] for r in rounds)
-    for i, (total, per_sheet, single, cpu_sheet, cpu_single) in enumerate(rounds, 1):
+    for i, (total, per_sheet, single, cpu_sheet, cpu_single, load) in enumerate(rounds, 1):
         ratio = per_sheet / single
         print(f"{i:<6} {total:>8.2f} {per_sheet:>12.2f} {single:>16.2f} {ratio:>6.2f} {BATCH_RATIO_LIMIT:>6.1f}  "
               f"{'ok  ' if ratio <= BATCH_RATIO_LIMIT else 'OVER'}   {cpu_sheet:>15.2f} {cpu_single:>12.2f} "
-              f"{cpu_sheet / cpu_single:>9.2f}")
+              f"{cpu_sheet / cpu_single:>9.2f} {load:>5.2f}")
     print("(wall time decides; CPU time, user + system of the process and its helpers, shows the work "
-          "per sheet whatever the load)")
+          "per sheet whatever the load; load: the 1-minute load average, highest seen around the runs; "
+          "above the CPU count the runs wait for a core and the wall times say more about the machine)")
     return 0 if ok and best <= BATCH_RATIO_LIMIT else 1
+
+
+def load_now() -> float:
+    """The 1-minute load average (runnable processes; on 2 cores, above 2 the runs queue)."""
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
 
 def workers_here() -> int:
@@ -122,7 +131,7 @@ def workers_here() -> int:
 def batch_rounds(db: Path, folder: Path, rounds: int) -> tuple[int, list[tuple]]:
     """Per round: one `report --all`, then one single-sheet process per mix; returns the
     number of sheets and, per round, (batch s, batch s per sheet, median single-sheet s,
-    batch CPU s per sheet, median single-sheet CPU s)."""
+    batch CPU s per sheet, median single-sheet CPU s, load average after the round)."""
     from labtool.store.db import connect
     from labtool.store.queries import mix_ids
 
@@ -136,7 +145,7 @@ def batch_rounds(db: Path, folder: Path, rounds: int) -> tuple[int, list[tuple]]
         singles = [run_once(["--db", str(db), "report", mix, "-o", str(folder / f"one-{mix}.pdf"),
                              "--date", "2024-05-01", "--force"], folder) for mix in ids]
         out.append((total, total / len(ids), statistics.median(w for w, _ in singles),
-                    cpu / len(ids), statistics.median(c for _, c in singles)))
+                    cpu / len(ids), statistics.median(c for _, c in singles), load_now()))
     return len(ids), out
 
 

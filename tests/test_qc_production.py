@@ -322,7 +322,7 @@ def test_lots_on_the_sheet_and_in_the_export(tmp_path):
     sheet = mix_sheet(conn, MIX_ID, criteria="dot-production", date="2026-12-01")
     conn.close()
     html = render_html(sheet)
-    assert "<td>va</td><td class=\"num\">4.100</td><td class=\"num\">0.725</td>" in html
+    assert "<td>Va, air voids at Ndes</td><td class=\"num\">4.100</td><td class=\"num\">0.725</td>" in html
     assert "<td class=\"num\">86.9</td><td class=\"num\">0.96</td>" in html
     assert "no PWL: fewer than 3 sublots" in html and "(not confirmed)" in html
     out = tmp_path / "lots.xlsx"

@@ -98,10 +98,10 @@ def _text(pdf: bytes) -> str:
     return "\n".join(page.extract_text() for page in PdfReader(io.BytesIO(pdf)).pages)
 
 
-def _render(db: Path, mix_id: str, **kw) -> tuple[bytes, int, str]:
+def _render(db: Path, mix_id: str, model_details: bool = False, **kw) -> tuple[bytes, int, str]:
     conn = connect(db)
     try:
-        pdf, pages = render_pdf(mix_sheet(conn, mix_id, lab="Test Lab", date=DATE, **kw))
+        pdf, pages = render_pdf(mix_sheet(conn, mix_id, lab="Test Lab", date=DATE, **kw), model_details=model_details)
     finally:
         conn.close()
     return pdf, pages, _text(pdf)
@@ -114,7 +114,7 @@ def sheet_3n50(sample_db):
 
 @pytest.fixture(scope="module")
 def sheet_20rap(calibrated_db):
-    return _render(calibrated_db, "20RAP")
+    return _render(calibrated_db, "20RAP", model_details=True)
 
 
 def _volumetrics(db: Path, mix_id: str) -> dict:
@@ -143,8 +143,8 @@ def test_3n50_sheet_prints_the_volumetrics_numbers(sample_db, sheet_3n50):
         assert specimen in text
 
 
-def test_3n50_sheet_lists_model_inputs_and_warnings(sheet_3n50):
-    text = sheet_3n50[2]
+def test_3n50_sheet_lists_model_inputs_and_warnings(sample_db):
+    text = _render(sample_db, "3N50", model_details=True)[2]  # the appendix of --model-details
     for label in ("d50c", "r50", "δc", "τrp", "φ0"):
         assert label in text
     assert "override" in text  # r50 source for the paper mixes
@@ -160,7 +160,7 @@ def test_20rap_sheet_names_calibration_band_and_missing_inputs(calibrated_db, sh
     version = active_calibration(conn).version
     conn.close()
     vol = _volumetrics(calibrated_db, "20RAP")
-    assert 1 <= pages <= 4
+    assert 1 <= pages <= 5  # with the appendix of --model-details
     assert f"calibration {version}" in text
     flat = " ".join(text.split())
     assert "95 % prediction interval for a new specimen of a mix not in calibration" in flat
@@ -244,7 +244,8 @@ def test_a_mix_the_model_refuses_still_gets_a_sheet(odd_db):
     assert 1 <= pages <= 4
     assert "no material finer than 2.36 mm" in text
     assert "no specimens" in text
-    assert "The model could not run" in text
+    details = _render(odd_db, "../../x", model_details=True)[2]
+    assert "The model could not run" in details and "no material finer than 2.36 mm" in details
 
 
 def test_file_names_from_ids_stay_in_the_folder(odd_db, tmp_path, monkeypatch):
@@ -316,13 +317,13 @@ def test_report_module_starts_light():
     assert out.stdout.strip() == "False"
 
 
-def test_helper_process_and_serial_write_the_same_pdf(sample_db, tmp_path, monkeypatch):
+def test_worker_pool_and_serial_write_the_same_pdf(odd_db, tmp_path, monkeypatch):
     run = CliRunner()
     out = {}
     for flag in ("1", "0"):
         monkeypatch.setenv("LABTOOL_REPORT_WORKER", flag)
-        target = tmp_path / f"w{flag}.pdf"
-        result = run.invoke(cli, ["--db", str(sample_db), "report", "3N30", "-o", str(target), "--date", DATE])
+        folder = tmp_path / f"w{flag}"
+        result = run.invoke(cli, ["--db", str(odd_db), "report", "--all", "-o", str(folder), "--date", DATE])
         assert result.exit_code == 0, result.output
-        out[flag] = target.read_bytes()
-    assert out["1"] == out["0"]
+        out[flag] = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert len(out["1"]) == 3 and out["1"] == out["0"]

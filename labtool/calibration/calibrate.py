@@ -22,7 +22,7 @@ from labtool.model import ModelOptions, parse_option_assignments
 
 from .data import SpecimenData, inputs_hash, load_specimens
 from .fit import GLOBAL_PARAMS, fit_joint
-from .result import PHI0_BASES, Calibration, Diagnostic, Parameter, Relation, SpecimenFit, basis_value
+from .result import DOMAIN_SLACK, PHI0_BASES, Calibration, Diagnostic, Parameter, Relation, SpecimenFit, basis_value
 from .store import find_identical, load_calibration, save_calibration, activate
 from .terminal import NAMES as TERMINAL_NAMES, UNITS as TERMINAL_UNITS, fit_terminal
 
@@ -499,12 +499,6 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
         phi0_relation=phi0_rel, specimens=tuple(spec_fits), diagnostics=tuple(diagnostics),
         libraries=libraries(), summary=summary, tool_version=labtool.__version__,
         command=" ".join(["labtool", *sys.argv[1:]]) if sys.argv else "labtool calibrate")
-
-
-DOMAIN_SLACK = {"r50_mm": 0.05, "nmas_mm": 0.0, "packing_index": 0.005, "pb_pct": 0.25}
-"""How far past the training mixes' range a mix may lie and still count as inside the
-calibration's domain [the quantity's unit]: about the rounding of each quantity (r50 to
-0.05 mm, the packing index to 0.005, Pb to 0.25 %; NMAS is a sieve size, so none)."""
 
 
 def domain_of(specimens) -> dict:

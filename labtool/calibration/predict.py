@@ -20,7 +20,7 @@ from labtool.model import (DEFAULT_PHI0, ModelInputError, ModelOptions, Predicti
                            parse_option_assignments, predict_curve)
 from labtool.store.queries import load_mix
 
-from .result import Calibration, basis_value
+from .result import DOMAIN_SLACK, Calibration, basis_value
 from .store import active_calibration, load_calibration
 
 DEFAULT_GYRATIONS = 300
@@ -252,8 +252,6 @@ DOMAIN_LABELS = {"r50_mm": ("r50", " mm", "{:.2f}"), "nmas_mm": ("NMAS", " mm", 
 def outside_domain(mix, inputs, domain: dict) -> tuple:
     """What of a mix lies outside a calibration's domain (``summary["domain"]``), each as
     plain words with the calibrated range: ("NMAS 25 mm (calibrated 12.5 mm)", ...)."""
-    from .calibrate import DOMAIN_SLACK
-
     values = {"r50_mm": inputs.r50_mm, "packing_index": inputs.packing_index,
               "nmas_mm": mix.nmas_mm, "pb_pct": mix.pb_pct}
     out = []

@@ -259,20 +259,18 @@ class Calibration:
         """95 % prediction interval of phi0 for a new mix [-]: the relation's own error plus
         the mix-to-mix scatter around it, Student's t with (mixes - 1) degrees of freedom
         (proportional relation: in ln phi0). None with fewer than two mixes."""
-        from scipy.stats import t as student_t
-
         rel = self.phi0_relation
         y, se = self.phi0_for(inputs)[:2]
         if rel.kind == "proportional":
             k = rel.n_groups or 0
             if k < 2 or rel.between_sd is None:
                 return None
-            half = student_t.ppf(0.975, k - 1) * rel.between_sd * math.sqrt(1 + 1 / k)
+            half = t_quantile_975(k - 1) * rel.between_sd * math.sqrt(1 + 1 / k)
             return y * math.exp(-half), y * math.exp(half)
         dof = rel.n_specimens - len(rel.coefficients)
         if dof < 1 or rel.residual_sd is None or not math.isfinite(se):
             return None
-        half = student_t.ppf(0.975, dof) * math.sqrt(se ** 2 + rel.residual_sd ** 2)
+        half = t_quantile_975(dof) * math.sqrt(se ** 2 + rel.residual_sd ** 2)
         return y - half, y + half
 
     def to_json_dict(self) -> dict:
@@ -389,6 +387,45 @@ def skill_lines(skill: dict) -> list[str]:
     lines += skill.get("notes", [])
     return lines
 
+
+def t_quantile_975(dof: int) -> float:
+    """The 97.5 % quantile of Student's t with a whole number of degrees of freedom [-].
+
+    Closed form of the two-sided probability P(|T| < t) for integer dof (Abramowitz and
+    Stegun 26.7.3 and 26.7.4, in theta = atan(t / sqrt(dof))), inverted by bisection to
+    floating-point resolution: the same numbers as scipy's ``t.ppf`` to about 1e-14, without
+    importing scipy on every sheet."""
+    if dof < 1 or int(dof) != dof:
+        raise ValueError(f"dof {dof!r}: expected a whole number >= 1")
+    nu = int(dof)
+
+    def two_sided(theta: float) -> float:
+        c2, s = math.cos(theta) ** 2, math.sin(theta)
+        if nu % 2:  # odd: (2/pi)(theta + sin cos (1 + 2/3 cos^2 + 2·4/(3·5) cos^4 + ...))
+            term, total = 1.0, 1.0 if nu > 1 else 0.0
+            for k in range(1, (nu - 1) // 2):
+                term *= c2 * (2 * k) / (2 * k + 1)
+                total += term
+            return 2.0 / math.pi * (theta + s * math.cos(theta) * total)
+        term, total = 1.0, 1.0  # even: sin (1 + 1/2 cos^2 + 1·3/(2·4) cos^4 + ...)
+        for k in range(1, nu // 2):
+            term *= c2 * (2 * k - 1) / (2 * k)
+            total += term
+        return s * total
+
+    lo, hi = 0.0, math.pi / 2
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        lo, hi = (mid, hi) if two_sided(mid) < 0.95 else (lo, mid)
+    return math.sqrt(nu) * math.tan(0.5 * (lo + hi))
+
+
+DOMAIN_SLACK = {"r50_mm": 0.05, "nmas_mm": 0.0, "packing_index": 0.005, "pb_pct": 0.25}
+"""How far past the training mixes' range a mix may lie and still count as inside the
+calibration's domain [the quantity's unit]: about the rounding of each quantity (r50 to
+0.05 mm, the packing index to 0.005, Pb to 0.25 %; NMAS is a sieve size, so none)."""
 
 PHI0_BASES = {
     "packing_index": "compressible-packing estimate Phi_CPM·Gsb/(Gmm·Ps) of phi_mix [-]; "

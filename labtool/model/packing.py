@@ -17,7 +17,6 @@ The measured effect of this choice is in docs/model.md ("phi0 from the design").
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .gradation import SizeGroups
 
@@ -83,7 +82,22 @@ def packing_density(d_mm, y, k_index: float = CPM_K, beta=CPM_BETA) -> float:
     def excess(phi):
         return float(np.sum((y / beta_arr) / (1.0 / phi - 1.0 / gamma))) - k_index
 
-    return float(brentq(excess, 1e-9, top * (1.0 - 1e-12), xtol=1e-14, rtol=1e-12))
+    return _rising_root(excess, 1e-9, top * (1.0 - 1e-12))
+
+
+def _rising_root(f, lo: float, hi: float) -> float:
+    """The root of an increasing function with f(lo) < 0 < f(hi), by bisection until the
+    bracket cannot shrink in floating point (within one or two ulps of the root; scipy's
+    optimizers are not imported, they cost a second of start-up on every sheet)."""
+    for _ in range(2000):  # each step halves the bracket: ~60 reach float resolution
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if f(mid) < 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo if abs(f(lo)) <= abs(f(hi)) else hi
 
 
 def aggregate_packing(groups: SizeGroups, k_index: float = CPM_K, beta=CPM_BETA) -> float:

@@ -54,30 +54,27 @@ def _target(output: str | None, stem: str, suffix: str) -> Path:
     return Path(output)
 
 
-def _write(sheet, out: OutputFile, fmt: str, linear: bool, page_size: str, worker, units: str = "si"):
-    """Start writing one sheet into ``out``'s temporary file; returns a callable that waits
-    for it, gives it its name and returns its page count (None for HTML)."""
-    from labtool.report.render import render_html
+def _write(sheet, out: OutputFile, fmt: str, render: dict):
+    """Write one sheet into ``out``'s temporary file, give it its name and return its page
+    count (None for HTML). One sheet is rendered in this process: a helper process would cost
+    more to start than it saves."""
+    from labtool.report.render import _pdf_from_html, render_html
 
-    html = render_html(sheet, linear=linear, page_size=page_size, units=units)
+    html = render_html(sheet, **render)
     if fmt == "html":
         with out as tmp:
             tmp.write_text(html, encoding="utf-8")
-        return lambda: None
-    done = worker.submit(html, out.tmp)
-
-    def finish():
-        try:
-            pages = done()[1]
-        except OSError as exc:
-            out.discard()
-            raise write_error(out.target, exc, out.what) from exc
-        except BaseException:
-            out.discard()
-            raise
-        out.commit()
-        return pages
-    return finish
+        return None
+    try:
+        pages = _pdf_from_html(html, str(out.tmp))[1]
+    except OSError as exc:
+        out.discard()
+        raise write_error(out.target, exc, out.what) from exc
+    except BaseException:
+        out.discard()
+        raise
+    out.commit()
+    return pages
 
 
 def _say(done: list[dict], as_json: bool) -> None:
@@ -108,6 +105,8 @@ def _say(done: list[dict], as_json: bool) -> None:
 @click.option("--include-flagged", is_flag=True, help="Average specimens flagged for an incomplete log, no measured Gmb or absorption > 2 % too.")
 @click.option("--linear", is_flag=True, help="Linear gyration axis on the compaction plot (default log).")
 @click.option("--no-model", "no_model", is_flag=True, help="Leave the model's predicted curve off the sheet.")
+@click.option("--model-details", "model_details", is_flag=True,
+              help="Add an appendix page with the model's inputs, readings and technical notes.")
 @click.option("--date", "date_text", default=None, help="Date printed on the sheet, YYYY-MM-DD (default today).")
 @click.option("--page-size", type=click.Choice(["letter", "a4"], case_sensitive=False), default="letter",
               show_default=True)
@@ -118,7 +117,8 @@ def _say(done: list[dict], as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
 @click.pass_obj
 def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria, ndes, fmt, lab, config, units,
-               target_va, include_flagged, linear, no_model, date_text, page_size, selection, force, as_json):
+               target_va, include_flagged, linear, no_model, model_details, date_text, page_size, selection, force,
+               as_json):
     """Write the mix-design sheet of MIX: design, gradation, specimens, measured and
     predicted compaction curves, volumetrics with criteria checks, model inputs, warnings.
     With --design, the sheet of a trial series: the design binder content at the target
@@ -133,7 +133,6 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
       labtool report --all -o reports/
     """
     from labtool.report.config import config_path, load_lab
-    from labtool.report.render import PdfWorker
     from labtool.store.db import resolve_db_path
 
     if [mix_id is not None, specimen_id is not None, design_id is not None, all_mixes].count(True) != 1:
@@ -142,7 +141,7 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
     chosen = _selection(selection)
     lab_details = load_lab(config_path(resolve_db_path(obj.db), config), lab)
     common = dict(criteria=criteria, lab=lab_details, date=date)
-    render = dict(linear=linear, page_size=page_size, units=units)
+    render = dict(linear=linear, page_size=page_size, units=units, model_details=model_details)
     if all_mixes:
         from labtool.report.batch import SheetPool
 
@@ -153,11 +152,9 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
                                     model=not no_model), render, force)
         _say(done, as_json)
         return
-    # started before the store is opened: WeasyPrint loads in a helper while we compute
-    # the helper is forked first: it keeps the default SIGTERM (the pool stops it with one)
-    with PdfWorker(enabled=None if fmt == "pdf" else False) as worker, removed_on_terminate():
-        done = _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, page_size, common, ndes,
-                       units, dict(target_va=target_va, include_flagged=include_flagged, model=not no_model),
+    with removed_on_terminate():
+        done = _report(obj, mix_id, output, specimen_id, design_id, fmt, render, common, ndes,
+                       dict(target_va=target_va, include_flagged=include_flagged, model=not no_model),
                        chosen, force)
     _say(done, as_json)
 
@@ -171,8 +168,8 @@ def _selection(text: str | None):
         raise click.BadParameter(str(exc), param_hint="--specimens") from None
 
 
-def _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, page_size, common,
-            ndes, units, design_options, selection, force) -> list[dict]:
+def _report(obj, mix_id, output, specimen_id, design_id, fmt, render, common,
+            ndes, design_options, selection, force) -> list[dict]:
     from labtool.report.sheet import mix_sheet, specimen_sheet
 
     from labtool.store.db import db_file
@@ -190,7 +187,7 @@ def _report(obj, worker, mix_id, output, specimen_id, design_id, fmt, linear, pa
         sheet, kind, ident = mix_sheet(conn, mix_id, ndes=ndes, specimens=selection, **common, **flagged), "mix", mix_id
     path = _target(output, ident, suffix)
     out = OutputFile(path, fmt, force=force, store=db_file(conn))
-    pages = _write(sheet, out, fmt, linear, page_size, worker, units)()
+    pages = _write(sheet, out, fmt, render)
     return [{"kind": kind, "id": ident, "path": str(path), "format": fmt, "pages": pages}]
 
 

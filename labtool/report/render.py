@@ -8,6 +8,7 @@ only.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.resources
 import importlib.util
@@ -143,7 +144,10 @@ def path_inside(folder: Path, name: str) -> Path:
 
 # ---- rendering ---------------------------------------------------------------------------
 
+@functools.cache
 def _environment():
+    """The templates' environment, made once per process: each template is compiled on its
+    first use only (a batch renders every sheet from the same compiled templates)."""
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.PackageLoader(TEMPLATE_PACKAGE, "report"),
@@ -193,10 +197,11 @@ def _design_plots(sheet: Sheet) -> dict:
                                                      font_family=FONT_FAMILY)}
 
 
-def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter", units: str = "si") -> str:
+def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter", units: str = "si",
+                model_details: bool = False) -> str:
     """The sheet as one self-contained HTML page (plots inline as SVG data URIs). A design
     sheet (header kind 'design') has its own template; ``units`` 'us' names sieves in US
-    designations."""
+    designations; ``model_details`` adds the appendix of the model's inputs and readings."""
     env = _environment()
     design = sheet.data["header"]["kind"] == "design"
     raw = _design_plots(sheet) if design else _plots(sheet, linear, units)
@@ -208,7 +213,7 @@ def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter"
 
     return env.get_template("design.html" if design else "sheet.html").render(
         d=sheet.data, plots=plots, css=css, linear=linear, units=units, qc_colours=CHART_COLOUR_NAMES,
-        gmm_source_names=SOURCE_NAMES)
+        gmm_source_names=SOURCE_NAMES, model_details=model_details)
 
 
 _FONT_CONFIG = None
@@ -262,58 +267,8 @@ def _remove_fonts_at_exit() -> None:
     multiprocessing.util.Finalize(None, _remove_font_folder, exitpriority=10)  # a pool worker's end
 
 
-def _warm() -> None:
-    import weasyprint  # noqa: F401 - imported ahead, while the parent gathers data and draws
-
-
-class PdfWorker:
-    """WeasyPrint in a forked helper process that imports it while this process reads the
-    store, runs the model and draws the plots (on Linux; elsewhere, or with
-    ``LABTOOL_REPORT_WORKER=0``, everything runs here). The output is the same either way.
-
-    Start it before anything opens the store, so the child holds no SQLite connection.
-    """
-
-    def __init__(self, enabled: bool | None = None):
-        import os
-        import sys
-
-        if enabled is None:
-            enabled = sys.platform.startswith("linux") and os.environ.get("LABTOOL_REPORT_WORKER", "1") != "0"
-        self._pool = None
-        if enabled:
-            import multiprocessing
-            self._pool = multiprocessing.get_context("fork").Pool(1, initializer=_warm)
-
-    def submit(self, html: str, target: Path | None):
-        """Start writing; returns a callable giving (pdf bytes or None, page count)."""
-        t = None if target is None else str(target)
-        if self._pool is None:
-            result = _pdf_from_html(html, t)
-            return lambda: result
-        pending = self._pool.apply_async(_pdf_from_html, (html, t))
-        return pending.get
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.close()
-            self._pool.join()
-            self._pool = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        if self._pool is not None and exc[0] is not None:
-            self._pool.terminate()
-        self.close()
-        return False
-
-
 def render_pdf(sheet: Sheet, target: Path | None = None, *, linear: bool = False,
-               page_size: str = "letter", worker: PdfWorker | None = None) -> tuple[bytes | None, int]:
+               page_size: str = "letter", model_details: bool = False) -> tuple[bytes | None, int]:
     """Write the PDF to ``target`` (or return its bytes when None) and the page count."""
-    html = render_html(sheet, linear=linear, page_size=page_size)
-    if worker is None:
-        return _pdf_from_html(html, None if target is None else str(target))
-    return worker.submit(html, target)()
+    html = render_html(sheet, linear=linear, page_size=page_size, model_details=model_details)
+    return _pdf_from_html(html, None if target is None else str(target))

@@ -404,10 +404,11 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
     out = []
     seen = set()
 
-    def add(kind, text):
+    def add(kind, text, details=False):
         if text not in seen:
             seen.add(text)
-            out.append({"kind": kind, "text": text})
+            out.append({"kind": kind, "text": text,
+                        "audience": "details" if details or kind in DETAIL_KINDS else "client"})
 
     for flag, ids in by_flag.items():
         who = f"specimen {ids[0]}" if len(ids) == 1 else f"specimens {list_ids(ids)}"
@@ -439,8 +440,8 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
     for r in poor:
         add("model fit", f"specimen {r['specimen_id']}: the model does not represent this curve "
                          f"(RMSE {r['rmse']:.2f} %Gmm > {REPRESENT_RMSE_PCT:g})")
-    for kind, text in diagnostics:
-        add(kind, text)
+    for kind, text in diagnostics:  # the calibration's own findings
+        add(kind, text, details=True)
     wide = model.get("band_at", {}).get("ndes")
     if wide and wide["high"] - wide["low"] > WIDE_BAND_PCT:
         add("wide band", f"the 95 % prediction interval at Ndes = {wide['n']} spans {wide['low']:.1f} to "
@@ -448,9 +449,24 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
                          "about this mix")
     if vol.get("tdi_extrapolated"):
         add("extrapolated", "TDI uses an extrapolation past the end of the log (see the indices)")
+    labels = {key: label for key, label, _, _ in VOLUMETRIC_ROWS + INDEX_ROWS}
     for text in vol.get("notes", []):
-        add("note", text)
+        key, sep, rest = text.partition(": ")
+        add("note", f"{labels[key]}: {rest}" if sep and key in labels else text)
+    technical = sum(w["audience"] == "details" for w in out)
+    if technical and model["available"]:
+        out.append({"kind": "predicted curve", "audience": "client",
+                    "text": f"{technical} technical note{'s' if technical != 1 else ''} on the model's inputs or its "
+                            "calibration concern this mix (printed in the appendix of a sheet made with "
+                            "--model-details): read the predicted curve as an estimate and judge the mix on "
+                            "its measured values"})
     return out
+
+
+DETAIL_KINDS = frozenset({"model", "model failure", "r50 range", "defaulted input", "calibration fit",
+                          "model cannot represent", "plateau"})
+"""Warnings about the model's inputs, readings or calibration: printed in the appendix of a
+sheet made with ``--model-details``; the client pages carry one plain sentence for them."""
 
 
 class _Band:
