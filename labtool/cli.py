@@ -70,6 +70,7 @@ LAZY_COMMANDS = {
     "export": ("labtool.report.cli", "export_cmd"),
     "design": ("labtool.design.cli", "design_cmd"),
     "exclude": ("labtool.store.cli", "exclude_cmd"),
+    "approve": ("labtool.report.cli", "approve_cmd"),
     "include": ("labtool.store.cli", "include_cmd"),
     "history": ("labtool.store.cli", "history"),
     "backup": ("labtool.store.cli", "backup"),

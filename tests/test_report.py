@@ -129,7 +129,7 @@ def test_3n50_sheet_prints_the_volumetrics_numbers(sample_db, sheet_3n50):
     pdf, pages, text = sheet_3n50
     vol = _volumetrics(sample_db, "3N50")
     assert 1 <= pages <= 4
-    assert "Mix design sheet — mix 3N50" in text
+    assert "Mix sheet — 3N50" in text
     assert "Test Lab" in text and DATE in text and "labtool 0.1.0" in text
     assert f"%Gmm at Ndes = {vol['ndes']}" in text
     assert f"{vol['pct_gmm_ndes']:.2f}" in text
@@ -223,7 +223,7 @@ def test_specimen_sheet(sample_db):
     conn.close()
     pdf, pages = render_pdf(sheet)
     text = _text(pdf)
-    assert "Specimen sheet — 3N50-2" in text and "mix 3N50" in text
+    assert "Single-specimen sheet — 3N50-2" in text and "mix 3N50" in text
     assert f"{sheet.data['volumetrics']['pct_gmm_ndes']:.2f}" in text
     assert "3N50-1" not in text.split("Warnings")[0].split("Specimens")[1].split("Compaction")[0]
 

@@ -5,6 +5,7 @@ that loads only what a sheet uses."""
 from __future__ import annotations
 
 import io
+import json
 import math
 import subprocess
 import sys
@@ -129,3 +130,126 @@ def test_a_sheet_process_loads_no_scipy_and_no_worker_pool(demo_db, tmp_path):
                           str(tmp_path / "s.pdf"), "--date", DATE], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
     assert (tmp_path / "s.pdf").read_bytes().startswith(b"%PDF")
+
+
+# ---- submittal fields, test methods, review block -----------------------------------------
+
+MIX_CSV = """Mix ID,SUB-1
+Project,SR 12 resurfacing
+Lot,L-07
+Stockpile blend,"40 % #57, 35 % #8, 25 % sand"
+NMAS (mm),12.5
+Pb (%),5.2
+Gb,1.03
+Gsb,2.65
+Gmm,2.49
+Ndes,75
+Sieve (mm),% passing
+19,100
+12.5,95
+9.5,85
+4.75,55
+2.36,35
+0.6,18
+0.075,5
+"""
+
+
+def _sheet_html(run, tmp_path, *args) -> str:
+    import re
+
+    out = tmp_path / "sheet.html"
+    run("report", *args, "-o", str(out), "--format", "html", "--force")
+    return " ".join(re.sub(r"<[^>]+>", " ", out.read_text(encoding="utf-8")).split())
+
+
+def test_project_fields_from_the_mix_design_and_labtool_toml(run, db_path, tmp_path):
+    (tmp_path / "mix.csv").write_text(MIX_CSV, encoding="utf-8")
+    run("import", tmp_path / "mix.csv")
+    (db_path.parent / "labtool.toml").write_text(
+        '[submittal]\nproject = "Default project"\nclient = "State DOT District 4"\nprepared_by = "P. Technician"\n',
+        encoding="utf-8")
+    text = _sheet_html(run, tmp_path, "SUB-1")
+    assert "Mix sheet — SUB-1" in text
+    assert "Project SR 12 resurfacing" in text and "Default project" not in text  # the mix's own row wins
+    assert "Client State DOT District 4" in text and "Lot L-07" in text
+    assert "Stockpile blend 40 % #57, 35 % #8, 25 % sand" in text
+    assert "Contract" not in text and "Sample " not in text  # neither gives them: left out
+    assert "Prepared by P. Technician" in text
+    # the criteria file's test methods, as it states them
+    for method in ("AASHTO R 35", "AASHTO M 323", "AASHTO T 312", "AASHTO T 166", "AASHTO T 209"):
+        assert method in text
+
+
+def test_an_unknown_submittal_key_is_refused_naming_the_file(run, db_path, tmp_path):
+    (tmp_path / "mix.csv").write_text(MIX_CSV, encoding="utf-8")
+    run("import", tmp_path / "mix.csv")
+    (db_path.parent / "labtool.toml").write_text('[submittal]\nproject = "P"\nengineer = "X"\n', encoding="utf-8")
+    result = run("report", "SUB-1", "-o", str(tmp_path / "x.pdf"), expect=1)
+    assert "labtool.toml" in result.stderr and "[submittal] has unknown key engineer" in result.stderr
+    assert not (tmp_path / "x.pdf").exists()
+
+
+def test_approve_is_audited_and_printed_in_the_review_block(run, db_path, tmp_path):
+    from conftest import dump_store
+
+    (tmp_path / "mix.csv").write_text(MIX_CSV, encoding="utf-8")
+    run("import", tmp_path / "mix.csv")
+    text = _sheet_html(run, tmp_path, "SUB-1")
+    assert "Review name date signature Prepared by Reviewed by Approved by" in text  # blank lines to sign
+    before = dump_store(db_path)
+    assert "no name given" in run("approve", "SUB-1", "--by", "  ", expect=1).stderr
+    assert "'NOPE' is not in the store" in run("approve", "NOPE", "--by", "A. Engineer", expect=1).stderr
+    assert dump_store(db_path) == before  # refused: nothing written
+    run("approve", "SUB-1", "--by", "R. Reviewer", "--as", "reviewed")
+    out = run("approve", "SUB-1", "--by", "A. Engineer", "--json")
+    done = json.loads(out.stdout)
+    assert done["by"] == "A. Engineer" and done["role"] == "approved"
+    assert "approve mix SUB-1" in run("history", "SUB-1").stdout
+    conn = connect(db_path)
+    rows = conn.execute("SELECT entity, entity_id, mix_id, details FROM audit_log WHERE action = 'approve' "
+                        "ORDER BY id").fetchall()
+    conn.close()
+    assert [(r[0], r[1], r[2], json.loads(r[3])) for r in rows] == [
+        ("mix", "SUB-1", "SUB-1", {"role": "reviewed", "by": "R. Reviewer"}),
+        ("mix", "SUB-1", "SUB-1", {"role": "approved", "by": "A. Engineer"})]
+    text = _sheet_html(run, tmp_path, "SUB-1")
+    day = done["at"][:10]
+    assert f"Reviewed by R. Reviewer {day}" in text and f"Approved by A. Engineer {day}" in text
+
+
+def test_each_kind_of_sheet_has_its_own_title(demo_db):
+    from labtool.report.render import render_html
+    from labtool.report.design_sheet import design_sheet
+    from labtool.report.sheet import mix_sheet, specimen_sheet
+
+    conn = connect(demo_db)
+    try:
+        titles = {kind: render_html(s).split("<title>")[1].split("</title>")[0] for kind, s in (
+            ("mix", mix_sheet(conn, "20RAP", date=DATE)), ("trial", mix_sheet(conn, "3N50-Pb5.5", date=DATE)),
+            ("design", design_sheet(conn, "3N50D", date=DATE)), ("specimen", specimen_sheet(conn, "3N50-2", date=DATE)))}
+    finally:
+        conn.close()
+    assert titles == {"mix": "Mix sheet — 20RAP", "trial": "Trial mix sheet — 3N50-Pb5.5, a trial of design 3N50D",
+                      "design": "Design sheet — 3N50D", "specimen": "Single-specimen sheet — 3N50-2"}
+
+
+def test_design_sheet_gravities_at_the_optimum(demo_db):
+    from labtool.report.design_sheet import design_sheet
+
+    conn = connect(demo_db)
+    try:
+        sheet = design_sheet(conn, "3N50D", date=DATE)
+    finally:
+        conn.close()
+    rows = {r["key"]: r["value"] for r in sheet.data["optimum_rows"]}
+    pb = sheet.data["design"]["optimum_pb"]
+    gse = sum(t["volumetrics"]["gse"] for t in sheet.predicted["series"]["_work"]) / len(sheet.data["trials"])
+    gb, gsb = sheet.data["blend"]["gb"], sheet.data["blend"]["gsb"]
+    # AASHTO R 35 by hand: Gmm = 100/(Ps/Gse + Pb/Gb), Pba = 100 Gb (Gse - Gsb)/(Gse Gsb), Pbe = Pb - Pba Ps/100
+    assert rows["gse"] == pytest.approx(gse, rel=1e-12)
+    assert rows["gmm"] == pytest.approx(100 / ((100 - pb) / gse + pb / gb), rel=1e-12)
+    pba = 100 * gb * (gse - gsb) / (gse * gsb)
+    assert rows["pba"] == pytest.approx(pba, rel=1e-12)
+    assert rows["pbe"] == pytest.approx(pb - pba * (100 - pb) / 100, rel=1e-12)
+    assert {"dp", "pct_gmm_nmax"} <= set(rows)  # dust proportion and the Nmax check are in the same table

@@ -47,6 +47,13 @@ PROPERTIES: list[tuple[str, re.Pattern, str]] = [
     ("ndes", re.compile(r"^(ndes|n design|design gyrations|ndesign)\b"), "integer"),
     ("r50_override_mm", re.compile(r"^r50\b"), "number"),
     ("notes", re.compile(r"^(notes?|remarks?|comments?)\b"), "text"),
+    # submittal fields, printed in the sheet's project block (kept in the mix's extra)
+    ("submittal_project", re.compile(r"^project( name| no| number| id)?$"), "submittal"),
+    ("submittal_client", re.compile(r"^(client|owner|agency)( name)?$"), "submittal"),
+    ("submittal_contract", re.compile(r"^contract( no| number| id)?$"), "submittal"),
+    ("submittal_lot", re.compile(r"^lot( no| number| id)?$"), "submittal"),
+    ("submittal_sample", re.compile(r"^sample( no| number| id)?$"), "submittal"),
+    ("submittal_stockpile_blend", re.compile(r"^(stockpile blend|stockpile percentages|blend)$"), "submittal"),
 ]
 
 US_SIEVES_MM = {
@@ -204,6 +211,9 @@ def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[Par
             at = (r + 1, column_letter(i))
             if kind == "text":
                 setattr(mix, key, clean_text(cell))
+                continue
+            if kind == "submittal":
+                mix.extra.setdefault("submittal", {})[key[len("submittal_"):]] = clean_text(cell)
                 continue
             try:
                 x = parse_number(cell)

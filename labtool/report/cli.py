@@ -132,14 +132,18 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
       labtool report --specimen 3N50-1 --format html
       labtool report --all -o reports/
     """
-    from labtool.report.config import config_path, load_lab
+    from labtool.report.config import config_path, load_lab, load_submittal
     from labtool.store.db import resolve_db_path
 
     if [mix_id is not None, specimen_id is not None, design_id is not None, all_mixes].count(True) != 1:
         raise click.UsageError("give exactly one of MIX, --specimen ID, --design ID or --all")
     date = _date(date_text)
     chosen = _selection(selection)
-    lab_details = load_lab(config_path(resolve_db_path(obj.db), config), lab)
+    toml = config_path(resolve_db_path(obj.db), config)
+    lab_details = load_lab(toml, lab)
+    submittal = load_submittal(toml)
+    if submittal:
+        lab_details = dict(lab_details or {"name": None, "address_lines": [], "logo_uri": None}, submittal=submittal)
     common = dict(criteria=criteria, lab=lab_details, date=date)
     render = dict(linear=linear, page_size=page_size, units=units, model_details=model_details)
     if all_mixes:
@@ -282,3 +286,28 @@ def export_cmd(obj, mix_id, output, criteria, ndes, lab, date_text, force):
     with removed_on_terminate(), OutputFile(output, "xlsx", force=force, store=db_file(obj.conn)) as tmp:
         write_workbook(sheet, tmp)
     click.echo(f"{output}: workbook of mix {mix_id}")
+
+
+@click.command("approve")
+@click.argument("mix_id")
+@click.option("--by", "by", required=True, help="Who signs: the name printed in the sheet's review block.")
+@click.option("--as", "role", type=click.Choice(["reviewed", "approved"]), default="approved", show_default=True,
+              help="Sign as the reviewer or as the approver.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was recorded as JSON.")
+@click.pass_obj
+def approve_cmd(obj, mix_id, by, role, as_json):
+    """Record that NAME reviewed or approved the sheet of MIX (in the audit trail, with the
+    date); the mix's sheets print the latest reviewer and approver in their review block.
+
+    \b
+    Example:
+      labtool approve 20RAP --by "A. Engineer"
+      labtool approve 20RAP --by "B. Reviewer" --as reviewed
+    """
+    from labtool.report.approvals import approve
+
+    done = approve(obj.conn, mix_id, by, role)
+    if as_json:
+        echo_json(done)
+    else:
+        click.echo(f"mix {done['mix']}: {done['role']} by {done['by']} ({done['at']})")

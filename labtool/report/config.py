@@ -80,3 +80,30 @@ def _logo(config: Path, text: str) -> str:
     if len(data) > MAX_LOGO_BYTES:
         raise LabtoolError([Problem(str(config), f"[lab] logo {text} is {len(data) // 1000} kB; expected at most 2 MB")])
     return f"data:{kind};base64," + base64.b64encode(data).decode("ascii")
+
+
+SUBMITTAL_KEYS = ("project", "client", "contract", "lot", "sample", "stockpile_blend", "prepared_by")
+"""``[submittal]`` of ``labtool.toml``: defaults for the sheet's project block (a mix design's
+own Project, Client, Contract, Lot, Sample and Stockpile blend rows win) and the name in
+the review block's "prepared by" line."""
+
+
+def load_submittal(path: Path | None) -> dict:
+    """The ``[submittal]`` defaults of a ``labtool.toml`` ({} without a file or section);
+    refuses an unknown key or a value that is not text, naming the file."""
+    if path is None:
+        return {}
+    try:
+        section = tomllib.loads(path.read_text(encoding="utf-8")).get("submittal", {})
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return {}  # load_lab has already refused an unreadable file with its reason
+    if not isinstance(section, dict):
+        raise LabtoolError([Problem(str(path), "'submittal' is not a table; expected a [submittal] section")])
+    unknown = sorted(set(section) - set(SUBMITTAL_KEYS))
+    if unknown:
+        raise LabtoolError([Problem(str(path), f"[submittal] has unknown key {', '.join(unknown)}; "
+                                               f"expected {', '.join(SUBMITTAL_KEYS)}")])
+    bad = [k for k, v in section.items() if not isinstance(v, str)]
+    if bad:
+        raise LabtoolError([Problem(str(path), f"[submittal] {bad[0]} is not text; expected a quoted string")])
+    return {k: " ".join(v.split()) for k, v in section.items() if v.strip()}

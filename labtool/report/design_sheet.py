@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labtool.report.sheet import Sheet, _header, _specimen_row
+from labtool.report.sheet import Sheet, _header, _specimen_row, submittal
 
 PLOTTED = (
     ("va", "Va, air voids at Ndes", "%", 2),
@@ -50,6 +50,7 @@ def design_sheet(conn, design_id: str, *, criteria=None, lab=None, date: str, ta
                              "check": None if c is None else {"limit": c["limit"], "pass": c["pass"],
                                                               "reason": c.get("reason"),
                                                               "value": c.get("value")}})
+    optimum_rows += _gravities_at(r["optimum_pb"], work)
     specimens = []
     for w in work:
         rows = {row["id"]: row for row in specimen_rows(conn, w["row"]["mix"])}
@@ -62,6 +63,7 @@ def design_sheet(conn, design_id: str, *, criteria=None, lab=None, date: str, ta
     first = work[0]["mix"]
     data = {
         "header": _header("design", design_id, lab, date, version, crit),
+        "submittal": submittal(lab, first.extra, criteria=crit),
         "design": json_ready({k: v for k, v in r.items() if k not in ("trials", "predicted")}),
         "trials": json_ready(r["trials"]),
         "optimum_rows": optimum_rows,
@@ -76,6 +78,28 @@ def design_sheet(conn, design_id: str, *, criteria=None, lab=None, date: str, ta
     model_curves = predicted.get("_curves") if predicted.get("available") else None
     return Sheet(data=data, curves=[c for w in work for c in w["curves"]],
                  predicted={"series": r, "by_trial": curves, "model": model_curves})
+
+
+GRAVITY_ROWS = (("gmm", "Gmm, maximum specific gravity", "-", 3), ("gse", "Gse, effective gravity", "-", 3),
+                ("pba", "Pba, absorbed binder", "% agg.", 2), ("pbe", "Pbe, effective binder", "% mix", 2))
+"""Rows of the optimum table computed from the trials' gravities (no criteria check)."""
+
+
+def _gravities_at(pb_pct, work: list[dict]) -> list[dict]:
+    """Gmm, Gse, Pba and Pbe at the design binder content: Gse the mean of the trials' (it
+    stays constant with Pb, AASHTO R 35), Gmm = 100/(Ps/Gse + Pb/Gb), Pba and Pbe from Gse,
+    Gsb and Gb (labtool.volumetrics.formulas). Each None when an input is missing."""
+    from labtool.volumetrics import formulas as f
+
+    mix = work[0]["mix"]
+    gses = [w["volumetrics"].get("gse") for w in work if w["volumetrics"].get("gse") is not None]
+    gse = float(np.mean(gses)) if gses else None
+    have = gse is not None and pb_pct is not None and mix.gb is not None
+    values = {"gse": gse, "gmm": f.gmm_at_binder_content(pb_pct, gse, mix.gb) if have else None}
+    pba = f.absorbed_binder_pct(gse, mix.gsb, mix.gb) if have and mix.gsb is not None else None
+    values.update(pba=pba, pbe=f.effective_binder_pct(pb_pct, pba) if pba is not None else None)
+    return [{"key": k, "label": label, "unit": unit, "digits": digits, "value": values[k], "check": None}
+            for k, label, unit, digits in GRAVITY_ROWS]
 
 
 def _blend(mix, vol: dict) -> dict:

@@ -297,6 +297,31 @@ def _header(kind: str, title_id: str, lab: dict | str | None, date: str, calibra
             "criteria": criteria.describe()}
 
 
+SUBMITTAL_FIELDS = (("project", "Project"), ("client", "Client"), ("contract", "Contract"), ("lot", "Lot"),
+                    ("sample", "Sample"), ("stockpile_blend", "Stockpile blend"))
+"""The project block of a sheet, in print order: (key, label). Each from the mix design's
+own row, else the ``[submittal]`` default of ``labtool.toml``; a field neither gives is left
+out."""
+
+
+def submittal(lab: dict | str | None, extra: dict | None, conn=None, mix_id: str | None = None,
+              criteria=None) -> dict:
+    """The sheet's project fields, test methods and review block: ``{"fields": [{label,
+    value}], "test_methods": [...], "prepared_by", "reviewed", "approved"}`` (the last two
+    ``{"by", "date"}`` from ``labtool approve``, or None)."""
+    defaults = (lab.get("submittal") or {}) if isinstance(lab, dict) else {}
+    own = (extra or {}).get("submittal") or {}
+    fields = [{"label": label, "value": own.get(key) or defaults.get(key)} for key, label in SUBMITTAL_FIELDS
+              if own.get(key) or defaults.get(key)]
+    signed = {}
+    if conn is not None and mix_id is not None:
+        from labtool.report.approvals import sign_offs
+        signed = sign_offs(conn, mix_id)
+    methods = [str(m) for m in (criteria.data.get("test_methods", []) if criteria is not None else [])]
+    return {"fields": fields, "test_methods": methods, "prepared_by": defaults.get("prepared_by"),
+            "reviewed": signed.get("reviewed"), "approved": signed.get("approved")}
+
+
 def criteria_line(crit: dict) -> str:
     """The criteria set as one plain line for a client: its title, edition and source."""
     parts = [crit.get("title") or crit["name"]]
@@ -608,6 +633,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
     data = {
         "header": _header("mix", mix.id, lab, date, calibration_version, crit),
+        "submittal": submittal(lab, mix.extra, conn, mix.id, crit),
+        "trial_of": mix.design_id,
         "mix": _mix_design(mix, vol),
         "gradation": _gradation(mix, vol, crit),
         "specimens": specimen_table,

@@ -21,6 +21,8 @@ Actions in use (an action is free text; keep to these words so that ``history`` 
 - ``migrate``: a schema migration (entity ``store``).
 - ``exclude`` / ``include``: a specimen left out of (or back into) every mean, with the
   reason in ``details`` (``labtool.store.status``).
+- ``approve``: a mix's sheet reviewed or approved by a named person (``details``: role and
+  name; ``labtool.report.approvals``).
 - ``simulate``: a finished DEM run stored (entity ``dem_run``); an imported run file is
   ``import`` of a ``dem_run``.
 """
@@ -38,7 +40,7 @@ from labtool import __version__
 from labtool.errors import LabtoolError
 
 ACTIONS = ("import", "replace", "restore", "calibrate", "activate", "delete", "migrate", "exclude", "include",
-           "simulate")
+           "simulate", "approve")
 ENTITIES = ("file", "mix", "specimen", "gmm", "gmb", "calibration", "store", "dem_run")
 
 
