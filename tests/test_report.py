@@ -71,7 +71,7 @@ def sample_db(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def calibrated_db(sample_db, tmp_path_factory) -> Path:
-    from labtool.calibration import calibrate
+    from labtool.calibration.calibrate import calibrate
 
     path = tmp_path_factory.mktemp("report-cal") / "cal.db"
     path.write_bytes(sample_db.read_bytes())

@@ -39,7 +39,7 @@ def _ours(text: str) -> str:
 def demo_db(tmp_path_factory):
     """The demo's store: the paper mixes, the trial series and FHWA, calibrated on the real
     curves as scripts/demo.sh does; and a plant's production mix."""
-    from labtool.calibration import calibrate
+    from labtool.calibration.calibrate import calibrate
 
     sys.path.insert(0, str(ROOT / "scripts"))
     from make_production_logs import write_production_logs
@@ -253,3 +253,51 @@ def test_design_sheet_gravities_at_the_optimum(demo_db):
     assert rows["pba"] == pytest.approx(pba, rel=1e-12)
     assert rows["pbe"] == pytest.approx(pb - pba * (100 - pb) / 100, rel=1e-12)
     assert {"dp", "pct_gmm_nmax"} <= set(rows)  # dust proportion and the Nmax check are in the same table
+
+
+# ---- where each limit comes from -----------------------------------------------------------
+
+def test_each_limit_prints_its_document_and_a_choice_is_labelled_so(demo_db):
+    from labtool.report.sheet import mix_sheet
+
+    conn = connect(demo_db)
+    try:
+        rows = {r["key"]: r["check"] for r in mix_sheet(conn, "3N50", date=DATE).data["volumetric_rows"] if r["check"]}
+    finally:
+        conn.close()
+    # the default set states that the band around 96 %Gmm at Ndes is not an M 323 value
+    assert rows["pct_gmm_ndes"]["source"].startswith("lab or agency choice: ")
+    assert "AASHTO M 323 designs to" in rows["pct_gmm_ndes"]["source"]
+    for key in ("pct_gmm_nini", "pct_gmm_nmax", "vma", "vfa", "dp"):
+        assert rows[key]["source"] == "AASHTO M 323", key
+
+
+def test_a_criteria_file_that_does_not_say_is_not_given_a_source(tmp_path):
+    from labtool.report.sheet import limit_source
+    from labtool.volumetrics import load_criteria
+
+    own = tmp_path / "own.toml"
+    own.write_text('name = "own"\nversion = "1"\nsource = "our lab"\n[pct_gmm]\nndes_target = 96.0\n', encoding="utf-8")
+    assert limit_source(load_criteria(own), "pct_gmm_ndes") == "source not stated in the criteria file"
+
+
+def test_dust_proportion_range_follows_the_gradation_class():
+    from types import SimpleNamespace
+
+    from labtool.volumetrics import load_criteria
+    from labtool.volumetrics.criteria import check_values
+
+    crit = load_criteria()
+    # 12.5 mm NMAS: the primary control sieve is 2.36 mm, control point 39 % passing
+    coarse = SimpleNamespace(sieve_mm=(19.0, 12.5, 2.36, 0.075), pct_passing=(100.0, 95.0, 38.9, 5.0))
+    fine = SimpleNamespace(sieve_mm=(19.0, 12.5, 2.36, 0.075), pct_passing=(100.0, 95.0, 39.0, 5.0))
+    assert crit.gradation_class(12.5, coarse) == "coarse" and crit.gradation_class(12.5, fine) == "fine"
+    assert crit.gradation_class(12.5, None) is None and crit.gradation_class(6.3, fine) is None
+
+    def dp_check(grading, dp):
+        return next(c for c in check_values({"dp": dp, "gradation_class": grading}, crit, None, 12.5) if c["name"] == "dp")
+
+    assert dp_check("coarse", 1.4)["pass"] is True and dp_check("coarse", 1.4)["limit"] == "0.8 to 1.6 (coarse-graded)"
+    assert dp_check("coarse", 0.7)["pass"] is False
+    assert dp_check("fine", 1.4)["pass"] is False and dp_check("fine", 1.4)["limit"] == "0.6 to 1.2 (fine-graded)"
+    assert dp_check(None, 0.7)["limit"] == "0.6 to 1.2"

@@ -214,6 +214,7 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
     na = {k: "not available: no trial has it" for k in PROPERTIES if at.get(k) is None}
     if at.get("pct_gmm_nmax") is None:
         na["pct_gmm_nmax"] = "not available: no trial was compacted to Nmax"
+    at["gradation_class"] = work[0]["volumetrics"].get("gradation_class")
     checks = check_values(at, crit, levels, nmas, na)
     if extrapolated:
         notes.append(f"optimum Pb {optimum:.2f} % lies outside the trials' Pb "

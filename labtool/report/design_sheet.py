@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labtool.report.sheet import Sheet, _header, _specimen_row, submittal
+from labtool.report.sheet import Sheet, _header, _specimen_row, limit_source, submittal
 
 PLOTTED = (
     ("va", "Va, air voids at Ndes", "%", 2),
@@ -49,7 +49,8 @@ def design_sheet(conn, design_id: str, *, criteria=None, lab=None, date: str, ta
         optimum_rows.append({"key": key, "label": label, "unit": unit, "digits": digits, "value": value,
                              "check": None if c is None else {"limit": c["limit"], "pass": c["pass"],
                                                               "reason": c.get("reason"),
-                                                              "value": c.get("value")}})
+                                                              "value": c.get("value"),
+                                                              "source": limit_source(crit, c["name"])}})
     optimum_rows += _gravities_at(r["optimum_pb"], work)
     specimens = []
     for w in work:

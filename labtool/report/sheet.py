@@ -226,9 +226,9 @@ def _gradation(mix: Mix, vol: dict, criteria) -> dict:
             "target_label": "JMF target" if target else None}
 
 
-def quantity_rows(vol: dict, spec: tuple) -> list[dict]:
+def quantity_rows(vol: dict, spec: tuple, criteria=None) -> list[dict]:
     """One row per quantity: mean value, replicate range and sd, what is missing, and the
-    criteria check of that quantity (if the set has one)."""
+    criteria check of that quantity (if the set has one) with where its limit comes from."""
     checks = {c["name"]: c for c in vol.get("checks", [])}
     spread = vol.get("spread") or {}
     rows = []
@@ -239,8 +239,17 @@ def quantity_rows(vol: dict, spec: tuple) -> list[dict]:
                      "n": sp.get("n"), "min": sp.get("min"), "max": sp.get("max"), "sd": sp.get("sd"),
                      "missing": vol.get("not_available", {}).get(key),
                      "check": None if c is None else {"limit": c["limit"], "pass": c["pass"],
-                                                      "reason": c.get("reason")}})
+                                                      "reason": c.get("reason"),
+                                                      "source": limit_source(criteria, c["name"])}})
     return rows
+
+
+def limit_source(criteria, check: str) -> str | None:
+    """The document a check's limit comes from, as the criteria file states it (or says that
+    it does not)."""
+    if criteria is None:
+        return None
+    return criteria.limit_source(check) or "source not stated in the criteria file"
 
 
 def _specimen_row(curve: SpecimenCurve, row, ndes: int | None, left_out: dict | None = None) -> dict:
@@ -644,8 +653,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         "selection": {"kind": selection.kind, "label": selection.label(len(rows)), "shown": len(curves),
                       "total": len(rows), "summary": summary, "drawn": latest},
         "volumetrics": {k: v for k, v in vol.items() if k != "specimens"},
-        "volumetric_rows": quantity_rows(vol, VOLUMETRIC_ROWS),
-        "index_rows": quantity_rows(vol, INDEX_ROWS),
+        "volumetric_rows": quantity_rows(vol, VOLUMETRIC_ROWS, crit),
+        "index_rows": quantity_rows(vol, INDEX_ROWS, crit),
         "specimen_volumetrics": vol["specimens"],
         "model": model,
         "design_summary": ((mix.extra or {}).get("design_summary") or {}).get("points") or None,
@@ -704,8 +713,11 @@ def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: dict | str | N
         return specimen_id in who.split(", ")
 
     warnings = [w for w in d["warnings"] if about_this(w["text"])]
+    from labtool.volumetrics import load_criteria
+    crit = load_criteria(criteria)  # found and read already by mix_sheet
     data = dict(d, header=dict(d["header"], kind="specimen", id=specimen_id, mix_id=mix["id"]),
                 specimens=[spec], volumetrics=vol, specimen_volumetrics=[vol], residuals=residuals,
-                volumetric_rows=quantity_rows(vol, VOLUMETRIC_ROWS), index_rows=quantity_rows(vol, INDEX_ROWS),
+                volumetric_rows=quantity_rows(vol, VOLUMETRIC_ROWS, crit),
+                index_rows=quantity_rows(vol, INDEX_ROWS, crit),
                 warnings=warnings, qc=None, selection=dict(d["selection"], summary=False, drawn=None))
     return Sheet(data=data, curves=[curve], predicted=full.predicted)

@@ -259,6 +259,7 @@ def specimen_volumetrics(curve: SpecimenCurve, mix: Mix, criteria: CriteriaSet |
         if lp.n is None:
             na["locking_point"] = f"not available: no {locking_rule} run of equal heights in the log"
 
+    out["gradation_class"] = crit.gradation_class(values["nmas_mm"], mix.gradation)
     out["checks"] = check_values(out, crit, levels, values["nmas_mm"], na)
     out["settings"] = _settings(cdi_baseline, tdi_baseline, tdi_extrapolate, locking_rule,
                                 locking_resolution_mm, fit_from_n, fit_to_n)
@@ -335,6 +336,7 @@ def combine_specimens(mix: Mix, specimens: list[dict], criteria: CriteriaSet | s
     out["tdi_extrapolated"] = any(s["tdi_extrapolated"] for s in specimens)
     out["gmb_source"] = "mean over specimens of Gmm·%Gmm(Ndes)/100 from the corrected curves"
     out["spread"] = spread
+    out["gradation_class"] = crit.gradation_class(values["nmas_mm"], mix.gradation)
     out["checks"] = check_values(out, crit, levels, values["nmas_mm"], na)
     out["settings"] = specimens[0]["settings"] if specimens else None
     out["specimens"] = specimens

@@ -85,6 +85,32 @@ class CriteriaSet:
                 "edition": self.edition, "source": self.source, "path": self.path,
                 "notes": list(self.data.get("notes", []))}
 
+    def limit_source(self, check: str) -> str | None:
+        """Where the limit of a check comes from, as the file's ``[limit_sources]`` states it
+        ("AASHTO M 323"; a limit marked ``choice = true`` reads "lab or agency choice: ...");
+        None when the file does not say."""
+        entry = self.data.get("limit_sources", {}).get(check)
+        if not isinstance(entry, dict) or not entry.get("document"):
+            return None
+        document = " ".join(str(entry["document"]).split())
+        return f"lab or agency choice: {document}" if entry.get("choice") else document
+
+    def gradation_class(self, nmas_mm: float | None, gradation) -> str | None:
+        """'coarse' when the gradation passes below the primary control sieve's control
+        point of its NMAS (``[[primary_control_sieve]]``), else 'fine'; None when the set,
+        the NMAS or the gradation cannot say."""
+        if nmas_mm is None or gradation is None:
+            return None
+        row = next((r for r in self.data.get("primary_control_sieve", [])
+                    if abs(float(r["nmas_mm"]) - nmas_mm) < 1e-6), None)
+        if row is None:
+            return None
+        passing = dict(zip(gradation.sieve_mm, gradation.pct_passing))
+        at = next((p for s, p in passing.items() if abs(s - float(row["sieve_mm"])) < 1e-6), None)
+        if at is None:
+            return None
+        return "coarse" if at < float(row["pct_passing"]) else "fine"
+
     # gyration levels -------------------------------------------------------------------
 
     @property
@@ -263,10 +289,15 @@ def check_values(values: dict, criteria: CriteriaSet, levels: Levels | None,
                                    f"{lo:g} to {hi:g} ({basis})", missing("vfa")))
 
     dp = criteria.data.get("dust_proportion", {})
+    grading = values.get("gradation_class")
+    if grading == "coarse" and isinstance(dp.get("coarse_graded"), dict):
+        dp, which = dp["coarse_graded"], " (coarse-graded)"
+    else:
+        which = " (fine-graded)" if grading == "fine" else ""
     if "min" in dp or "max" in dp:
         lo, hi = dp.get("min"), dp.get("max")
         checks.append(_range_check("dp", values.get("dp"), lo, hi,
-                                   f"{lo:g} to {hi:g}", missing("dp")))
+                                   f"{lo:g} to {hi:g}{which}", missing("dp")))
     return checks
 
 
