@@ -9,6 +9,7 @@ only.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import importlib.resources
 import importlib.util
@@ -170,7 +171,10 @@ def path_inside(folder: Path, name: str) -> Path:
 
 # ---- rendering ---------------------------------------------------------------------------
 
+@functools.cache
 def _environment():
+    """The templates' environment, made once per process: each template is compiled on its
+    first use only (a batch renders every sheet from the same compiled templates)."""
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.PackageLoader(TEMPLATE_PACKAGE, "report"),
@@ -220,10 +224,11 @@ def _design_plots(sheet: Sheet) -> dict:
                                                      font_family=FONT_FAMILY)}
 
 
-def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter", units: str = "si") -> str:
+def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter", units: str = "si",
+                model_details: bool = False) -> str:
     """The sheet as one self-contained HTML page (plots inline as SVG data URIs). A design
     sheet (header kind 'design') has its own template; ``units`` 'us' names sieves in US
-    designations."""
+    designations; ``model_details`` adds the appendix of the model's inputs and readings."""
     env = _environment()
     design = sheet.data["header"]["kind"] == "design"
     raw = _design_plots(sheet) if design else _plots(sheet, linear, units)
@@ -235,7 +240,7 @@ def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter"
 
     return env.get_template("design.html" if design else "sheet.html").render(
         d=sheet.data, plots=plots, css=css, linear=linear, units=units, qc_colours=CHART_COLOUR_NAMES,
-        gmm_source_names=SOURCE_NAMES)
+        gmm_source_names=SOURCE_NAMES, model_details=model_details)
 
 
 _FONT_CONFIG = None
@@ -388,9 +393,7 @@ class PdfWorker:
 
 
 def render_pdf(sheet: Sheet, target: Path | None = None, *, linear: bool = False,
-               page_size: str = "letter", worker: PdfWorker | None = None) -> tuple[bytes | None, int]:
+               page_size: str = "letter", model_details: bool = False) -> tuple[bytes | None, int]:
     """Write the PDF to ``target`` (or return its bytes when None) and the page count."""
-    html = render_html(sheet, linear=linear, page_size=page_size)
-    if worker is None:
-        return _pdf_from_html(html, None if target is None else str(target))
-    return worker.submit(html, target)()
+    html = render_html(sheet, linear=linear, page_size=page_size, model_details=model_details)
+    return _pdf_from_html(html, None if target is None else str(target))

@@ -226,9 +226,9 @@ def _gradation(mix: Mix, vol: dict, criteria) -> dict:
             "target_label": "JMF target" if target else None}
 
 
-def quantity_rows(vol: dict, spec: tuple) -> list[dict]:
+def quantity_rows(vol: dict, spec: tuple, criteria=None) -> list[dict]:
     """One row per quantity: mean value, replicate range and sd, what is missing, and the
-    criteria check of that quantity (if the set has one)."""
+    criteria check of that quantity (if the set has one) with where its limit comes from."""
     checks = {c["name"]: c for c in vol.get("checks", [])}
     spread = vol.get("spread") or {}
     rows = []
@@ -239,8 +239,17 @@ def quantity_rows(vol: dict, spec: tuple) -> list[dict]:
                      "n": sp.get("n"), "min": sp.get("min"), "max": sp.get("max"), "sd": sp.get("sd"),
                      "missing": vol.get("not_available", {}).get(key),
                      "check": None if c is None else {"limit": c["limit"], "pass": c["pass"],
-                                                      "reason": c.get("reason")}})
+                                                      "reason": c.get("reason"),
+                                                      "source": limit_source(criteria, c["name"])}})
     return rows
+
+
+def limit_source(criteria, check: str) -> str | None:
+    """The document a check's limit comes from, as the criteria file states it (or says that
+    it does not)."""
+    if criteria is None:
+        return None
+    return criteria.limit_source(check) or "source not stated in the criteria file"
 
 
 def _specimen_row(curve: SpecimenCurve, row, ndes: int | None, left_out: dict | None = None) -> dict:
@@ -297,6 +306,31 @@ def _header(kind: str, title_id: str, lab: dict | str | None, date: str, calibra
             "calibration_label": ("no calibration" if calibration_version is None
                                   else f"calibration {calibration_version}"),
             "criteria": criteria.describe()}
+
+
+SUBMITTAL_FIELDS = (("project", "Project"), ("client", "Client"), ("contract", "Contract"), ("lot", "Lot"),
+                    ("sample", "Sample"), ("stockpile_blend", "Stockpile blend"))
+"""The project block of a sheet, in print order: (key, label). Each from the mix design's
+own row, else the ``[submittal]`` default of ``labtool.toml``; a field neither gives is left
+out."""
+
+
+def submittal(lab: dict | str | None, extra: dict | None, conn=None, mix_id: str | None = None,
+              criteria=None) -> dict:
+    """The sheet's project fields, test methods and review block: ``{"fields": [{label,
+    value}], "test_methods": [...], "prepared_by", "reviewed", "approved"}`` (the last two
+    ``{"by", "date"}`` from ``labtool approve``, or None)."""
+    defaults = (lab.get("submittal") or {}) if isinstance(lab, dict) else {}
+    own = (extra or {}).get("submittal") or {}
+    fields = [{"label": label, "value": own.get(key) or defaults.get(key)} for key, label in SUBMITTAL_FIELDS
+              if own.get(key) or defaults.get(key)]
+    signed = {}
+    if conn is not None and mix_id is not None:
+        from labtool.report.approvals import sign_offs
+        signed = sign_offs(conn, mix_id)
+    methods = [str(m) for m in (criteria.data.get("test_methods", []) if criteria is not None else [])]
+    return {"fields": fields, "test_methods": methods, "prepared_by": defaults.get("prepared_by"),
+            "reviewed": signed.get("reviewed"), "approved": signed.get("approved")}
 
 
 def criteria_line(crit: dict) -> str:
@@ -410,10 +444,11 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
     out = []
     seen = set()
 
-    def add(kind, text):
+    def add(kind, text, details=False):
         if text not in seen:
             seen.add(text)
-            out.append({"kind": kind, "text": text})
+            out.append({"kind": kind, "text": text,
+                        "audience": "details" if details or kind in DETAIL_KINDS else "client"})
 
     for flag, ids in by_flag.items():
         who = f"specimen {ids[0]}" if len(ids) == 1 else f"specimens {list_ids(ids)}"
@@ -445,8 +480,8 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
     for r in poor:
         add("model fit", f"specimen {r['specimen_id']}: the model does not represent this curve "
                          f"(RMSE {r['rmse']:.2f} %Gmm > {REPRESENT_RMSE_PCT:g})")
-    for kind, text in diagnostics:
-        add(kind, text)
+    for kind, text in diagnostics:  # the calibration's own findings
+        add(kind, text, details=True)
     wide = model.get("band_at", {}).get("ndes")
     if wide and wide["high"] - wide["low"] > WIDE_BAND_PCT:
         add("wide band", f"the 95 % prediction interval at Ndes = {wide['n']} spans {wide['low']:.1f} to "
@@ -454,9 +489,24 @@ def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, r
                          "about this mix")
     if vol.get("tdi_extrapolated"):
         add("extrapolated", "TDI uses an extrapolation past the end of the log (see the indices)")
+    labels = {key: label for key, label, _, _ in VOLUMETRIC_ROWS + INDEX_ROWS}
     for text in vol.get("notes", []):
-        add("note", text)
+        key, sep, rest = text.partition(": ")
+        add("note", f"{labels[key]}: {rest}" if sep and key in labels else text)
+    technical = sum(w["audience"] == "details" for w in out)
+    if technical and model["available"]:
+        out.append({"kind": "predicted curve", "audience": "client",
+                    "text": f"{technical} technical note{'s' if technical != 1 else ''} on the model's inputs or its "
+                            "calibration concern this mix (printed in the appendix of a sheet made with "
+                            "--model-details): read the predicted curve as an estimate and judge the mix on "
+                            "its measured values"})
     return out
+
+
+DETAIL_KINDS = frozenset({"model", "model failure", "r50 range", "defaulted input", "calibration fit",
+                          "model cannot represent", "plateau"})
+"""Warnings about the model's inputs, readings or calibration: printed in the appendix of a
+sheet made with ``--model-details``; the client pages carry one plain sentence for them."""
 
 
 class _Band:
@@ -598,6 +648,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
     data = {
         "header": _header("mix", mix.id, lab, date, calibration_version, crit),
+        "submittal": submittal(lab, mix.extra, conn, mix.id, crit),
+        "trial_of": mix.design_id,
         "mix": _mix_design(mix, vol),
         "gradation": _gradation(mix, vol, crit),
         "specimens": specimen_table,
@@ -607,8 +659,8 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         "selection": {"kind": selection.kind, "label": selection.label(len(rows)), "shown": len(curves),
                       "total": len(rows), "summary": summary, "drawn": latest},
         "volumetrics": {k: v for k, v in vol.items() if k != "specimens"},
-        "volumetric_rows": quantity_rows(vol, VOLUMETRIC_ROWS),
-        "index_rows": quantity_rows(vol, INDEX_ROWS),
+        "volumetric_rows": quantity_rows(vol, VOLUMETRIC_ROWS, crit),
+        "index_rows": quantity_rows(vol, INDEX_ROWS, crit),
         "specimen_volumetrics": vol["specimens"],
         "model": model,
         "design_summary": ((mix.extra or {}).get("design_summary") or {}).get("points") or None,
@@ -686,8 +738,11 @@ def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: dict | str | N
         return specimen_id in who.split(", ")
 
     warnings = [w for w in d["warnings"] if about_this(w["text"])]
+    from labtool.volumetrics import load_criteria
+    crit = load_criteria(criteria)  # found and read already by mix_sheet
     data = dict(d, header=dict(d["header"], kind="specimen", id=specimen_id, mix_id=mix["id"]),
                 specimens=[spec], volumetrics=vol, specimen_volumetrics=[vol], residuals=residuals,
-                volumetric_rows=quantity_rows(vol, VOLUMETRIC_ROWS), index_rows=quantity_rows(vol, INDEX_ROWS),
+                volumetric_rows=quantity_rows(vol, VOLUMETRIC_ROWS, crit),
+                index_rows=quantity_rows(vol, INDEX_ROWS, crit),
                 warnings=warnings, qc=None, selection=dict(d["selection"], summary=False, drawn=None))
     return Sheet(data=data, curves=[curve], predicted=full.predicted)
