@@ -379,23 +379,25 @@ def test_renderer_loads_only_data_uris_and_its_fonts(tmp_path, capfd):
     assert fonts and all("labtool-dejavu" in f for f in fonts)
 
 
-def test_pdf_helper_font_folder_is_removed_when_the_command_fails(tmp_path, monkeypatch):
-    """The forked helper is terminated when the command fails (here a MemoryError in this
-    process): its weasyprint-* font folder must not stay behind."""
-    import tempfile
+def test_font_folder_is_removed_when_the_command_fails(tmp_path):
+    """A sheet is rendered in the command's own process; when the command then fails (here a
+    MemoryError), WeasyPrint's weasyprint-* font folder must not stay behind."""
+    import subprocess
+    import sys
 
-    from labtool.report import render
-    from labtool.report.render import PdfWorker
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(render, "_FONT_CONFIG", None)  # the helper makes its own, as in a fresh command
-    html = '<html><head><style>@font-face { font-family: "x"; src: url("labtool-font:DejaVuSans.ttf"); }' \
-           ' body { font-family: "x"; }</style></head><body><p>x</p></body></html>'
-    with pytest.raises(MemoryError):
-        with PdfWorker(enabled=True) as worker:
-            assert worker.submit(html, None)()[1] == 1
-            assert list(tmp_path.rglob("weasyprint-*")), "the helper made its font folder"
-            raise MemoryError
-    assert not list(tmp_path.rglob("weasyprint-*"))
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    code = ("import pathlib, sys\n"
+            "from labtool.report.render import _pdf_from_html\n"
+            "html = '<html><head><style>@font-face { font-family: \"x\"; src: url(\"labtool-font:DejaVuSans.ttf\"); }'"
+            " ' body { font-family: \"x\"; }</style></head><body><p>x</p></body></html>'\n"
+            "assert _pdf_from_html(html, None)[1] == 1\n"
+            "assert list(pathlib.Path(sys.argv[1]).rglob('weasyprint-*')), 'the render made its font folder'\n"
+            "raise MemoryError\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp)], env=dict(os.environ, TMPDIR=str(tmp)),
+                          capture_output=True, text=True, timeout=300)
+    assert "MemoryError" in proc.stderr and "AssertionError" not in proc.stderr, proc.stderr
+    assert not list(tmp.rglob("weasyprint-*"))
 
 
 def test_report_killed_with_sigterm_leaves_no_font_folder(run, tmp_path, db_path):

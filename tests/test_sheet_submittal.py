@@ -90,8 +90,11 @@ def test_model_details_adds_the_appendix(demo_db):
     sheets = _sheets(demo_db, model_details=True)
     flat = " ".join(sheets["3N50"][0].split())
     assert "Appendix: the model behind the predicted curve" in flat
-    for word in ("d50c", "r50", "δc", "τrp", "φ0", "Student's t", "Model inputs", "Technical notes"):
+    for word in ("d50c", "r50", "δc", "τrp", "φ0", "Model inputs", "Technical notes"):
         assert word in flat, word
+    # 3N50 lies outside the calibration's mixes, so its curve has no band; 20RAP's has one,
+    # and the appendix says how it was sized
+    assert "Student's t" in " ".join(sheets["20RAP"][0].split())
     # the warnings the client pages summarise are listed here one by one
     technical = [w["text"] for w in sheets["3N50"][1].data["warnings"] if w["audience"] == "details"]
     assert technical and all(" ".join(t.split())[:40] in flat for t in technical)
