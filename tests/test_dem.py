@@ -300,7 +300,7 @@ def test_calibrate_with_eq7_from_a_dem_run_records_it_and_the_sheet_says_so(smok
     assert shown["settings"]["eq7_source"]["c"] == pytest.approx(rec["fit"]["global"]["log"]["c"], rel=1e-12)
     assert "rp_a" not in shown["settings"]["pooled"]  # Eq. 7 held from the run, not pooled
     html = tmp_path / "3N50.html"
-    run("report", "3N50", "--format", "html", "-o", str(html))
+    run("report", "3N50", "--format", "html", "--model-details", "-o", str(html))  # the rung is a model detail
     text = html.read_text()
     assert f"Eq. 7 from DEM run {rec['run']}" in text and "closed-form Eq. 4a" in text
 

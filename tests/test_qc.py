@@ -351,7 +351,8 @@ def test_summary_sheet_pdf_has_at_most_six_pages_and_the_charts(production, tmp_
     text = "\n".join(p.extract_text() for p in PdfReader(out).pages)
     assert "Control charts: 48 specimens, 2026-04-01 to 2026-04-06" in text
     assert "the latest 12 of 48 specimens" in text and "not confirmed" in text
-    assert f"va beyond tolerance: {specimen_id(HIDDEN)}" in text
+    # the hidden out-of-tolerance specimen is listed under its quantity's plain name
+    assert f"Va, air voids at Ndes beyond tolerance: {specimen_id(HIDDEN)}" in " ".join(text.split())
     bad = CliRunner().invoke(cli, ["--db", str(production), "report", MIX_ID, "--specimens", "latest:0"])
     assert bad.exit_code == 2 and "--specimens" in bad.output
 
