@@ -730,7 +730,8 @@ class Store:
     def report(self, mix: str | None = None, path: str | os.PathLike | None = None, *, specimen: str | None = None,
                criteria: str | None = None, ndes: int | None = None, lab: str | None = None,
                date: str | None = None, linear: bool = False, page_size: str = "letter",
-               specimens: str | None = None, force: bool = False, model: bool = True) -> WrittenSheet:
+               specimens: str | None = None, force: bool = False, model: bool = True,
+               model_details: bool = False) -> WrittenSheet:
         """Write the mix-design sheet of ``mix`` (or a one-specimen sheet) as PDF, or HTML
         when ``path`` ends in .html (docs/report.md). Never over the store; an existing file
         only with ``force``, and only a sheet labtool wrote (docs/store.md).
@@ -759,6 +760,9 @@ class Store:
             Replace an existing sheet that labtool wrote (never any other file).
         model : bool
             False leaves the model's curve off a mix sheet (``labtool report --no-model``).
+        model_details : bool
+            Add the appendix page with the model's inputs, readings and technical notes
+            (``labtool report --model-details``).
         """
         mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         import datetime as dt
@@ -804,9 +808,10 @@ class Store:
         pages = None
         with OutputFile(target, fmt, force=force, store=db_file(self.conn)) as tmp:
             if fmt == "html":
-                tmp.write_text(render_html(sheet, linear=linear, page_size=page_size), encoding="utf-8")
+                tmp.write_text(render_html(sheet, linear=linear, page_size=page_size, model_details=model_details),
+                               encoding="utf-8")
             else:
-                _, pages = render_pdf(sheet, tmp, linear=linear, page_size=page_size)
+                _, pages = render_pdf(sheet, tmp, linear=linear, page_size=page_size, model_details=model_details)
         return WrittenSheet(kind, ident, target, fmt, pages)
 
     # ---- maintenance --------------------------------------------------------------------

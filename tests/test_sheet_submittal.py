@@ -304,3 +304,15 @@ def test_dust_proportion_range_follows_the_gradation_class():
     assert dp_check("coarse", 0.7)["pass"] is False
     assert dp_check("fine", 1.4)["pass"] is False and dp_check("fine", 1.4)["limit"] == "0.6 to 1.2 (fine-graded)"
     assert dp_check(None, 0.7)["limit"] == "0.6 to 1.2"
+
+
+def test_store_report_takes_model_details_like_the_command(tmp_path):
+    import labtool
+    from conftest import FHWA
+
+    with labtool.open(tmp_path / "s.db", create=True) as store:
+        store.import_files([FHWA])
+        plain = store.report("20RAP", tmp_path / "plain.html", date=DATE)
+        full = store.report("20RAP", tmp_path / "full.html", date=DATE, model_details=True)
+    assert "Appendix: the model behind the predicted curve" in full.path.read_text(encoding="utf-8")
+    assert "Appendix: the model behind the predicted curve" not in plain.path.read_text(encoding="utf-8")
