@@ -683,11 +683,11 @@ def prepare(conn, mix_ids=(), overrides=()):
 def store_mix_inputs(conn, options):
     """(mix_id, MixInputs) of every mix in the store the model can use."""
     from labtool.model import ModelInputError, mix_inputs
-    from labtool.store.queries import load_mix, mix_ids
+    from labtool.store.queries import load_mix_as_used, mix_ids
     out = []
     for m in mix_ids(conn):
         try:
-            out.append((m, mix_inputs(load_mix(conn, m), options)))
+            out.append((m, mix_inputs(load_mix_as_used(conn, m), options)))
         except (ModelInputError, ValueError):
             continue
     return out

@@ -19,7 +19,7 @@ from labtool.errors import LabtoolError
 from labtool.model import ModelInputError, ModelOptions, mix_inputs, model_terms
 from labtool.model.rearrangement import eq7_time
 from labtool.records import Mix, SpecimenCurve
-from labtool.store.queries import load_curve, load_mix, mix_ids as all_mix_ids, specimen_rows
+from labtool.store.queries import load_curve, load_mix, load_mix_as_used, mix_ids as all_mix_ids, specimen_rows
 from labtool.store.status import exclusions, status_of
 from labtool.volumetrics import load_criteria
 
@@ -174,7 +174,7 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
     for r in rows:
         mix_id = r["mix_id"]
         if mix_id not in mixes:
-            mixes[mix_id] = load_mix(conn, mix_id)
+            mixes[mix_id] = load_mix_as_used(conn, mix_id)  # the one Gmm rule
         # Each specimen is modelled at the pressure and angle it was compacted at (when the
         # log records them): both enter Eq. 4's time scale and Eq. 5's K.
         mine = specimen_options(options, r["pressure_kpa"], r["angle_deg"])
@@ -205,7 +205,7 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
             out.append(prepared)
     # Design summaries are calibration data too (one sparse curve per mix that has one).
     for mix_id in (sorted(set(mix_ids)) if mix_ids else all_mix_ids(conn)):
-        mix = mixes.get(mix_id) or load_mix(conn, mix_id)
+        mix = mixes.get(mix_id) or load_mix_as_used(conn, mix_id)
         if not (mix.extra or {}).get("design_summary"):
             continue
         if options.compaction != "terminal":

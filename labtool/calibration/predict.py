@@ -7,7 +7,6 @@ values). Every prediction names the calibration version it used (None for the de
 
 from __future__ import annotations
 
-import dataclasses
 
 import math
 import sqlite3
@@ -18,7 +17,7 @@ import numpy as np
 from labtool.errors import LabtoolError
 from labtool.model import (DEFAULT_PHI0, ModelInputError, ModelOptions, Prediction, mix_inputs,
                            parse_option_assignments, predict_curve)
-from labtool.store.queries import load_mix
+from labtool.store.queries import load_mix_as_used
 
 from .result import DOMAIN_SLACK, Calibration, basis_value
 from .store import active_calibration, load_calibration
@@ -152,8 +151,7 @@ def recorded_loading(conn: sqlite3.Connection, mix_id: str, specimen_id: str | N
 
 def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIONS, *,
                 phi0: float | None = None, phi0_source: str = "--phi0", overrides=(),
-                calibration_version: int | None = None, specimen_id: str | None = None,
-                gmm: float | None = None) -> MixPrediction:
+                calibration_version: int | None = None, specimen_id: str | None = None) -> MixPrediction:
     """Predict the compaction curve of a stored mix from its design.
 
     Parameters
@@ -175,18 +173,13 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
     specimen_id : str, optional
         Predict with this specimen's recorded pressure and angle (default: the median of
         those recorded on the mix's specimens); ``overrides`` still win.
-    gmm : float, optional
-        The Gmm to predict with when the mix has no Rice result of its own (a trial of a
-        design series carries one from a sibling trial: labtool.design.series.trial_gmm).
 
     Raises
     ------
     LabtoolError
         Unknown mix or version, bad option, or an input the model refuses (one message).
     """
-    mix = load_mix(conn, mix_id)
-    if gmm is not None and mix.gmm is None:
-        mix = dataclasses.replace(mix, gmm=float(gmm))
+    mix = load_mix_as_used(conn, mix_id)  # the one Gmm rule (a trial without Rice: its series')
     cal = resolve_calibration(conn, calibration_version)
     try:
         base = cal.model_options() if cal is not None else ModelOptions()

@@ -20,14 +20,14 @@ import numpy as np
 from labtool.errors import LabtoolError
 
 
-def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int, gmm: float | None = None) -> dict:
+def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int) -> dict:
     """The model's curve of one stored trial mix with the active calibration:
     ``{"gyration", "pct_gmm", "terms_pct_gmm", "band_low", "band_high", "calibration_version",
     "warnings"}``; ``terms_pct_gmm`` is Eq. 10's sum before its air-voids bound. The one place
     the design code calls the model. Raises LabtoolError when the model refuses the mix."""
     from labtool.calibration import predict_mix
 
-    mp = predict_mix(conn, mix_id, n_max, gmm=gmm)
+    mp = predict_mix(conn, mix_id, n_max)
     p = mp.prediction
     return {"gyration": p.gyration, "pct_gmm": p.pct_gmm,
             "terms_pct_gmm": 100.0 * p.phi_terms,
@@ -62,7 +62,7 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
     for w in work:
         mix_id = w["row"]["mix"]
         try:
-            curve = predict_trial(conn, mix_id, n_max, w["row"].get("gmm"))
+            curve = predict_trial(conn, mix_id, n_max)
         except LabtoolError as exc:
             return {"available": False, "reason": f"the model refuses trial {mix_id}: "
                     + "; ".join(p.message for p in exc.problems)}
