@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from hypothesis import settings
+
 
 from labtool.cli import cli
 from labtool.store.db import connect
@@ -15,6 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data"
 PAPER_RUN = SAMPLE / "paper-3N" / "run.xlsx"
 FHWA = SAMPLE / "fhwa-pitc" / "Data.xlsx"
+
+# Property tests draw the same examples on every run, so a CI result does not depend on
+# the draw; a case worth keeping is pinned with @example beside its test.
+settings.register_profile("labtool", derandomize=True, database=None)
+settings.load_profile("labtool")
 
 
 @pytest.fixture

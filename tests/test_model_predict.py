@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
@@ -233,6 +233,7 @@ def _gradation(cuts):
        cuts=st.lists(st.floats(0.0, 1.0), min_size=9, max_size=9),
        nmax=st.sampled_from([1, 50, 300, 10000]),
        drop=st.sets(st.integers(1, 9), max_size=4))
+@example(eta_b=1.0, cuts=[0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.875], nmax=1, drop=set())
 def test_extremes_give_finite_monotone_bounded_curve_or_named_error(eta_b, cuts, nmax, drop):
     passing = _gradation(cuts)
     keep = [k for k in range(10) if k not in drop]
@@ -242,7 +243,10 @@ def test_extremes_give_finite_monotone_bounded_curve_or_named_error(eta_b, cuts,
     try:
         pred = predict(mix, nmax, ModelOptions(tau_rp=25.0))
     except ModelInputError as exc:
-        assert str(exc).startswith("mix X:") and "gradation" in str(exc)
+        # a gradation the model cannot read, or one whose terminal density lies below the
+        # starting density (a mix that would loosen): both are refusals that name the mix
+        assert str(exc).startswith("mix X:")
+        assert "gradation" in str(exc) or "lies below phi0" in str(exc)
         return
     inputs = mix_inputs(mix)
     bound = 0.81 * inputs.cell.cell_height_m / inputs.cell.d50c_m + 1.5 * 0.052
