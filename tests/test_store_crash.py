@@ -21,17 +21,21 @@ from labtool.store.maintenance import check
 TEMPLATE_RUN = ROOT / "templates" / "import" / "run_template.xlsx"
 GYRATIONS = 40
 
-def one_command(db: str, logs: str) -> None:
+def one_command(db: str, logs: str, started=None) -> None:
     """``labtool import LOGS``: the 30 files in one command (one transaction)."""
     from labtool.cli import cli
     cli(["--db", db, "import", logs], prog_name="labtool")
 
 
-def file_by_file(db: str, logs: str) -> None:
-    """``labtool import FILE`` for each file in turn (one transaction each)."""
+def file_by_file(db: str, logs: str, started=None) -> None:
+    """``labtool import FILE`` for each file in turn (one transaction each); ``started`` is
+    set once the first file is committed, so that a kill can land between commits however
+    loaded the machine is."""
     conn = connect(db)
     for p in sorted(Path(logs).iterdir()):
         import_files(conn, [p], command="labtool import " + p.name)
+        if started is not None:
+            started.set()
 
 
 def write_logs(folder: Path, n: int, prefix: str = "CR", gyrations: int = GYRATIONS) -> list[Path]:
@@ -110,8 +114,11 @@ def kill_at_random(seeded, tmp_path, seeds: range, max_delay_s: float = 0.15) ->
         db = tmp_path / f"s{seed}.db"
         shutil.copy(db_seed, db)
         target = one_command if seed % 2 == 0 else file_by_file
-        proc = fork.Process(target=target, args=(str(db), str(logs)))
+        started = fork.Event()
+        proc = fork.Process(target=target, args=(str(db), str(logs), started))
         proc.start()
+        if target is file_by_file:
+            started.wait(60)  # the random delay counts from the first commit
         proc.join(rng.uniform(0.0, max_delay_s * (0.7 if seed % 2 == 0 else 1.0)))
         if proc.is_alive():
             os.kill(proc.pid, signal.SIGKILL)
