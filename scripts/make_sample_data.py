@@ -249,5 +249,34 @@ def main() -> None:
     write_xlsx(TEMPLATES / "run_template.xlsx", {"Mix design": design, "Gravities": tmpl_grav, "EXAMPLE-1": run_log})
 
 
+PRODUCTION_SIEVES_MM = [12.5, 9.5, 4.75, 2.36, 1.18, 0.60, 0.30, 0.15, 0.075]
+
+
+def production_template_rows() -> list[list]:
+    """The production sample template (docs/qc.md): three SYNTHETIC samples of EXAMPLE-MIX
+    (the 3N50 design of the run template), ignition-oven results with the oven's calibration
+    factor (AASHTO T 308) and the recovered gradation around the design's."""
+    jmf = dict(zip(SIEVES_MM, TABLE1["3N50"]))
+    header = ["Sample ID", "Mix ID", "Date", "Lot", "Sublot", "Measured binder content (%)", "Calibration factor (%)",
+              "Corrected binder content (%)"] + [f"{s:g} mm" for s in PRODUCTION_SIEVES_MM]
+    rows = [header]
+    for i, (measured, shift) in enumerate(((5.62, 0.0), (5.55, 1.2), (5.70, -0.8))):
+        factor = 0.31
+        rows.append([f"EXAMPLE-P{i + 1}", "EXAMPLE-MIX", f"2026-01-{15 + i}", "1", f"1-{i + 1}", measured, factor,
+                     round(measured - factor, 2)]
+                    + [min(100.0, round(jmf[s] + (shift if s < 12.5 else 0.0) * (1 if s > 0.1 else 0.2), 1))
+                       for s in PRODUCTION_SIEVES_MM])
+    return rows
+
+
+def write_production_template() -> None:
+    """templates/import/production_samples_template.xlsx and .csv."""
+    rows = production_template_rows()
+    write_xlsx(TEMPLATES / "production_samples_template.xlsx", {"Production samples": rows})
+    (TEMPLATES / "production_samples_template.csv").write_text(
+        "\n".join(",".join("" if c is None else str(c) for c in r) for r in rows) + "\n", encoding="utf-8")
+
+
 if __name__ == "__main__":
     main()
+    write_production_template()

@@ -14,6 +14,7 @@ from labtool.importers.fhwa import looks_like_fhwa, parse_fhwa
 from labtool.importers.gravities import looks_like_gravities, parse_gravities
 from labtool.importers.mix_design import looks_like_mix_design, missing_gradation, parse_mix_design
 from labtool.importers.parsed import ParsedFile
+from labtool.importers.production import looks_like_production_samples, parse_production_samples
 from labtool.importers.sgc_log import ACCEPTED_HEADERS, header_candidate, looks_like_sgc_log, parse_sgc_log
 from labtool.importers.tables import read_table_file
 from labtool.errors import Problem, fold_repeats
@@ -45,6 +46,10 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
             parsed.mixes += mixes
             parsed.gmm += gmms
             kinds.append("mix_design")
+        elif looks_like_production_samples(sheet):
+            samples, problems, warnings = parse_production_samples(sheet, name, date_format)
+            parsed.samples += samples
+            kinds.append("production_samples")
         elif looks_like_gravities(sheet):
             gmms, gmbs, problems, warnings = parse_gravities(sheet, name)
             parsed.gmm += gmms
@@ -142,6 +147,7 @@ def _check_duplicates(parsed: ParsedFile) -> None:
         ("specimen", parsed.specimens, lambda s: s.id),
         ("Gmb of specimen", parsed.gmb, lambda g: g.specimen_id),
         ("Gmm sample", parsed.gmm, lambda g: f"{g.mix_id} / {g.sample}"),
+        ("production sample", parsed.samples, lambda p: f"{p.mix_id} / {p.sample}"),
     ):
         seen = {}
         for rec in records:

@@ -82,9 +82,10 @@ _ID_FIELDS = {
     "specimens": ("specimen", ("id", "mix_id")),
     "gmm": ("Gmm result", ("mix_id", "sample")),
     "gmb": ("Gmb result", ("specimen_id", "mix_id")),
+    "samples": ("production sample", ("mix_id", "sample")),
 }
 _TEXT_FIELDS = {"mixes": ("binder_grade", "notes"), "specimens": ("compacted_on", "compactor_id", "operator"),
-                "gmm": ("method",), "gmb": ("method",)}
+                "gmm": ("method",), "gmb": ("method",), "samples": ("lot", "sublot")}
 
 _RANGES = {
     # record list -> field -> (low, high, what, unit)
@@ -113,6 +114,10 @@ _RANGES = {
         "mass_in_water_g": (*limits.GRAVITY_MASS_RANGE_G, "mass in water", "g"),
         "mass_flask_water_g": (*limits.GRAVITY_MASS_RANGE_G, "mass of flask and water", "g"),
         "mass_flask_sample_water_g": (*limits.GRAVITY_MASS_RANGE_G, "mass of flask, sample and water", "g"),
+    },
+    "samples": {
+        "binder_measured_pct": (*limits.BINDER_CONTENT_RANGE_PCT, "measured binder content", "% of mix"),
+        "calibration_factor_pct": (*limits.CALIBRATION_FACTOR_RANGE_PCT, "calibration factor", "% of mix"),
     },
     "gmb": {
         "gmb": (*limits.SPECIFIC_GRAVITY_RANGE, "Gmb", ""),
@@ -145,6 +150,8 @@ def value_range_problem(value, low: float, high: float, what: str, unit: str) ->
 
 def _label(kind: str, rec) -> str:
     ident = getattr(rec, "id", None) or getattr(rec, "specimen_id", None) or getattr(rec, "mix_id", "")
+    if kind == "samples":
+        ident = f"{rec.mix_id} / {rec.sample}"
     return f"{_ID_FIELDS[kind][0]} '{shown(str(ident))}'"
 
 
@@ -172,12 +179,12 @@ def check_records(parsed: ParsedFile) -> list[Problem]:
                 msg = value_range_problem(getattr(rec, name, None), low, high, label, unit)
                 if msg is not None:
                     problems.append(where.problem(f"{_label(kind, rec)}: {msg}; expected a value in {unit or 'its unit'}"))
-    for mix in parsed.mixes:
-        for size, pct in mix.sieves:
+    for kind, rec in [("mixes", m) for m in parsed.mixes] + [("samples", p) for p in parsed.samples]:
+        for size, pct in rec.sieves:
             for msg in (value_range_problem(size, *limits.SIEVE_RANGE_MM, "sieve", "mm"),
                         value_range_problem(pct, 0.0, 100.0, "% passing", "%")):
                 if msg is not None:
-                    problems.append(mix.where.problem(f"{_label('mixes', mix)}: {msg}"))
+                    problems.append(rec.where.problem(f"{_label(kind, rec)}: {msg}"))
     for spec in parsed.specimens:
         for g in spec.gyrations:
             for name, (low, high, label, unit) in GYRATION_RANGES.items():

@@ -25,6 +25,9 @@ EARLIEST_COMPACTION_DATE = "1950-01-01"
 is tomorrow (a day of slack for time zones): year 1 or 9999 is a typo or an unfilled cell."""
 MAX_GYRATIONS = 10_000
 BINDER_CONTENT_RANGE_PCT = (0.5, 15.0)
+CALIBRATION_FACTOR_RANGE_PCT = (-2.0, 4.0)
+"""An ignition oven's calibration factor (AASHTO T 308), % by mass of mix: typically a few
+tenths; outside this range the value is surely a binder content or mistyped."""
 BINDER_VISCOSITY_RANGE_PA_S = (0.001, 1000.0)
 GB_RANGE = (0.95, 1.15)
 SSD_ABSORPTION_LIMIT_PCT = 2.0

@@ -146,6 +146,30 @@ class ParsedGmb:
 
 
 @dataclass
+class ParsedSample:
+    """One production sample: the ignition-oven binder content as measured and the oven's
+    calibration factor (AASHTO T 308; corrected = measured − factor, computed when shown),
+    and the gradation of the recovered aggregate."""
+
+    mix_id: str
+    sample: str
+    where: Where
+    sampled_on: str | None = None
+    """YYYY-MM-DD."""
+    lot: str | None = None
+    sublot: str | None = None
+    binder_measured_pct: float | None = None
+    """Binder content as the oven measured it, % by mass of mix."""
+    calibration_factor_pct: float | None = None
+    """The oven's calibration factor for the mix, % (subtracted from the measured value)."""
+    sieves: list[tuple[float, float]] = field(default_factory=list)
+    """(sieve size mm, percent passing), coarsest first."""
+
+    def content(self) -> dict:
+        return _content(self, ())
+
+
+@dataclass
 class ParsedFile:
     """Everything one file holds, and what is wrong with it."""
 
@@ -156,6 +180,7 @@ class ParsedFile:
     specimens: list[ParsedSpecimen] = field(default_factory=list)
     gmm: list[ParsedGmm] = field(default_factory=list)
     gmb: list[ParsedGmb] = field(default_factory=list)
+    samples: list[ParsedSample] = field(default_factory=list)
     problems: list[Problem] = field(default_factory=list)
     warnings: list[Problem] = field(default_factory=list)
 
@@ -166,6 +191,7 @@ class ParsedFile:
             "gyrations": sum(len(s.gyrations) for s in self.specimens),
             "gmm_results": len(self.gmm),
             "gmb_results": len(self.gmb),
+            **({"production_samples": len(self.samples)} if self.samples else {}),
         }
 
 

@@ -90,6 +90,24 @@ FIELDS: tuple[Field, ...] = (
           ("Height (mm)", "Ht (mm)", "Hgt", "H", "Specimen height", "Sample height", "Height (in)")),
 )
 
+_BINDER = r"(binder|asphalt|ac|pb)( content)?"
+PRODUCTION_FIELDS: tuple[Field, ...] = (
+    Field("lot", "Lot", re.compile(r"^lot( no| number)?$"), ("Lot", "Lot no.", "Lot number")),
+    Field("sublot", "Sublot", re.compile(r"^sub ?lot( no| number)?$"), ("Sublot", "Sub-lot", "Sublot no.")),
+    Field("binder_measured", "Measured binder content (%)",
+          re.compile(rf"^(measured|uncorrected|ignition|oven) {_BINDER}\b|^{_BINDER} (measured|uncorrected)\b"),
+          ("Measured binder content (%)", "Uncorrected binder content", "Ignition AC (%)", "AC measured")),
+    Field("calibration_factor", "Calibration factor (%)",
+          re.compile(r"^((ignition|oven|binder|ac) )?(calibration|cal) factor\b|^(cf|c f)( pct)?$"),
+          ("Calibration factor (%)", "Cal factor", "Ignition calibration factor", "CF")),
+    Field("binder_corrected", "Corrected binder content (%)",
+          re.compile(rf"^corrected {_BINDER}\b|^{_BINDER} corrected\b"),
+          ("Corrected binder content (%)", "Corrected AC", "AC corrected")),
+)
+"""The columns of a production sample sheet (ignition oven, AASHTO T 308, and gradation)
+beyond the shared ones; 'Lot' and 'Sublot' are also log metadata rows (labtool.qc.pwl)."""
+FIELDS = FIELDS + PRODUCTION_FIELDS
+
 BY_KEY = {f.key: f for f in FIELDS}
 
 LOG_METADATA = ("specimen_id", "mix_id", "mass_in_water", "mass_ssd", "mass", "diameter", "pressure", "angle",

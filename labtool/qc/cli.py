@@ -39,7 +39,9 @@ def _num(x, digits: int) -> str:
 @click.pass_obj
 def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, by, as_json):
     """Control charts of a production mix: Va, %Gmm at Nini and Ndes, Gmb, Gmm and VMA per
-    specimen over compaction date, against the JMF target and tolerance limits, with the
+    specimen over compaction date (and, from imported production samples, the binder
+    content corrected by the ignition oven's calibration factor and % passing the control
+    sieves per sample), against the JMF target and tolerance limits, with the
     individuals / moving-range control limits and the run rules (beyond limits, runs on one
     side of the centre line, trends) flagged with the specimens involved.
 
@@ -64,6 +66,9 @@ def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, by, as_json):
     counts: dict = {}
     for sp in result["specimens"]:
         counts[sp["gmm_source"] or "none"] = counts.get(sp["gmm_source"] or "none", 0) + 1
+    if result["samples"]:
+        click.echo(f"{len(result['samples'])} production samples: binder content corrected by the oven's calibration "
+                   "factor (AASHTO T 308), % passing the control sieves")
     if counts:
         click.echo(f"Gmm per specimen ({result['gmm_rule']['window_days']}-day window): "
                    + ", ".join(f"{n} {kind}" for kind, n in counts.items()))
@@ -100,11 +105,11 @@ def _lots(result: dict) -> None:
     """Per lot: its dates and sublots, then per quantity n, mean, sd, Q_L, Q_U, PWL and pay factor."""
     digits = {q["key"]: q["digits"] for q in result["quantities"]}
     if not result["lots"]:
-        click.echo("no lots: no specimen's log has a 'Lot' row (docs/qc.md)")
+        click.echo("no lots: no specimen's log has a 'Lot' row, no production sample a Lot (docs/qc.md)")
         return
     for lot in result["lots"]:
         click.echo(f"lot {lot['lot']}: {lot['first_date']} to {lot['last_date']}, {len(lot['sublots'])} sublots, "
-                   f"{lot['n_specimens']} specimens")
+                   f"{lot['n_specimens']} specimens" + (f", {lot['n_samples']} samples" if lot["n_samples"] else ""))
         click.echo(f"  {'quantity':<14} {'n':>3} {'mean':>8} {'sd':>7} {'LSL':>7} {'USL':>7} {'Q_L':>6} {'Q_U':>6} "
                    f"{'PWL %':>6} {'pay':>5}")
         for q in lot["quantities"]:

@@ -26,9 +26,11 @@ import json
 import math
 import statistics
 
-LOT_LABELS = ("lot", "lot no", "lot number")
-SUBLOT_LABELS = ("sublot", "sub-lot", "sublot no", "sublot number")
-"""Log metadata labels (any case, without a trailing '.') naming a specimen's lot and sublot."""
+from labtool.importers import vocabulary
+
+LOT_FIELD, SUBLOT_FIELD = vocabulary.BY_KEY["lot"], vocabulary.BY_KEY["sublot"]
+"""Log metadata labels naming a specimen's lot and sublot ('Lot', 'Lot no.', 'Sublot',
+'Sub-lot'; the shared vocabulary, as a production sample sheet's columns)."""
 PWL_QUANTITIES = ("va", "pct_gmm_nini", "pct_gmm_ndes", "gmb", "vma")
 """The specimen quantities analysed per lot (Gmm is a Rice test's, not a specimen's)."""
 
@@ -38,11 +40,10 @@ def lot_of(metadata: str | dict) -> tuple[str | None, str | None]:
     meta = json.loads(metadata or "{}") if isinstance(metadata, str) else metadata
     lot = sublot = None
     for label, value in meta.items():
-        key = label.strip().rstrip(".").casefold()
         text = str(value).strip() or None
-        if key in LOT_LABELS and lot is None:
+        if LOT_FIELD.matches(label) and lot is None:
             lot = text
-        elif key in SUBLOT_LABELS and sublot is None:
+        elif SUBLOT_FIELD.matches(label) and sublot is None:
             sublot = text
     return lot, sublot
 
@@ -111,26 +112,40 @@ def pay_factor(pwl: float | None, table: list[tuple[float, float]]) -> float | N
     return next((factor for pwl_min, factor in table if pwl >= pwl_min - 1e-9), None)
 
 
-def lot_results(points: list[dict], limits: dict, table: list[tuple[float, float]]) -> list[dict]:
-    """Per lot (points carrying ``lot``, in order of first appearance): its sublots, and per
-    quantity of PWL_QUANTITIES the quality level of its sublot means and the pay factor."""
-    lots: dict[str, list[dict]] = {}
-    for p in points:
-        if p.get("lot") is not None:
-            lots.setdefault(p["lot"], []).append(p)
+def lot_results(points: list[dict], limits: dict, table: list[tuple[float, float]], samples: list[dict] = (),
+                sample_keys: tuple[str, ...] = ()) -> list[dict]:
+    """Per lot (points or production samples carrying ``lot``, in order of first
+    appearance): its sublots, and per quantity of PWL_QUANTITIES (the specimens') and
+    ``sample_keys`` (the samples') the quality level of its sublot means and the pay factor."""
+    lots: dict[str, dict[str, list[dict]]] = {}
+    for kind, items in (("specimens", points), ("samples", samples)):
+        for p in items:
+            if p.get("lot") is not None:
+                lots.setdefault(p["lot"], {"specimens": [], "samples": []})[kind].append(p)
     out = []
-    for lot, pts in lots.items():
-        groups: dict[str, list[dict]] = {}
-        for p in pts:
-            groups.setdefault(p["sublot"] if p.get("sublot") is not None else p["specimen"], []).append(p)
+    for lot, parts in lots.items():
+        grouped = {kind: _by_sublot(items) for kind, items in parts.items()}
         quantities = []
-        for key in PWL_QUANTITIES:
-            lim = limits.get(key)
-            values = [statistics.fmean(v) for v in ([p[key] for p in g if p[key] is not None] for g in groups.values()) if v]
-            level = quality_level(values, lim.low if lim else None, lim.high if lim else None)
-            quantities.append({"key": key, **level, "pay_factor": pay_factor(level["pwl"], table)})
-        out.append({"lot": lot, "n_specimens": len(pts), "first_date": min(p["date"] for p in pts),
-                    "last_date": max(p["date"] for p in pts),
-                    "sublots": [{"sublot": name, "specimens": [p["specimen"] for p in g]} for name, g in groups.items()],
+        for kind, keys in (("specimens", PWL_QUANTITIES), ("samples", sample_keys)):
+            for key in keys:
+                lim = limits.get(key)
+                values = [statistics.fmean(v) for v in ([p[key] for p in g if p[key] is not None]
+                                                        for g in grouped[kind].values()) if v]
+                level = quality_level(values, lim.low if lim else None, lim.high if lim else None)
+                quantities.append({"key": key, **level, "pay_factor": pay_factor(level["pwl"], table)})
+        names = list(dict.fromkeys([*grouped["specimens"], *grouped["samples"]]))
+        both = parts["specimens"] + parts["samples"]
+        out.append({"lot": lot, "n_specimens": len(parts["specimens"]), "n_samples": len(parts["samples"]),
+                    "first_date": min(p["date"] for p in both), "last_date": max(p["date"] for p in both),
+                    "sublots": [{"sublot": name, "specimens": [p["specimen"] for p in grouped["specimens"].get(name, [])],
+                                 "samples": [p["specimen"] for p in grouped["samples"].get(name, [])]} for name in names],
                     "quantities": quantities})
     return out
+
+
+def _by_sublot(points: list[dict]) -> dict[str, list[dict]]:
+    """The points by sublot (a point without one is its own group)."""
+    groups: dict[str, list[dict]] = {}
+    for p in points:
+        groups.setdefault(p["sublot"] if p.get("sublot") is not None else p["specimen"], []).append(p)
+    return groups

@@ -7,7 +7,9 @@ numbers. %Gmm at Nini and Ndes, Va and VMA come from ``level_volumetrics`` (the 
 curve) against the specimen's production Gmm (``labtool.qc.gmm``: its own Rice, else its
 day's, else the nearest earlier day's within the window, else the design's), Gmb as
 measured. The Gmm chart has one point per dated Rice test (or per day); Rice results of no
-specimen (the design's) carry no date and are not charted.
+specimen (the design's) carry no date and are not charted. A mix with production samples
+adds their corrected binder content and % passing the control sieves, one point per sample
+(``labtool.qc.samples``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from labtool.errors import LabtoolError
 from labtool.qc import charts
 from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
 from labtool.qc.pwl import lot_of, lot_results, pay_table
-from labtool.qc.tolerances import QC_QUANTITIES, ToleranceError, quantity_limits
+from labtool.qc.samples import sample_keys, sample_points
+from labtool.qc.tolerances import QC_KEYS, QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
 from labtool.store.status import absorption_by_specimen, exclusions, status_of
 from labtool.volumetrics import CriteriaError, load_criteria, mix_properties
@@ -101,14 +104,16 @@ def specimen_gmm_rows(points: list[dict]) -> list[dict]:
              "gmm_source_text": p["gmm_source_text"]} for p in points]
 
 
-def lots_and_pay(points: list[dict], limits: dict, crit) -> dict:
+def lots_and_pay(points: list[dict], limits: dict, crit, samples: dict | None = None) -> dict:
     """``{"lots", "pay"}``: per lot the quality level (PWL) of each quantity and its pay
-    factor from the set's ``[[pay_factor]]`` rows (``labtool.qc.pwl``)."""
+    factor from the set's ``[[pay_factor]]`` rows (``labtool.qc.pwl``); ``samples``
+    (``sample_series``) adds the production-sample quantities."""
     try:
         table, info = pay_table(crit)
     except ValueError as exc:
         raise LabtoolError(str(exc)) from None
-    return {"lots": lot_results(points, limits, table),
+    samples = samples or {"points": [], "quantities": ()}
+    return {"lots": lot_results(points, limits, table, samples["points"], tuple(q[0] for q in samples["quantities"])),
             "pay": {**info, "table": [{"pwl_min": a, "factor": b} for a, b in table]}}
 
 
@@ -129,13 +134,31 @@ def gmm_points(conn: sqlite3.Connection, mix, crit, date_from: str | None = None
             for p in rice_points(rice_tests(conn, mix.id), per, date_from, date_to)]
 
 
-def quantity_charts(points: list[dict], limits: dict, rice: list[dict]) -> list[dict]:
+def sample_series(conn: sqlite3.Connection, mix, crit, date_from: str | None = None,
+                  date_to: str | None = None) -> dict:
+    """``{"quantities": (key, label, unit, decimals) ..., "points": one per sample}`` of the
+    mix's production samples (``labtool.qc.samples``); no quantities when it has none."""
+    try:
+        quantities = sample_keys(conn, mix.id, crit)
+    except ValueError as exc:
+        raise LabtoolError(str(exc)) from None
+    sieves = [float(k[len("passing_"):]) for k, *_ in quantities if k.startswith("passing_")]
+    return {"quantities": quantities,
+            "points": sample_points(conn, mix.id, sieves, date_from, date_to) if quantities else []}
+
+
+def quantity_charts(points: list[dict], limits: dict, rice: list[dict], samples: dict | None = None) -> list[dict]:
     """Per quantity: the points that have it, limits, control limits and run-rule flags.
-    The specimens' ``points`` give every quantity but Gmm; ``rice`` (``gmm_points``) gives
-    the Gmm chart, one point per Rice test (or day), not one per specimen."""
+    The specimens' ``points`` give every quantity of QC_QUANTITIES but Gmm; ``rice``
+    (``gmm_points``) gives the Gmm chart, one point per Rice test (or day), not one per
+    specimen; ``samples`` (``sample_series``) the binder content and % passing, one point
+    per production sample."""
+    samples = samples or {"points": [], "quantities": ()}
     out = []
-    for key, label, unit, digits in QC_QUANTITIES:
-        have = [p for p in (rice if key == "gmm" else points) if charts.is_number(p[key])]
+    for key, label, unit, digits in (*QC_QUANTITIES, *samples["quantities"]):
+        source, per = ((rice, "rice") if key == "gmm" else (points, "specimen") if key in QC_KEYS
+                       else (samples["points"], "sample"))
+        have = [p for p in source if charts.is_number(p[key])]
         values = [float(p[key]) for p in have]
         ids = [p["specimen"] for p in have]
         lim = limits.get(key)
@@ -144,22 +167,24 @@ def quantity_charts(points: list[dict], limits: dict, rice: list[dict]) -> list[
         for fl in flags:
             fl["dates"] = [have[fl["first"]]["date"], have[fl["last"]]["date"]]
         mr = charts.moving_ranges(values)
-        out.append({"key": key, "label": label, "unit": unit, "digits": digits,
+        out.append({"key": key, "label": label, "unit": unit, "digits": digits, "per": per,
                     "limits": lim.to_dict() if lim else None, "control": control,
                     "points": [{"specimen": p["specimen"], "date": p["date"], "value": v, "moving_range": r}
                                for p, v, r in zip(have, values, mr)],
-                    "not_available": (len(rice) if key == "gmm" else len(points)) - len(have),
+                    "not_available": len(source) - len(have),
                     "out_of_tolerance": sum(1 for fl in flags if fl["rule"] == "beyond tolerance"),
                     "flags": flags})
     return out
 
 
-def mix_limits(conn, mix, crit, ndes: int | None = None) -> tuple[dict, object]:
-    """(limits per quantity, levels) of a mix under ``crit``."""
+def mix_limits(conn, mix, crit, ndes: int | None = None, samples: dict | None = None) -> tuple[dict, object]:
+    """(limits per quantity, levels) of a mix under ``crit``; ``samples`` (``sample_series``)
+    adds the limits of the production-sample quantities."""
     levels = crit.levels(mix.traffic_mesal, mix.ndes, ndes)
     values, _, _ = mix_properties(mix)
+    extra = tuple(q[0] for q in (samples or {}).get("quantities", ()))
     try:
-        return quantity_limits(crit, mix, levels, values.get("nmas_mm"), design_gmm(conn, mix.id)), levels
+        return quantity_limits(crit, mix, levels, values.get("nmas_mm"), design_gmm(conn, mix.id), extra), levels
     except ToleranceError as exc:
         raise LabtoolError(str(exc)) from None
 
@@ -174,7 +199,8 @@ def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: s
     charted. JSON-ready."""
     mix = load_mix(conn, mix_id)
     crit = load_set(criteria)
-    limits, levels = mix_limits(conn, mix, crit, ndes)
+    samples = sample_series(conn, mix, crit, date_from, date_to)
+    limits, levels = mix_limits(conn, mix, crit, ndes, samples)
     points, undated, left_out = production_points(conn, mix, crit, ndes, date_from, date_to)
     window, per = settings(crit)
     return {"mix": mix.id, "criteria": crit.describe(), "from": date_from, "to": date_to,
@@ -186,5 +212,9 @@ def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: s
                       "sigma_limits": charts.SIGMA_LIMITS},
             "gmm_rule": {"window_days": window, "gmm_points": per},
             "specimens": specimen_gmm_rows(points),
-            **lots_and_pay(points, limits, crit),
-            "quantities": quantity_charts(points, limits, gmm_points(conn, mix, crit, date_from, date_to))}
+            "samples": [{"sample": p["specimen"], "date": p["date"], "lot": p["lot"], "sublot": p["sublot"],
+                         "binder_measured_pct": p["binder_measured_pct"],
+                         "calibration_factor_pct": p["calibration_factor_pct"],
+                         "binder_content_pct": p["binder_content"]} for p in samples["points"]],
+            **lots_and_pay(points, limits, crit, samples),
+            "quantities": quantity_charts(points, limits, gmm_points(conn, mix, crit, date_from, date_to), samples)}

@@ -13,6 +13,10 @@ A criteria set (``labtool/criteria/*.toml``, docs/volumetrics.md) may carry
     confirmed = false         # false: not checked against the agency's current text
     note = "..."
 
+Production samples (``labtool.qc.samples``) add the corrected binder content
+(``quantity = "binder_content"``, AASHTO T 308) and % passing a sieve (``quantity =
+"passing"`` with ``sieve_mm = 4.75``); their JMF is the mix design's Pb and gradation.
+
 A quantity without a row gets its limits from the set's design criteria where it has one:
 %Gmm at Ndes = ``[pct_gmm] ndes_target ± ndes_tolerance`` (Va = 100 − that), %Gmm at Nini
 at most the traffic row's limit, VMA at least the NMAS's minimum. Gmb and Gmm have no
@@ -41,6 +45,20 @@ QC_QUANTITIES = (
 )
 """(key, label, unit, decimals) of the charted quantities, in print order."""
 QC_KEYS = tuple(q[0] for q in QC_QUANTITIES)
+BINDER_KEY = "binder_content"
+"""The corrected binder content of a production sample, % by mass of mix (AASHTO T 308)."""
+
+
+def passing_key(sieve_mm: float) -> str:
+    """The key of % passing a sieve: ``passing_4.75`` (mm)."""
+    return f"passing_{sieve_mm:g}"
+
+
+def sample_quantities(sieves_mm) -> tuple[tuple[str, str, str, int], ...]:
+    """(key, label, unit, decimals) of the production-sample quantities: the corrected binder
+    content, then % passing each sieve of ``sieves_mm`` (coarsest first)."""
+    return ((BINDER_KEY, "Binder content (T 308)", "%", 2),
+            *((passing_key(s), f"Passing {s:g} mm", "%", 1) for s in sorted(sieves_mm, reverse=True)))
 
 
 class ToleranceError(ValueError):
@@ -60,9 +78,14 @@ class Limits:
         return asdict(self)
 
 
-def jmf_values(crit, mix, design_gmm: float | None) -> dict[str, tuple[float, str]]:
-    """(value, where it came from) of each JMF value known for the mix."""
+def jmf_values(crit, mix, design_gmm: float | None, keys=QC_KEYS) -> dict[str, tuple[float, str]]:
+    """(value, where it came from) of each JMF value known for the mix (of ``keys``)."""
     out: dict[str, tuple[float, str]] = {}
+    if mix.pb_pct is not None:
+        out[BINDER_KEY] = (float(mix.pb_pct), "the mix design's Pb")
+    if mix.gradation is not None:
+        for size, pct in zip(mix.gradation.sieve_mm, mix.gradation.pct_passing):
+            out[passing_key(size)] = (float(pct), "the mix design's gradation")
     ndes_target = crit.data.get("pct_gmm", {}).get("ndes_target")
     if design_gmm is not None:
         out["gmm"] = (design_gmm, "mean of the mix's Rice results of no specimen, the design's")
@@ -75,9 +98,37 @@ def jmf_values(crit, mix, design_gmm: float | None) -> dict[str, tuple[float, st
             if mix.gsb is not None and mix.pb_pct is not None:
                 out["vma"] = (f.vma_pct(gmb, mix.gsb, mix.pb_pct), "from the design Gmb, the mix's Gsb and Pb")
     for key, value in crit.data.get("jmf", {}).get(mix.id, {}).items():
-        if key in QC_KEYS:
+        if key in keys:
             out[key] = (float(value), f"JMF of mix {mix.id} in {crit.name}")
     return out
+
+
+def row_key(crit, i: int, row: dict) -> str:
+    """The quantity key of the set's ``[[tolerance]]`` row ``i``: its ``quantity``, or for
+    ``quantity = "passing"`` the sieve's key (``passing_4.75``).
+
+    Raises
+    ------
+    ToleranceError
+        An unknown quantity, or a passing row without a sieve size in mm.
+    """
+    key = row.get("quantity")
+    if key == "passing":
+        size = row.get("sieve_mm")
+        if isinstance(size, bool) or not isinstance(size, (int, float)) or not size > 0:
+            raise ToleranceError(f"{crit.path}: [[tolerance]] row {i + 1}: passing needs sieve_mm, the sieve "
+                                 f"opening in mm (e.g. 4.75); got {size!r}")
+        return passing_key(float(size))
+    if key not in QC_KEYS + (BINDER_KEY,):
+        raise ToleranceError(f"{crit.path}: [[tolerance]] row {i + 1}: quantity {key!r} is not one of "
+                             f"{', '.join(QC_KEYS + (BINDER_KEY, 'passing'))}")
+    return key
+
+
+def tolerance_sieves(crit) -> list[float]:
+    """The sieves (mm) the set's ``[[tolerance]]`` rows give limits for."""
+    return [float(r["sieve_mm"]) for r in crit.data.get("tolerance", [])
+            if r.get("quantity") == "passing" and isinstance(r.get("sieve_mm"), (int, float))]
 
 
 def _design_limits(crit, key: str, levels, nmas_mm) -> Limits | None:
@@ -105,19 +156,18 @@ def _criteria_limit(crit, key: str, bound: str, levels, nmas_mm) -> float | None
     return design.low if bound == "min" else design.high
 
 
-def quantity_limits(crit, mix, levels, nmas_mm, design_gmm: float | None) -> dict[str, Limits | None]:
-    """Limits of every quantity in QC_QUANTITIES for this mix (None: no limits known), with a
-    sentence saying where they come from."""
+def quantity_limits(crit, mix, levels, nmas_mm, design_gmm: float | None,
+                    extra_keys: tuple[str, ...] = ()) -> dict[str, Limits | None]:
+    """Limits of every quantity in QC_QUANTITIES and ``extra_keys`` (production-sample
+    quantities) for this mix (None: no limits known), with a sentence saying where they
+    come from."""
     rows = {}
     for i, row in enumerate(crit.data.get("tolerance", [])):
-        key = row.get("quantity")
-        if key not in QC_KEYS:
-            raise ToleranceError(f"{crit.path}: [[tolerance]] row {i + 1}: quantity {key!r} is not one of "
-                                 f"{', '.join(QC_KEYS)}")
-        rows[key] = (i, row)
-    jmf = jmf_values(crit, mix, design_gmm)
+        rows[row_key(crit, i, row)] = (i, row)
+    keys = QC_KEYS + tuple(extra_keys)
+    jmf = jmf_values(crit, mix, design_gmm, keys)
     out: dict[str, Limits | None] = {}
-    for key in QC_KEYS:
+    for key in keys:
         if key not in rows:
             out[key] = _design_limits(crit, key, levels, nmas_mm)
             continue

@@ -131,6 +131,9 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
         _table(ws, ["specimen", "date", "Gmm", "source", "from"],
                [[r["specimen"], r["date"], r["gmm"], r["gmm_source"] or "none", r["gmm_source_text"]]
                 for r in d["qc"]["specimen_gmm"]], [None, None, "0.000", None, None])
+        if d["qc"].get("samples"):
+            ws = wb.create_sheet("Production samples")
+            _production_samples(ws, d["qc"])
         if d["qc"]["lots"]:
             ws = wb.create_sheet("Lots")
             _table(ws, ["lot", "first date", "last date", "sublots", "specimens", "quantity", "n", "mean", "sd", "LSL",
@@ -148,6 +151,17 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
     buffer = io.BytesIO()  # built in memory: a full disk then fails one plain write, not zipfile's close
     wb.save(buffer)
     Path(path).write_bytes(buffer.getvalue())
+
+
+def _production_samples(ws, qc: dict) -> None:
+    """One row per production sample: the raw ignition-oven values, the corrected binder
+    content (measured − calibration factor, AASHTO T 308) and % passing the control sieves."""
+    sieves = [q for q in qc["quantities"] if q["key"].startswith("passing_")]
+    _table(ws, ["sample", "date", "lot", "sublot", "binder measured %", "calibration factor %",
+                "binder corrected %"] + [f"{q['label']} %" for q in sieves],
+           [[p["specimen"], p["date"], p["lot"], p["sublot"], p["binder_measured_pct"], p["calibration_factor_pct"],
+             p["binder_content"]] + [p[q["key"]] for q in sieves] for p in qc["samples"]],
+           [None] * 4 + ["0.00"] * 3 + ["0.0"] * len(sieves))
 
 
 def _control_charts(ws, qc: dict) -> None:

@@ -571,7 +571,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     leaves the model's curve off the sheet."""
     from labtool.importers import limits
     from labtool.qc.series import (gmm_points, lots_and_pay, mix_limits, production_points, quantity_charts,
-                                   settings, specimen_gmm_rows)
+                                   sample_series, settings, specimen_gmm_rows)
     from labtool.store.imports import replicate_warnings
     from labtool.store.queries import compaction_date, iter_curves, load_mix_as_used, specimen_rows
     from labtool.store.status import exclusions, left_out_sentence, status_of
@@ -637,12 +637,15 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     if summary:
         # production values: each specimen against its own day's Rice (labtool.qc.gmm), a
         # second pass over the curves; the design values above keep the mix's pooled Gmm
-        limits_by_key, _ = mix_limits(conn, mix, crit, ndes)
+        samples = sample_series(conn, mix, crit)
+        limits_by_key, _ = mix_limits(conn, mix, crit, ndes, samples)
         points, undated_ids, qc_left_out = production_points(conn, mix, crit, ndes)
-        qc = {"quantities": quantity_charts(points, limits_by_key, gmm_points(conn, mix, crit)),
+        qc = {"quantities": quantity_charts(points, limits_by_key, gmm_points(conn, mix, crit), samples),
+              "n_samples": len(samples["points"]),
               "n_points": len(points), "undated": len(undated_ids), "left_out": len(qc_left_out),
               "gmm_sources": _gmm_sources(points), "gmm_points": settings(crit)[1],
-              "specimen_gmm": specimen_gmm_rows(points), **lots_and_pay(points, limits_by_key, crit),
+              "specimen_gmm": specimen_gmm_rows(points), **lots_and_pay(points, limits_by_key, crit, samples),
+              "samples": samples["points"],
               "first_date": points[0]["date"] if points else None,
               "last_date": points[-1]["date"] if points else None}
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None

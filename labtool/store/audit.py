@@ -43,7 +43,8 @@ from labtool.errors import LabtoolError
 
 ACTIONS = ("import", "replace", "restore", "calibrate", "activate", "delete", "rename", "migrate", "exclude", "include",
            "simulate", "approve")
-ENTITIES = ("file", "mix", "specimen", "gmm", "gmb", "calibration", "store", "dem_run")
+ENTITIES = ("file", "mix", "specimen", "gmm", "gmb", "calibration", "store", "dem_run", "sample")
+"""``sample``: a production sample (binder content and gradation, docs/qc.md), ``MIX / SAMPLE``."""
 
 
 def os_user() -> str:
@@ -111,7 +112,7 @@ def _mix_of(conn: sqlite3.Connection, entity: str, entity_id: str) -> str | None
     if entity == "gmb":
         row = conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (entity_id,)).fetchone()
         return row[0] if row else None
-    if entity == "gmm" and " / " in entity_id:
+    if entity in ("gmm", "sample") and " / " in entity_id:
         return entity_id.split(" / ", 1)[0]
     return None
 

@@ -131,6 +131,7 @@ def import_checked(open_store, store_exists: bool, paths: list[Path], *, dry_run
 def _touched_mixes(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> list[str]:
     mixes = {m.id for f in parsed for m in f.mixes} | {s.mix_id for f in parsed for s in f.specimens}
     mixes |= {g.mix_id for f in parsed for g in f.gmm} | {g.mix_id for f in parsed for g in f.gmb if g.mix_id}
+    mixes |= {p.mix_id for f in parsed for p in f.samples}
     for f in parsed:
         for g in f.gmb:
             mixes |= {r[0] for r in conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (g.specimen_id,))}
@@ -173,6 +174,11 @@ def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> Non
             if g.mix_id not in mixes:
                 w = g.where
                 problems.append(Problem(w.file, f"Gmm for mix '{g.mix_id}': the mix is not in the store or in this import; expected its mix design first", w.sheet, w.row, w.column))
+        for p in f.samples:
+            if p.mix_id not in mixes:
+                w = p.where
+                problems.append(Problem(w.file, f"production sample '{p.sample}' of mix '{p.mix_id}': the mix is not in "
+                                        "the store or in this import; expected its mix design first", w.sheet, w.row, w.column))
         for g in f.gmb:
             mix_of = specimens.get(g.specimen_id, stored.get(g.specimen_id))
             w = g.where
@@ -227,6 +233,7 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
     scan of every file: thousands of logs with a Gmb each made that quadratic)."""
     for f in files:
         touched = {m.id for m in f.mixes} | {s.mix_id for s in f.specimens} | {g.mix_id for g in f.gmm}
+        touched |= {p.mix_id for p in f.samples}
         touched |= {r[0] for g in f.gmb for r in conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (g.specimen_id,))}
         touched |= {mix_in_command[g.specimen_id] for g in f.gmb if g.specimen_id in mix_in_command}
         outcome = FileOutcome(f.file, f.kind, f.sha256, "imported", warnings=[str(w) for w in f.warnings],
@@ -312,6 +319,10 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         for g in f.gmb:
             upsert(f, o, "gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
                    lambda sha, g=g, o=o: _insert_gmb(db, g, o.import_id), g.where)
+        for p in f.samples:
+            upsert(f, o, "sample", f"{p.mix_id} / {p.sample}", "production_samples", "mix_id = ? AND sample = ?",
+                   (p.mix_id, p.sample), p.content(), lambda sha, p=p, o=o: _insert_sample(db, p, o.import_id, sha),
+                   p.where)
     if conflicts:
         raise ImportFailed(conflicts)
     _kept_gmb_warnings(conn, files, pending, events)
@@ -338,7 +349,9 @@ def _differs_from_store(conn: sqlite3.Connection, f: ParsedFile) -> bool:
             ("mix", "mixes", "id = ?", [((m.id,), m.content()) for m in f.mixes]),
             ("specimen", "specimens", "id = ?", [((s.id,), s.content()) for s in f.specimens]),
             ("gmm", "gmm_results", "mix_id = ? AND sample = ?", [((g.mix_id, g.sample), g.content()) for g in f.gmm]),
-            ("gmb", "gmb_results", "specimen_id = ?", [((g.specimen_id,), g.content()) for g in f.gmb])):
+            ("gmb", "gmb_results", "specimen_id = ?", [((g.specimen_id,), g.content()) for g in f.gmb]),
+            ("sample", "production_samples", "mix_id = ? AND sample = ?",
+             [((p.mix_id, p.sample), p.content()) for p in f.samples])):
         for args, content in records:
             row = conn.execute(f"SELECT * FROM {table} WHERE {where_sql}", args).fetchone()
             if row is None:
@@ -417,6 +430,14 @@ def _insert_specimen(db, s, import_id, sha) -> None:
                                 "extra": json.dumps(g.extra) if g.extra else None} for g in s.gyrations)
 
 
+def _insert_sample(db, p, import_id, sha) -> None:
+    """Write a production sample and its gradation (upsert, as for mixes)."""
+    db["production_samples"].upsert({"import_id": import_id, "content_sha256": sha,
+                                     **{k: getattr(p, k) for k in _SAMPLE_FIELDS}}, pk=("mix_id", "sample"))
+    db["production_sieves"].insert_all({"mix_id": p.mix_id, "sample": p.sample, "sieve_mm": size, "pct_passing": pct}
+                                       for size, pct in p.sieves)
+
+
 def _insert_gmm(db, g, import_id) -> None:
     db["gmm_results"].upsert({"import_id": import_id, **{k: getattr(g, k) for k in _GMM_FIELDS}}, pk=("mix_id", "sample"))
 
@@ -426,6 +447,7 @@ def _insert_gmb(db, g, import_id) -> None:
 
 
 _GMM_FIELDS = ("mix_id", "sample", "method", "gmm", "mass_dry_g", "mass_in_water_g", "mass_flask_water_g", "mass_flask_sample_water_g")
+_SAMPLE_FIELDS = ("mix_id", "sample", "sampled_on", "lot", "sublot", "binder_measured_pct", "calibration_factor_pct")
 _GMB_FIELDS = ("specimen_id", "method", "gmb", "mass_dry_g", "mass_ssd_g", "mass_in_water_g", "absorption_pct")
 
 
@@ -437,6 +459,10 @@ def _stored_content(conn: sqlite3.Connection, entity: str, row: sqlite3.Row) -> 
         return mix_content(conn, row)
     if entity == "specimen":
         return specimen_content(conn, row)
+    if entity == "sample":
+        return {**{k: row[k] for k in _SAMPLE_FIELDS}, "sieves": [list(r) for r in conn.execute(
+            "SELECT sieve_mm, pct_passing FROM production_sieves WHERE mix_id = ? AND sample = ? ORDER BY sieve_mm DESC",
+            (row["mix_id"], row["sample"]))]}
     fields = _GMM_FIELDS if entity == "gmm" else _GMB_FIELDS
     return {k: row[k] for k in fields}
 
@@ -500,6 +526,9 @@ def _snapshot(conn, entity: str, row: sqlite3.Row) -> dict:
         snap["gradations"] = [dict(r) for r in conn.execute("SELECT * FROM gradations WHERE mix_id = ?", (row["id"],))]
     elif entity == "specimen":
         snap["gyrations"] = [dict(r) for r in conn.execute("SELECT * FROM gyrations WHERE specimen_id = ? ORDER BY n", (row["id"],))]
+    elif entity == "sample":
+        snap["sieves"] = [dict(r) for r in conn.execute(
+            "SELECT * FROM production_sieves WHERE mix_id = ? AND sample = ? ORDER BY sieve_mm DESC", (row["mix_id"], row["sample"]))]
     return snap
 
 
@@ -512,6 +541,8 @@ def _drop_child_rows(conn, entity: str, row: sqlite3.Row) -> None:
         conn.execute("DELETE FROM gradations WHERE mix_id = ?", (row["id"],))
     elif entity == "specimen":
         conn.execute("DELETE FROM gyrations WHERE specimen_id = ?", (row["id"],))
+    elif entity == "sample":
+        conn.execute("DELETE FROM production_sieves WHERE mix_id = ? AND sample = ?", (row["mix_id"], row["sample"]))
 
 
 def replicate_warnings(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: float, gmb_d2s: float) -> list[str]:
