@@ -23,6 +23,10 @@ import pytest
 import labtool
 from conftest import ROOT, SAMPLE, dump_store
 from labtool.errors import LabtoolError
+from labtool.store.db import latest_schema_version
+
+SCHEMAS = f"schemas 001-{latest_schema_version():03d}"
+"""How messages name the schema files (every migration moves the number)."""
 
 TEMPLATE = ROOT / "templates" / "import" / "run_template.xlsx"
 LABTOOL = [sys.executable, "-m", "labtool.cli"]
@@ -70,7 +74,7 @@ def test_restore_backup_refuses_an_endless_curves_view_without_touching_the_stor
     before = dump_store(seeded)
     result = cli(seeded, "restore-backup", hostile, timeout=90)  # it used to hang for good, the store replaced
     assert result.returncode == 1, result.stderr
-    assert "view 'curves' differs from the one schemas 001-008 create" in result.stderr
+    assert f"view 'curves' differs from the one {SCHEMAS} create" in result.stderr
     assert f"{hostile}: is not a store labtool made (1 schema objects differ" in result.stderr
     assert_store_as_it_was(seeded, before, tmp_path)
 
@@ -82,7 +86,7 @@ def test_check_reports_an_endless_view_and_ends(seeded, tmp_path):
     result = cli(seeded, "check", "--json", timeout=90)  # it used to hang past SIGTERM and Ctrl-C
     assert result.returncode == 1
     problems = json.loads(result.stdout)["problems"]
-    assert problems[0] == f"{seeded}: view 'curves' differs from the one schemas 001-008 create; expected labtool's own SQL"
+    assert problems[0] == f"{seeded}: view 'curves' differs from the one {SCHEMAS} create; expected labtool's own SQL"
     assert "checks of the data were skipped" in problems[1] and len(problems) == 2
 
 
@@ -90,7 +94,7 @@ def test_restore_backup_refuses_a_planted_trigger_and_check_reports_it(run, seed
     hostile = tampered_backup(run, tmp_path, "trigger.db", PLANTED_TRIGGER)
     before = dump_store(seeded)
     err = run("restore-backup", hostile, expect=1).stderr
-    assert "trigger 'gmb_results_adjust' is not one labtool makes; expected only the objects of schemas 001-008" in err
+    assert f"trigger 'gmb_results_adjust' is not one labtool makes; expected only the objects of {SCHEMAS}" in err
     assert_store_as_it_was(seeded, before, tmp_path)
     # the same trigger planted in the live store: check names it (it used to pass)
     conn = sqlite3.connect(seeded)
@@ -111,7 +115,7 @@ def test_restore_backup_refuses_a_backup_no_command_could_open_and_the_store_sti
         conn.executescript("CREATE TABLE imports (id); CREATE TABLE mixes (id); CREATE TABLE specimens (id); "
                            "PRAGMA user_version = 8;")
         conn.close()
-        expected = "table 'mixes' differs from the one schemas 001-008 create"
+        expected = f"table 'mixes' differs from the one {SCHEMAS} create"
     else:
         hostile = tampered_backup(run, tmp_path, "index.db", "CREATE INDEX mixes_by_notes ON mixes (notes);")
         expected = "index 'mixes_by_notes' is not one labtool makes"

@@ -16,7 +16,7 @@ from openpyxl import Workbook
 
 from conftest import ROOT, dump_store
 from labtool.cli import cli
-from labtool.store.db import connect, migrate_schema, schema_differences
+from labtool.store.db import connect, latest_schema_version, migrate_schema, schema_differences
 
 sys.path.insert(0, str(ROOT / "scripts"))
 from make_production_logs import MIX_ID, write_production_logs  # noqa: E402
@@ -257,7 +257,7 @@ def test_a_store_of_schema_8_keeps_its_superseded_rows(tmp_path):
         [(1, "specimen", "X-1", 1)]
     with pytest.raises(sqlite3.DatabaseError, match="append-only"):
         conn.execute("DELETE FROM superseded")
-    assert schema_differences(conn, 9) == []
+    assert schema_differences(conn, latest_schema_version()) == []
     conn.close()
 
 

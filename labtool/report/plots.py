@@ -304,7 +304,8 @@ def control_chart(q: dict, *, width_in=7.1, height_in=1.35, font_family: str | N
                         va="center", ha="left", fontsize=5.5, color=colour)
         ax.set_xlim(-0.5, max(len(pts), 1) - 0.5)
         if len(pts):
-            ticks = np.unique(np.linspace(0, len(pts) - 1, min(6, len(pts))).round().astype(int))
+            # at most 6 dates, evenly spaced (rounded linspace put two neighbours side by side)
+            ticks = np.arange(0, len(pts), max(1, math.ceil((len(pts) - 1) / 5)))
             ax.set_xticks(ticks, [pts[i]["date"] or "" for i in ticks])
         ax.grid(True, axis="y")
         unit = f" ({q['unit']})" if q["unit"] else ""

@@ -646,8 +646,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
               "gmm_sources": _gmm_sources(points), "gmm_points": settings(crit)[1],
               "specimen_gmm": specimen_gmm_rows(points), **lots_and_pay(points, limits_by_key, crit, samples),
               "samples": samples["points"],
-              "first_date": points[0]["date"] if points else None,
-              "last_date": points[-1]["date"] if points else None}
+              **_date_span([p["date"] for p in points] + [p["date"] for p in samples["points"]])}
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
     data = {
         "header": _header("mix", mix.id, lab, date, calibration_version, crit),
@@ -676,6 +675,11 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
                                  _calibration_diagnostics(conn, calibration_version, mix.id, list(rows)), left_out)
     return Sheet(data=data, curves=curves, predicted=predicted, band=band.result() if band else None,
                  drawn=tuple(latest) if latest is not None else None)
+
+
+def _date_span(dates: list[str]) -> dict:
+    """``first_date`` and ``last_date`` of the charted specimens and samples (None: none)."""
+    return {"first_date": min(dates) if dates else None, "last_date": max(dates) if dates else None}
 
 
 def _gmm_sources(points: list[dict]) -> list[dict]:

@@ -105,6 +105,20 @@ TABLES: dict[str, tuple[str, str, dict[str, tuple[str, str, str]]]] = {
         "mass_flask_sample_water_g": ("Flask + sample + water E", "g", "Flask, sample and water (flask method)")}),
     "gmb_results": ("Bulk gravities", "Bulk specific gravity of each compacted specimen (AASHTO T 166, SSD).", {
         "mass_ssd_g": ("SSD mass B", "g", "Saturated surface-dry mass (B)")}),
+    "production_samples": ("Production samples", "Per sample of a production mix: the ignition-oven binder content "
+                           "as measured and the oven's calibration factor (AASHTO T 308; corrected = measured − factor, "
+                           "computed by 'labtool qc'), with its date, lot and sublot.", {
+        "sample": ("Sample", "", "Production sample id"),
+        "sampled_on": ("Sampled on", "", "Sampling date, ISO 8601 (YYYY-MM-DD)"),
+        "lot": ("Lot", "", "Lot the sample belongs to"),
+        "sublot": ("Sublot", "", "Sublot the sample belongs to"),
+        "binder_measured_pct": ("Binder content measured", "% by mass of mix", "As the ignition oven measured it"),
+        "calibration_factor_pct": ("Calibration factor", "% by mass of mix",
+                                   "The oven's calibration factor for the mix, subtracted from the measured value")}),
+    "production_sieves": ("Production gradations", "Percent passing per sieve of each production sample.", {
+        "sample": ("Sample", "", "Production sample id"),
+        "sieve_mm": ("Sieve", "mm", "Sieve opening"),
+        "pct_passing": ("Passing", "% by mass", "Percent passing the sieve")}),
     "imports": ("Imports", "One row per imported file (append-only).", {
         "id": ("Import", "", "Import number"),
         "file_name": ("File", "", "Name of the imported file"),
@@ -113,7 +127,7 @@ TABLES: dict[str, tuple[str, str, dict[str, tuple[str, str, str]]]] = {
         "row_counts": ("Rows", "", "Records per kind in the file (JSON)")}),
     "superseded": ("Superseded records", "Records an import --replace superseded, kept whole as JSON (append-only).", {
         "id": ("Number", "", "Number of the superseded record"),
-        "entity": ("Kind", "", "mix, specimen, gmm or gmb"),
+        "entity": ("Kind", "", "mix, specimen, gmm, gmb or sample (a production sample)"),
         "entity_id": ("Id", "", "Id of the superseded record"),
         "replaced_by": ("Replaced by import", "", "Import that replaced it"),
         "snapshot": ("Old record", "", "The old record with its child rows (JSON)")}),

@@ -464,8 +464,12 @@ def _check_audit(conn, report: CheckReport) -> None:
         ("specimen", "SELECT id, import_id FROM specimens"),
         ("gmm", "SELECT mix_id || ' / ' || sample, import_id FROM gmm_results"),
         ("gmb", "SELECT specimen_id, import_id FROM gmb_results"),
+        ("sample", "SELECT mix_id || ' / ' || sample, import_id FROM production_samples"),
     )
+    has_samples = conn.execute("SELECT 1 FROM sqlite_master WHERE name = 'production_samples'").fetchone() is not None
     for entity, sql in checks:
+        if entity == "sample" and not has_samples:  # a store older than schema 9
+            continue
         for key, import_id in conn.execute(sql):
             report.count("audit_rows")
             hit = conn.execute("SELECT 1 FROM audit_log WHERE entity = ? AND entity_id = ? AND import_id = ? "
