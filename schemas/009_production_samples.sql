@@ -28,6 +28,11 @@ CREATE TABLE production_sieves (
     FOREIGN KEY (mix_id, sample) REFERENCES production_samples (mix_id, sample) ON DELETE CASCADE
 ) STRICT, WITHOUT ROWID;
 
+-- A bench sheet's Gmb row may name the specimen's lot and sublot, as its log's Lot and Sublot
+-- rows do (NULL: not given; the log's, when it names them, must agree).
+ALTER TABLE gmb_results ADD COLUMN lot TEXT;
+ALTER TABLE gmb_results ADD COLUMN sublot TEXT;
+
 -- superseded keeps a replaced production sample too: the table is rebuilt with 'sample'
 -- among its entities (SQLite cannot change a CHECK in place); its rows are copied unchanged.
 CREATE TABLE superseded_new (

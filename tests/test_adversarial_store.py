@@ -115,7 +115,7 @@ def test_restore_backup_refuses_a_backup_no_command_could_open_and_the_store_sti
         conn.executescript("CREATE TABLE imports (id); CREATE TABLE mixes (id); CREATE TABLE specimens (id); "
                            "PRAGMA user_version = 8;")
         conn.close()
-        expected = f"table 'mixes' differs from the one {SCHEMAS} create"
+        expected = "table 'mixes' differs from the one schemas 001-008 create"  # the version the fake claims
     else:
         hostile = tampered_backup(run, tmp_path, "index.db", "CREATE INDEX mixes_by_notes ON mixes (notes);")
         expected = "index 'mixes_by_notes' is not one labtool makes"

@@ -227,6 +227,15 @@ def test_reimport_is_deduplicated_audited_and_a_changed_sample_supersedes(tmp_pa
     conn.close()
     old = json.loads(snapshot)
     assert old["row"]["calibration_factor_pct"] == 0.3 and len(old["sieves"]) == 5 and now == (0.35,)
+    # the kept version goes back with its gradation; the replaced one is kept in turn
+    _cli(db, "restore", "--superseded", "1")
+    conn = sqlite3.connect(db)
+    back = conn.execute("SELECT calibration_factor_pct FROM production_samples WHERE sample = 'P-02'").fetchone()
+    sieves = conn.execute("SELECT count(*) FROM production_sieves WHERE sample = 'P-02'").fetchone()
+    kept = conn.execute("SELECT count(*) FROM superseded WHERE entity = 'sample'").fetchone()
+    conn.close()
+    assert back == (0.3,) and sieves == (5,) and kept == (2,)
+    assert _qc(db)["samples"][1]["binder_content_pct"] == pytest.approx(BINDER[1], abs=1e-12)
 
 
 def test_the_template_imports(tmp_path):
@@ -257,6 +266,9 @@ def test_a_store_of_schema_8_keeps_its_superseded_rows(tmp_path):
         [(1, "specimen", "X-1", 1)]
     with pytest.raises(sqlite3.DatabaseError, match="append-only"):
         conn.execute("DELETE FROM superseded")
+    conn.execute("BEGIN")
+    conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES ('sample', 'M / S-1', 1, '{}')")
+    conn.execute("ROLLBACK")
     assert schema_differences(conn, latest_schema_version()) == []
     conn.close()
 
@@ -287,3 +299,55 @@ def test_the_sheet_and_export_chart_the_samples(tmp_path):
     assert rows[6][0] == "P-06" and rows[6][4:7] == (pytest.approx(6.02), 0.3, pytest.approx(5.72))
     charted = [r for r in wb["Control charts"].iter_rows(min_row=2, values_only=True) if r[0] == "binder_content"]
     assert [r[1] for r in charted if "beyond tolerance" in (r[11] or "")] == ["P-06"]
+
+
+def _bench_sheet(folder, logs, lots) -> tuple:
+    """The logs' Gmb moved to a gravities bench sheet with Lot and Sublot columns."""
+    import re
+
+    rows = ["Test,Mix,Specimen,Method,Value,Lot,Sublot"]
+    for log, (lot, sublot) in zip(logs, lots):
+        text = log.read_text(encoding="utf-8")
+        gmb = re.search(r"\nGmb,([0-9.]+)\n", text).group(1)
+        log.write_text(text.replace(f"\nGmb,{gmb}\n", "\n"), encoding="utf-8")
+        rows.append(f"Gmb,{MIX_ID},{log.stem},value,{gmb},{lot},{sublot}")
+    return _csv_text(folder / "bench.csv", rows)
+
+
+def _csv_text(path, lines):
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_a_bench_sheet_names_the_lot_and_sublot_as_a_log_does(tmp_path):
+    """Six specimens whose logs name no lot; the bench sheet puts them in lot 4, sublots
+    4-1..4-3 (two each): the lot analysis groups them so, and the Va of a sublot is the mean
+    of its two specimens."""
+    logs = write_production_logs(tmp_path, 6, seed=2, per_day=2)
+    lots = [("4", f"4-{i // 2 + 1}") for i in range(6)]
+    bench = _bench_sheet(tmp_path, logs, lots)
+    db = tmp_path / "store.db"
+    _cli(db, "import", tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, bench)
+    out = _qc(db)
+    (lot,) = out["lots"]
+    assert lot["lot"] == "4" and lot["n_specimens"] == 6
+    assert [(s["sublot"], s["specimens"]) for s in lot["sublots"]] == \
+        [(f"4-{k}", [logs[2 * k - 2].stem, logs[2 * k - 1].stem]) for k in (1, 2, 3)]
+    va = {p["specimen"]: p["value"] for p in next(q for q in out["quantities"] if q["key"] == "va")["points"]}
+    va_lot = next(q for q in lot["quantities"] if q["key"] == "va")
+    means = [(va[logs[2 * k].stem] + va[logs[2 * k + 1].stem]) / 2 for k in range(3)]
+    assert va_lot["n"] == 3 and va_lot["mean"] == pytest.approx(statistics.fmean(means), abs=1e-12)
+    assert va_lot["sd"] == pytest.approx(statistics.stdev(means), abs=1e-12)
+    # the same bench sheet again: nothing new; its hash of a Gmb without lot columns is unchanged
+    assert "already imported" in _cli(db, "import", bench).stdout
+
+
+def test_a_bench_sheet_lot_that_contradicts_the_log_is_refused(tmp_path):
+    logs = write_production_logs(tmp_path, 2, seed=2, per_day=2)
+    text = logs[1].read_text(encoding="utf-8")
+    logs[1].write_text(text.replace("\nDate,", "\nLot,5\nDate,", 1), encoding="utf-8")
+    bench = _bench_sheet(tmp_path, logs, [("5", "5-1"), ("6", "6-1")])
+    db = tmp_path / "store.db"
+    r = _cli(db, "import", tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, bench, expect=1)
+    assert f"{bench}:3: Gmb row of specimen '{logs[1].stem}' says lot '6', but its log says lot '5'" in r.stderr
+    assert not db.exists() or sqlite3.connect(db).execute("SELECT count(*) FROM specimens").fetchone() == (0,)

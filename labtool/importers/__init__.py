@@ -91,8 +91,9 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
 def not_recognised(sheet, name: str) -> Problem:
     """What a sheet that is none of the known layouts holds, and what would have been accepted."""
     accepted = (f"expected an SGC log ({ACCEPTED_HEADERS}), a gravities table ('Test' and 'Value', or 'Specimen' "
-                "with the masses in air, SSD and in water such as 'Wt in air (g)', 'Wt SSD (g)', 'Wt in water (g)') "
-                "or a mix design ('Mix ID' and 'Sieve (mm)' rows)")
+                "with the masses in air, SSD and in water such as 'Wt in air (g)', 'Wt SSD (g)', 'Wt in water (g)'), "
+                "a mix design ('Mix ID' and 'Sieve (mm)' rows) or production samples ('Sample ID', 'Mix ID', 'Date' "
+                "and binder content or sieve columns)")
     seen = header_candidate(sheet.rows) or _near_header(sheet.rows)
     if seen is None:
         return Problem(name, f"content not recognised; {accepted}", sheet.name)

@@ -3,7 +3,8 @@
 Header row (names matched loosely): Test (Gmm or Gmb), Mix, Specimen (Gmb rows), Sample
 (optional, Gmm rows), Method (optional: value, bowl, flask, ssd — inferred from the masses
 given), Value, A dry mass (g), B SSD mass (g), C mass in water (g), D flask + water (g),
-E flask + water + sample (g).
+E flask + water + sample (g), Lot and Sublot (optional, Gmb rows: the specimen's lot and
+sublot, as a log's Lot and Sublot rows).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ COLUMNS = {
     "c": _lettered("c", "mass_in_water"),
     "d": re.compile(r"^d\b|^flask( and| \+)? water\b"),
     "e": re.compile(r"^e\b|^flask( and| \+)? (water )?(and |\+ )?sample\b"),
+    "lot": vocabulary.BY_KEY["lot"].pattern,
+    "sublot": vocabulary.BY_KEY["sublot"].pattern,
 }
 """Columns of a gravities sheet: the masses are the shared vocabulary's, also headed by their
 letter ('A dry mass (g)'); 'Sample' here is the Rice replicate, not the specimen."""
@@ -158,6 +161,10 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
             if mix is None:
                 problems.append(where.problem("Gmm row has no mix; expected the mix id", rown, column_letter(cols.get("mix", cols["test"]))))
                 continue
+            if clean_text(cell("lot")) is not None or clean_text(cell("sublot")) is not None:
+                warnings.append(where.problem("Lot/Sublot of a Rice (Gmm) row is not kept: lots group specimens; "
+                                              "expected them on the Gmb rows or in the logs", rown,
+                                              column_letter(cols["lot" if "lot" in cols else "sublot"])))
             sample = clean_text(cell("sample"))
             numbered = sample is None
             if sample is None:
@@ -235,7 +242,8 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
                 problems.append(where.problem(f"Gmb {g:.4f} is outside 1.5–3.5; expected a specific gravity", rown, first_col))
                 continue
             gmbs.append(ParsedGmb(specimen, method, g, Where(file, sheet.name, rown), mass_dry_g=a,
-                                  mass_ssd_g=b, mass_in_water_g=c, absorption_pct=absorption, mix_id=mix))
+                                  mass_ssd_g=b, mass_in_water_g=c, absorption_pct=absorption, mix_id=mix,
+                                  lot=clean_text(cell("lot")), sublot=clean_text(cell("sublot"))))
     if not gmms and not gmbs and not problems:
         problems.append(where.problem("no Gmm or Gmb rows under the header", hrow + 1))
     return gmms, gmbs, problems, warnings

@@ -85,7 +85,7 @@ _ID_FIELDS = {
     "samples": ("production sample", ("mix_id", "sample")),
 }
 _TEXT_FIELDS = {"mixes": ("binder_grade", "notes"), "specimens": ("compacted_on", "compactor_id", "operator"),
-                "gmm": ("method",), "gmb": ("method",), "samples": ("lot", "sublot")}
+                "gmm": ("method",), "gmb": ("method", "lot", "sublot"), "samples": ("lot", "sublot")}
 
 _RANGES = {
     # record list -> field -> (low, high, what, unit)

@@ -28,6 +28,7 @@ class Where:
 
 OPTIONAL_MIX_FIELDS = ("design_id",)
 OPTIONAL_SPECIMEN_FIELDS = ("compaction_temp_c", "compactor_id", "operator")
+OPTIONAL_GMB_FIELDS = ("lot", "sublot")
 """Fields added after the first stores were written: hashed only when given, so that a
 record imported before them keeps its content hash."""
 
@@ -137,10 +138,12 @@ class ParsedGmb:
     mass_in_water_g: float | None = None
     absorption_pct: float | None = None
     mix_id: str | None = None
+    lot: str | None = None
+    sublot: str | None = None
+    """The specimen's lot and sublot as a bench sheet names them (hashed only when given)."""
 
     def content(self) -> dict:
-        d = asdict(self)
-        d.pop("where")
+        d = _content(self, OPTIONAL_GMB_FIELDS)
         d.pop("mix_id")
         return d
 

@@ -48,6 +48,13 @@ def lot_of(metadata: str | dict) -> tuple[str | None, str | None]:
     return lot, sublot
 
 
+def specimen_lot(metadata: str | dict, bench_lot: str | None, bench_sublot: str | None) -> tuple[str | None, str | None]:
+    """(lot, sublot) of a specimen: its log's Lot and Sublot rows, else its Gmb bench sheet's
+    (the import refuses the two when they disagree)."""
+    lot, sublot = lot_of(metadata)
+    return (lot if lot is not None else bench_lot, sublot if sublot is not None else bench_sublot)
+
+
 def pwl_one_side(q: float, n: int) -> float:
     """Percent within one limit, %, of a lot of ``n`` ≥ 3 results with quality index ``q``.
 

@@ -20,7 +20,7 @@ import statistics
 from labtool.errors import LabtoolError
 from labtool.qc import charts
 from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
-from labtool.qc.pwl import lot_of, lot_results, pay_table
+from labtool.qc.pwl import lot_results, pay_table, specimen_lot
 from labtool.qc.samples import sample_keys, sample_points
 from labtool.qc.tolerances import QC_KEYS, QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
@@ -86,8 +86,9 @@ def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = No
     absorption = absorption_by_specimen(conn, mix.id)
     points, left_out = [], []
     gmm_of = {sid: g.gmm for sid, g in gmms.items()}
-    lots = {sid: lot_of(meta) for sid, meta in conn.execute("SELECT id, metadata FROM specimens WHERE mix_id = ?",
-                                                             (mix.id,))}
+    lots = {r[0]: specimen_lot(r[1], r[2], r[3]) for r in conn.execute(
+        "SELECT s.id, s.metadata, b.lot, b.sublot FROM specimens s LEFT JOIN gmb_results b ON b.specimen_id = s.id "
+        "WHERE s.mix_id = ?", (mix.id,))}
     for curve in iter_curves(conn, mix.id, [r["id"] for r in rows], gmm_of):
         status = status_of(curve, excluded, absorption.get(curve.id))
         if status is not None:

@@ -104,7 +104,9 @@ TABLES: dict[str, tuple[str, str, dict[str, tuple[str, str, str]]]] = {
         "mass_flask_water_g": ("Flask + water D", "g", "Flask filled with water (flask method)"),
         "mass_flask_sample_water_g": ("Flask + sample + water E", "g", "Flask, sample and water (flask method)")}),
     "gmb_results": ("Bulk gravities", "Bulk specific gravity of each compacted specimen (AASHTO T 166, SSD).", {
-        "mass_ssd_g": ("SSD mass B", "g", "Saturated surface-dry mass (B)")}),
+        "mass_ssd_g": ("SSD mass B", "g", "Saturated surface-dry mass (B)"),
+        "lot": ("Lot", "", "The specimen's lot as its bench sheet names it (its log's Lot row, when given, agrees)"),
+        "sublot": ("Sublot", "", "The specimen's sublot as its bench sheet names it")}),
     "production_samples": ("Production samples", "Per sample of a production mix: the ignition-oven binder content "
                            "as measured and the oven's calibration factor (AASHTO T 308; corrected = measured − factor, "
                            "computed by 'labtool qc'), with its date, lot and sublot.", {

@@ -23,7 +23,7 @@ from labtool.errors import ImportFailed, Problem
 from labtool.importers import limits, read_file
 from labtool.importers.guards import check_records, incomplete_warnings, lookalike_warnings
 from labtool.importers.tables import size_problem
-from labtool.importers.parsed import ParsedFile, content_hash
+from labtool.importers.parsed import OPTIONAL_GMB_FIELDS, ParsedFile, content_hash
 from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S, incomplete_sentence
 from labtool.store import audit
 from labtool.records import natural_sorted
@@ -163,6 +163,7 @@ def _already_imported(conn: sqlite3.Connection, paths: list[Path]) -> dict[str, 
 def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> None:
     mixes = {m.id for f in parsed for m in f.mixes} | {r[0] for r in conn.execute("SELECT id FROM mixes")}
     specimens = {s.id: s.mix_id for f in parsed for s in f.specimens}
+    logs = {s.id: s.metadata for f in parsed for s in f.specimens}
     stored = dict(conn.execute("SELECT id, mix_id FROM specimens").fetchall())
     problems = []
     for f in parsed:
@@ -186,8 +187,30 @@ def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> Non
                 problems.append(Problem(w.file, f"Gmb for specimen '{g.specimen_id}': the specimen is not in the store or in this import; expected its height log first or in the same command", w.sheet, w.row, w.column))
             elif g.mix_id is not None and g.mix_id != mix_of:
                 problems.append(Problem(w.file, f"Gmb row says specimen '{g.specimen_id}' is of mix '{g.mix_id}', but the specimen is of mix '{mix_of}'", w.sheet, w.row, w.column))
+            elif g.lot is not None or g.sublot is not None:
+                problems += _lot_disagrees(conn, g, logs)
     if problems:
         raise ImportFailed(problems)
+
+
+def _lot_disagrees(conn: sqlite3.Connection, g, logs: dict) -> list[Problem]:
+    """A bench sheet's Lot/Sublot for a specimen whose log names another one: one of them is
+    wrong, and the lot decides the specimen's percent within limits (docs/qc.md)."""
+    from labtool.qc.pwl import lot_of
+
+    if g.specimen_id in logs:
+        metadata = logs[g.specimen_id]
+    else:
+        row = conn.execute("SELECT metadata FROM specimens WHERE id = ?", (g.specimen_id,)).fetchone()
+        metadata = row[0] if row is not None else "{}"
+    out = []
+    w = g.where
+    for what, given, logged in zip(("lot", "sublot"), (g.lot, g.sublot), lot_of(metadata)):
+        if given is not None and logged is not None and given != logged:
+            out.append(Problem(w.file, f"Gmb row of specimen '{g.specimen_id}' says {what} '{given}', but its log says "
+                               f"{what} '{logged}'; expected the same {what} in both (or leave it out of one)",
+                               w.sheet, w.row, w.column))
+    return out
 
 
 def _check_gmb_below_gmm(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> None:
@@ -448,7 +471,8 @@ def _insert_gmb(db, g, import_id) -> None:
 
 _GMM_FIELDS = ("mix_id", "sample", "method", "gmm", "mass_dry_g", "mass_in_water_g", "mass_flask_water_g", "mass_flask_sample_water_g")
 _SAMPLE_FIELDS = ("mix_id", "sample", "sampled_on", "lot", "sublot", "binder_measured_pct", "calibration_factor_pct")
-_GMB_FIELDS = ("specimen_id", "method", "gmb", "mass_dry_g", "mass_ssd_g", "mass_in_water_g", "absorption_pct")
+_GMB_FIELDS = ("specimen_id", "method", "gmb", "mass_dry_g", "mass_ssd_g", "mass_in_water_g", "absorption_pct",
+               "lot", "sublot")
 
 
 def _stored_content(conn: sqlite3.Connection, entity: str, row: sqlite3.Row) -> dict:
@@ -463,8 +487,9 @@ def _stored_content(conn: sqlite3.Connection, entity: str, row: sqlite3.Row) -> 
         return {**{k: row[k] for k in _SAMPLE_FIELDS}, "sieves": [list(r) for r in conn.execute(
             "SELECT sieve_mm, pct_passing FROM production_sieves WHERE mix_id = ? AND sample = ? ORDER BY sieve_mm DESC",
             (row["mix_id"], row["sample"]))]}
-    fields = _GMM_FIELDS if entity == "gmm" else _GMB_FIELDS
-    return {k: row[k] for k in fields}
+    if entity == "gmm":
+        return {k: row[k] for k in _GMM_FIELDS}
+    return {k: row[k] for k in _GMB_FIELDS if k in row.keys() and (k not in OPTIONAL_GMB_FIELDS or row[k] is not None)}
 
 
 MAX_CHANGES_SHOWN = 4

@@ -22,10 +22,11 @@ from labtool.store.imports import _snapshot
 
 TABLES = {
     # entity: (table, key columns, child table, child key column, snapshot key of the children)
-    "mix": ("mixes", ("id",), "gradations", "mix_id", "gradations"),
-    "specimen": ("specimens", ("id",), "gyrations", "specimen_id", "gyrations"),
+    "mix": ("mixes", ("id",), "gradations", ("mix_id",), "gradations"),
+    "specimen": ("specimens", ("id",), "gyrations", ("specimen_id",), "gyrations"),
     "gmm": ("gmm_results", ("mix_id", "sample"), None, None, None),
     "gmb": ("gmb_results", ("specimen_id",), None, None, None),
+    "sample": ("production_samples", ("mix_id", "sample"), "production_sieves", ("mix_id", "sample"), "sieves"),
 }
 
 
@@ -37,7 +38,7 @@ def _row_of(conn, table: str, keys: tuple[str, ...], values: tuple):
 def current_snapshot(conn: sqlite3.Connection, entity: str, entity_id: str) -> dict | None:
     """The record ``entity_id`` as stored now, shaped like a superseded snapshot."""
     table, keys, *_ = TABLES[entity]
-    values = tuple(entity_id.split(" / ", 1)) if entity == "gmm" else (entity_id,)
+    values = tuple(entity_id.split(" / ", 1)) if entity in ("gmm", "sample") else (entity_id,)
     row = _row_of(conn, table, keys, values)
     return None if row is None else _snapshot(conn, entity, row)
 
@@ -96,7 +97,8 @@ def restore(conn: sqlite3.Connection, superseded_id: int, *, command: str | None
             replaced = {"superseded_id": kept, "import_id": current["import_id"],
                         "content_sha256": current["content_sha256"] if "content_sha256" in current.keys() else None}
             if child:
-                conn.execute(f"DELETE FROM {child} WHERE {child_key} = ?", (key_values[0],))
+                conn.execute(f"DELETE FROM {child} WHERE " + " AND ".join(f"{k} = ?" for k in child_key),
+                             key_values[:len(child_key)])
             columns = [c for c in row if c not in keys]
             conn.execute(f"UPDATE {table} SET {', '.join(f'{c} = ?' for c in columns)} WHERE "
                          + " AND ".join(f"{k} = ?" for k in keys), [row[c] for c in columns] + list(key_values))
