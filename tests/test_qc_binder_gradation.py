@@ -351,3 +351,20 @@ def test_a_bench_sheet_lot_that_contradicts_the_log_is_refused(tmp_path):
     r = _cli(db, "import", tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, bench, expect=1)
     assert f"{bench}:3: Gmb row of specimen '{logs[1].stem}' says lot '6', but its log says lot '5'" in r.stderr
     assert not db.exists() or sqlite3.connect(db).execute("SELECT count(*) FROM specimens").fetchone() == (0,)
+
+
+def test_a_plant_sheet_with_us_sieve_names_and_short_labels_imports(tmp_path):
+    """'Ignition AC (%)', 'CF', 'Corrected AC', 'Sampled on', 'Lot no.', US sieve names
+    ('3/8 in', '% Passing No. 4', '#8', 'No. 200'): the same values as the mm layout."""
+    header = ["Sample", "Mix", "Sampled on", "Lot no.", "Sub-lot", "Ignition AC (%)", "CF", "Corrected AC",
+              "3/8 in", "% Passing No. 4", "#8", "No. 200"]
+    db = tmp_path / "store.db"
+    sheet = _csv(tmp_path / "plant.csv", [["P-1", MIX_ID, "2026-04-01", "2", "2-1", 5.71, 0.31, 5.40, 95.0, 61.2,
+                                           39.9, 4.5]], header=header)
+    _cli(db, "import", _mix(tmp_path), sheet)
+    conn = sqlite3.connect(db)
+    assert conn.execute("SELECT lot, sublot, binder_measured_pct, calibration_factor_pct FROM production_samples"
+                        ).fetchall() == [("2", "2-1", 5.71, 0.31)]
+    assert conn.execute("SELECT sieve_mm, pct_passing FROM production_sieves ORDER BY sieve_mm DESC").fetchall() == \
+        [(9.5, 95.0), (4.75, 61.2), (2.36, 39.9), (0.075, 4.5)]
+    conn.close()

@@ -46,10 +46,6 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
             parsed.mixes += mixes
             parsed.gmm += gmms
             kinds.append("mix_design")
-        elif looks_like_production_samples(sheet):
-            samples, problems, warnings = parse_production_samples(sheet, name, date_format)
-            parsed.samples += samples
-            kinds.append("production_samples")
         elif looks_like_gravities(sheet):
             gmms, gmbs, problems, warnings = parse_gravities(sheet, name)
             parsed.gmm += gmms
@@ -61,6 +57,10 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
             parsed.gmb += gmbs
             parsed.gmm += gmms
             kinds.append("sgc_log")
+        elif looks_like_production_samples(sheet):  # last: no sheet the other readers take changes kind
+            samples, problems, warnings = parse_production_samples(sheet, name, date_format)
+            parsed.samples += samples
+            kinds.append("production_samples")
         else:
             if (problem := missing_gradation(sheet, name)) is not None:
                 parsed.problems.append(problem)
