@@ -14,6 +14,7 @@ from labtool.importers.fhwa import looks_like_fhwa, parse_fhwa
 from labtool.importers.gravities import looks_like_gravities, parse_gravities
 from labtool.importers.mix_design import looks_like_mix_design, missing_gradation, parse_mix_design
 from labtool.importers.parsed import ParsedFile
+from labtool.importers.production import looks_like_production_samples, parse_production_samples
 from labtool.importers.sgc_log import ACCEPTED_HEADERS, header_candidate, looks_like_sgc_log, parse_sgc_log
 from labtool.importers.tables import read_table_file
 from labtool.errors import Problem, fold_repeats
@@ -56,6 +57,10 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
             parsed.gmb += gmbs
             parsed.gmm += gmms
             kinds.append("sgc_log")
+        elif looks_like_production_samples(sheet):  # last: no sheet the other readers take changes kind
+            samples, problems, warnings = parse_production_samples(sheet, name, date_format)
+            parsed.samples += samples
+            kinds.append("production_samples")
         else:
             if (problem := missing_gradation(sheet, name)) is not None:
                 parsed.problems.append(problem)
@@ -86,8 +91,9 @@ def read_file(path: Path, display_name: str | None = None, date_format: str | No
 def not_recognised(sheet, name: str) -> Problem:
     """What a sheet that is none of the known layouts holds, and what would have been accepted."""
     accepted = (f"expected an SGC log ({ACCEPTED_HEADERS}), a gravities table ('Test' and 'Value', or 'Specimen' "
-                "with the masses in air, SSD and in water such as 'Wt in air (g)', 'Wt SSD (g)', 'Wt in water (g)') "
-                "or a mix design ('Mix ID' and 'Sieve (mm)' rows)")
+                "with the masses in air, SSD and in water such as 'Wt in air (g)', 'Wt SSD (g)', 'Wt in water (g)'), "
+                "a mix design ('Mix ID' and 'Sieve (mm)' rows) or production samples ('Sample ID', 'Mix ID', 'Date' "
+                "and binder content or sieve columns)")
     seen = header_candidate(sheet.rows) or _near_header(sheet.rows)
     if seen is None:
         return Problem(name, f"content not recognised; {accepted}", sheet.name)
@@ -142,6 +148,7 @@ def _check_duplicates(parsed: ParsedFile) -> None:
         ("specimen", parsed.specimens, lambda s: s.id),
         ("Gmb of specimen", parsed.gmb, lambda g: g.specimen_id),
         ("Gmm sample", parsed.gmm, lambda g: f"{g.mix_id} / {g.sample}"),
+        ("production sample", parsed.samples, lambda p: f"{p.mix_id} / {p.sample}"),
     ):
         seen = {}
         for rec in records:

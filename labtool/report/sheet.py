@@ -571,7 +571,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     leaves the model's curve off the sheet."""
     from labtool.importers import limits
     from labtool.qc.series import (gmm_points, lots_and_pay, mix_limits, production_points, quantity_charts,
-                                   settings, specimen_gmm_rows)
+                                   sample_series, settings, specimen_gmm_rows)
     from labtool.store.imports import replicate_warnings
     from labtool.store.queries import compaction_date, iter_curves, load_mix_as_used, specimen_rows
     from labtool.store.status import exclusions, left_out_sentence, status_of
@@ -637,14 +637,16 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     if summary:
         # production values: each specimen against its own day's Rice (labtool.qc.gmm), a
         # second pass over the curves; the design values above keep the mix's pooled Gmm
-        limits_by_key, _ = mix_limits(conn, mix, crit, ndes)
+        samples = sample_series(conn, mix, crit)
+        limits_by_key, _ = mix_limits(conn, mix, crit, ndes, samples)
         points, undated_ids, qc_left_out = production_points(conn, mix, crit, ndes)
-        qc = {"quantities": quantity_charts(points, limits_by_key, gmm_points(conn, mix, crit)),
+        qc = {"quantities": quantity_charts(points, limits_by_key, gmm_points(conn, mix, crit), samples),
+              "n_samples": len(samples["points"]),
               "n_points": len(points), "undated": len(undated_ids), "left_out": len(qc_left_out),
               "gmm_sources": _gmm_sources(points), "gmm_points": settings(crit)[1],
-              "specimen_gmm": specimen_gmm_rows(points), **lots_and_pay(points, limits_by_key, crit),
-              "first_date": points[0]["date"] if points else None,
-              "last_date": points[-1]["date"] if points else None}
+              "specimen_gmm": specimen_gmm_rows(points), **lots_and_pay(points, limits_by_key, crit, samples),
+              "samples": samples["points"],
+              **_date_span([p["date"] for p in points] + [p["date"] for p in samples["points"]])}
     latest = [i for i, _ in order if i in chosen][-DRAWN_LATEST:] if summary else None
     data = {
         "header": _header("mix", mix.id, lab, date, calibration_version, crit),
@@ -673,6 +675,11 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
                                  _calibration_diagnostics(conn, calibration_version, mix.id, list(rows)), left_out)
     return Sheet(data=data, curves=curves, predicted=predicted, band=band.result() if band else None,
                  drawn=tuple(latest) if latest is not None else None)
+
+
+def _date_span(dates: list[str]) -> dict:
+    """``first_date`` and ``last_date`` of the charted specimens and samples (None: none)."""
+    return {"first_date": min(dates) if dates else None, "last_date": max(dates) if dates else None}
 
 
 def _gmm_sources(points: list[dict]) -> list[dict]:
