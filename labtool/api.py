@@ -20,28 +20,21 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Callable, Iterable, Mapping
 
-from labtool.errors import LabtoolError
+from labtool.dates import iso_date, today
+from labtool.errors import InvalidInput, LabtoolError, NotFound
+from labtool.frames import frame, pandas, records
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["CURVE_COLUMNS", "CalibrationResult", "CrossValidationResult", "Curve", "DesignResult", "ImportResult",
+           "PredictionResult", "QCResult", "Store", "Volumetrics", "WrittenSheet", "calibration_frame", "frame",
+           "open_store", "records", "restore_backup", "summary_text"]
 
 CURVE_COLUMNS = ("specimen", "mix", "gyration", "height_mm", "gmb_est", "pct_gmm", "phi_mix")
 """Columns of :meth:`Store.curves` (long form: one row per specimen and gyration)."""
-
-
-def _pd():
-    import pandas
-
-    return pandas
-
-
-def frame(rows: list[dict], columns: Iterable[str], integer_columns: Iterable[str] = ()):
-    """A DataFrame of ``rows`` with the given column order; ``integer_columns`` become the
-    nullable ``Int64`` dtype, so a missing whole number stays a whole number (not 75.0)."""
-    pd = _pd()
-    df = pd.DataFrame(rows, columns=list(columns))
-    for name in integer_columns:
-        df[name] = df[name].astype("Int64")
-    return df
 
 
 def summary_text(mix) -> str | None:
@@ -50,28 +43,13 @@ def summary_text(mix) -> str | None:
     return "; ".join(f"N {int(n)}: {p:g} %Gmm" for n, p in points) or None
 
 
-def records(df) -> list[dict]:
-    """A DataFrame's rows as plain Python dicts for JSON: NaN and NA become None, numpy
-    scalars Python numbers."""
-    pd = _pd()
-    out = []
-    for row in df.to_dict(orient="records"):
-        clean = {}
-        for key, value in row.items():
-            if isinstance(value, (list, tuple, dict)):
-                clean[key] = value
-                continue
-            if value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value)):
-                clean[key] = None
-            elif hasattr(value, "item"):
-                clean[key] = value.item()
-            else:
-                clean[key] = value
-        out.append(clean)
-    return out
-
-
 # ------------------------------------------------------------------------------ results
+
+def _eq7_label(source: dict | None) -> str:
+    from labtool.dem.eq7 import eq7_label
+
+    return eq7_label(source)
+
 
 @dataclass(frozen=True)
 class ImportResult:
@@ -110,7 +88,7 @@ class Curve:
                 "height_mm": nan if c.height_mm is None else [float(v) for v in c.height_mm],
                 "gmb_est": nan if c.gmb_est is None else [float(v) for v in c.gmb_est],
                 "pct_gmm": [float(v) for v in c.pct_gmm], "phi_mix": [float(v) for v in c.phi_mix]}
-        df = _pd().DataFrame(data, columns=list(CURVE_COLUMNS))
+        df = pandas().DataFrame(data, columns=list(CURVE_COLUMNS))
         df["gyration"] = df["gyration"].astype("int64")
         return df
 
@@ -170,10 +148,16 @@ class PredictionResult:
 
     mix: str
     prediction: object
+    eq7_source: dict | None = None
+    """Where Eq. 7's A, B, tau came from when taken from a DEM run (``eq7_from_dem``), else None."""
 
     @property
     def warnings(self) -> list[str]:
         return list(self.prediction.warnings)
+
+    def eq7_label(self) -> str:
+        """One line: where Eq. 7's A, B, tau came from (``labtool.dem.eq7.eq7_label``)."""
+        return _eq7_label(self.eq7_source)
 
     def to_frame(self):
         """One row per gyration: gyration, phi_vp, dphi_rp, xi, phi [-] (Eqs. 4-10 of the
@@ -181,9 +165,8 @@ class PredictionResult:
         band_low_pct_gmm / band_high_pct_gmm (NaN without a calibration), and progress [-],
         the terminal reading's P(N), the share of the way from phi0 to the terminal density
         (NaN in the additive reading, where phi is phi_vp + xi·dphi_rp under the bound)."""
-        pd = _pd()
         rows = self.prediction.csv_rows()
-        df = pd.DataFrame(rows[1:], columns=rows[0]).replace({"": math.nan})
+        df = pandas().DataFrame(rows[1:], columns=rows[0]).replace({"": math.nan})
         df["gyration"] = df["gyration"].astype("int64")
         for name in ("band_low_pct_gmm", "band_high_pct_gmm"):
             df[name] = df[name].astype("float64")
@@ -193,7 +176,7 @@ class PredictionResult:
         return df
 
     def to_json_dict(self) -> dict:
-        return self.prediction.to_json_dict()
+        return {**self.prediction.to_json_dict(), "eq7_source": self.eq7_source}
 
 
 @dataclass(frozen=True)
@@ -202,10 +185,16 @@ class CalibrationResult:
     the calibration, whether it was stored, and which version it equals when unchanged."""
 
     run: object
+    eq7_source: dict | None = None
+    """Where Eq. 7's A, B, tau came from when taken from a DEM run (``eq7_from_dem``), else None."""
 
     @property
     def calibration(self):
         return self.run.calibration
+
+    def eq7_label(self) -> str:
+        """One line: where Eq. 7's A, B, tau came from (``labtool.dem.eq7.eq7_label``)."""
+        return _eq7_label(self.eq7_source)
 
     @property
     def stored(self) -> bool:
@@ -231,7 +220,7 @@ class CalibrationResult:
         return self.run.calibration.report()
 
     def to_json_dict(self) -> dict:
-        return self.run.to_json_dict()
+        return {**self.run.to_json_dict(), "eq7_source": self.eq7_source}
 
 
 def calibration_frame(calibration):
@@ -266,7 +255,148 @@ class WrittenSheet:
         return {"kind": self.kind, "id": self.id, "path": str(self.path), "format": self.format, "pages": self.pages}
 
 
+QC_POINT_COLUMNS = ("quantity", "label", "unit", "specimen", "date", "value", "moving_range", "target", "low",
+                    "high", "centre", "lcl", "ucl", "flags")
+"""Columns of :meth:`QCResult.to_frame`."""
+
+
+@dataclass(frozen=True)
+class QCResult:
+    """Control charts of a production mix (:meth:`Store.qc`; docs/qc.md): the quantities'
+    points, tolerance and control limits and run-rule flags, and the lots' PWL and pay.
+    ``to_json_dict()`` is what ``labtool qc --json`` prints."""
+
+    mix: str
+    criteria: dict
+    date_from: str | None
+    date_to: str | None
+    nini: int | None
+    ndes: int | None
+    n_specimens: int
+    first_date: str | None
+    last_date: str | None
+    undated: list
+    left_out: list
+    rules: dict
+    gmm_rule: dict
+    specimens: list
+    lots: list
+    pay: dict
+    quantities: list
+    """Per quantity: key, label, unit, digits, limits (target, low, high), control (centre,
+    sd, lcl, ucl, ...), points (specimen, date, value, moving_range), flags."""
+
+    @classmethod
+    def from_dict(cls, d: dict) -> QCResult:
+        return cls(**{("date_" + k if k in ("from", "to") else k): v for k, v in d.items()})
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per charted point: quantity (key), label, unit, specimen (a Rice test's
+        sample or day for Gmm), date, value [unit], moving_range [unit], the tolerance limits
+        target, low, high and the control limits centre, lcl, ucl [unit] (NaN where the
+        criteria set or too few points give none), and flags: the run rules the point is part
+        of ('; '-joined, '' for none)."""
+        rows = []
+        for q in self.quantities:
+            lim, c = q["limits"] or {}, q["control"]
+            for k, p in enumerate(q["points"]):
+                rules = [fl["rule"] for fl in q["flags"] if fl["first"] <= k <= fl["last"]]
+                rows.append({"quantity": q["key"], "label": q["label"], "unit": q["unit"], "specimen": p["specimen"],
+                             "date": p["date"], "value": p["value"], "moving_range": p["moving_range"],
+                             "target": lim.get("target"), "low": lim.get("low"), "high": lim.get("high"),
+                             "centre": c["centre"], "lcl": c["lcl"], "ucl": c["ucl"], "flags": "; ".join(rules)})
+        df = frame(rows, QC_POINT_COLUMNS)
+        for name in ("value", "moving_range", "target", "low", "high", "centre", "lcl", "ucl"):
+            df[name] = df[name].astype("float64")
+        return df
+
+    def to_json_dict(self) -> dict:
+        out = {}
+        for name in self.__dataclass_fields__:
+            out[name.removeprefix("date_") if name in ("date_from", "date_to") else name] = getattr(self, name)
+        return out
+
+
+DESIGN_TRIAL_COLUMNS = ("mix", "pb_pct", "n_specimens", "va", "vma", "vfa", "pct_gmm_nini", "pct_gmm_ndes",
+                        "pct_gmm_nmax", "dp", "gmb", "gmm", "gmm_source")
+"""Columns of :meth:`DesignResult.to_frame`."""
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """A trial series (:meth:`Store.design`; docs/design.md): per trial the mean volumetrics
+    at Ndes, the optimum Pb where Va is ``target_va``, the properties (``at_optimum``) and
+    criteria checks there, the fits of each property on Pb, and with a calibration the
+    model's predicted series. ``to_json_dict()`` is what ``labtool design --json`` prints."""
+
+    design: str
+    target_va: float
+    criteria: dict
+    levels: dict | None
+    nmas_mm: float | None
+    trials: list
+    fits: dict
+    optimum_pb: float
+    extrapolated: bool
+    at_optimum: dict
+    checks: list
+    gmm_method: str
+    notes: list
+    predicted: dict | None
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per trial: mix, pb_pct [% by mix mass], n_specimens, the means va, vma,
+        vfa [%], pct_gmm_nini, pct_gmm_ndes, pct_gmm_nmax [% of Gmm], dp [-], gmb, gmm [-] and
+        where the trial's Gmm came from (``at_optimum`` has the values at the optimum)."""
+        return frame([{k: t.get(k) for k in DESIGN_TRIAL_COLUMNS} for t in self.trials], DESIGN_TRIAL_COLUMNS,
+                     ("n_specimens",))
+
+    def to_json_dict(self) -> dict:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
+class CrossValidationResult:
+    """The held-out skill table (:meth:`Store.cross_validate`; docs/calibration.md): each
+    mix held out in turn, the model against the log-linear and mean-curve baselines. Nothing
+    is stored."""
+
+    table: dict
+    """``mixes`` (one dict per held-out mix), ``overall``, ``band``, ``notes``."""
+    eq7_source: dict | None = None
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per held-out mix: mix, n_specimens, r50_mm [mm], rmse_hybrid,
+        rmse_loglinear, rmse_mean_curve, rmse_mean_shape [% of Gmm], phi0_predicted,
+        phi0_measured [-]."""
+        columns = ("mix", "n_specimens", "r50_mm", "rmse_hybrid", "rmse_loglinear", "rmse_mean_curve",
+                   "rmse_mean_shape", "phi0_predicted", "phi0_measured")
+        return frame([{k: r.get(k) for k in columns} for r in self.table.get("mixes", [])], columns,
+                     ("n_specimens",))
+
+    def report(self) -> str:
+        """The table as text (``labtool calibrate --cross-validate``)."""
+        from labtool.calibration.result import skill_lines
+
+        return "\n".join(skill_lines(self.table))
+
+    def to_json_dict(self) -> dict:
+        return self.table
+
+
 # -------------------------------------------------------------------------------- store
+
+def _input_files(paths: str | os.PathLike | Iterable[str | os.PathLike], expected: str,
+                 in_folder: Callable[[Path], list[Path]]) -> list[Path]:
+    """The files of one path or several, a folder giving ``in_folder(folder)``; InvalidInput
+    naming a path that does not exist."""
+    files: list[Path] = []
+    for p in map(Path, [paths] if isinstance(paths, (str, os.PathLike)) else paths):
+        if not p.exists():
+            raise InvalidInput(f"{p}: no such file or folder; expected {expected}")
+        files.extend(in_folder(p) if p.is_dir() else [p])
+    return files
+
 
 def open_store(path: str | os.PathLike | None = None, *, create: bool = False) -> "Store":
     """Open a labtool store (``labtool.open``).
@@ -364,13 +494,7 @@ class Store:
         from labtool.store.imports import import_files
         from labtool.store.watch import importable_files
 
-        if isinstance(paths, (str, os.PathLike)):
-            paths = [paths]
-        files: list[Path] = []
-        for p in map(Path, paths):
-            if not p.exists():
-                raise LabtoolError(f"{p}: no such file or folder; expected a file to import")
-            files.extend(importable_files(p) if p.is_dir() else [p])
+        files = _input_files(paths, "a file to import", importable_files)
         outcomes = import_files(self.conn, files, replace=replace, dry_run=dry_run,
                                 gmm_d2s=limits.GMM_D2S if gmm_d2s is None else gmm_d2s,
                                 gmb_d2s=limits.GMB_D2S if gmb_d2s is None else gmb_d2s, date_format=date_format)
@@ -487,14 +611,14 @@ class Store:
 
         if specimen is not None:
             if mix is not None:
-                raise ValueError("curves: give mix or specimen, not both")
+                raise InvalidInput("curves: give mix or specimen, not both")
             return self.curve(specimen).to_frame()
         if mix is not None:
             load_mix(self.conn, mix)
         parts = [self.curve(r["id"]).to_frame() for r in specimen_rows(self.conn, mix)]
         if not parts:
             return frame([], CURVE_COLUMNS)
-        return _pd().concat(parts, ignore_index=True)
+        return pandas().concat(parts, ignore_index=True)
 
     def history(self, target: str | None = None):
         """The audit trail (of one specimen or mix, or of the store), oldest first: one
@@ -534,11 +658,11 @@ class Store:
         try:
             crit = load_criteria(criteria)
         except CriteriaError as exc:
-            raise LabtoolError(str(exc)) from exc
+            raise InvalidInput(str(exc)) from exc
         if self.conn.execute("SELECT 1 FROM mixes WHERE id = ?", (target,)).fetchone() is not None:
             every = load_curves(self.conn, target)
             if not every:
-                raise LabtoolError(f"mix '{target}' has no specimens; expected compacted specimens to compute volumetrics")
+                raise InvalidInput(f"mix '{target}' has no specimens; expected compacted specimens to compute volumetrics")
             curves, left_out = split_specimens(self.conn, target, every, include_flagged=include_flagged)
             result = mix_volumetrics(load_mix_as_used(self.conn, target), curves, crit, ndes)
             result["left_out"] = left_out
@@ -550,7 +674,7 @@ class Store:
             result["notes"] = result["notes"] + [f"specimen {x['id']} not averaged: {x['reason']}" for x in left_out]
             return Volumetrics("mix", target, result)
         if self.conn.execute("SELECT 1 FROM specimens WHERE id = ?", (target,)).fetchone() is None:
-            raise LabtoolError(f"'{target}' is neither a mix nor a specimen in the store; "
+            raise NotFound(f"'{target}' is neither a mix nor a specimen in the store; "
                                "expected an id from 'labtool mixes' or 'labtool specimens'")
         curve = load_curve(self.conn, target)
         result = specimen_volumetrics(curve, load_mix_as_used(self.conn, curve.mix_id), crit, ndes)
@@ -564,10 +688,11 @@ class Store:
         return Volumetrics("specimen", target, result)
 
     def qc(self, mix: str, date_from: str | None = None, date_to: str | None = None, *,
-           criteria: str | None = None, ndes: int | None = None) -> dict:
+           criteria: str | None = None, ndes: int | None = None) -> QCResult:
         """Control charts of a production mix (docs/qc.md): per quantity (Va, %Gmm at Nini and
         Ndes, Gmb, Gmm, VMA) the points in compaction order, the target and tolerance limits,
-        the individuals / moving-range control limits and the run-rule flags.
+        the individuals / moving-range control limits and the run-rule flags, and per lot the
+        percent within limits and pay factor.
 
         Parameters
         ----------
@@ -578,15 +703,24 @@ class Store:
             Criteria set with the tolerances (default AASHTO M 323's design criteria).
         ndes : int, optional
             Design gyrations instead of the mix's.
+
+        Raises
+        ------
+        NotFound
+            Unknown mix.
+        InvalidInput
+            A date that is not YYYY-MM-DD, ``date_from`` after ``date_to``, a bad criteria set.
         """
-        mix = self._id(mix, 'mix')
         from labtool.qc import qc_charts
 
-        return qc_charts(self.conn, mix, criteria, date_from, date_to, ndes)
+        date_from, date_to = iso_date(date_from, "qc: date_from"), iso_date(date_to, "qc: date_to")
+        if date_from and date_to and date_from > date_to:
+            raise InvalidInput(f"qc: date_from {date_from} is after date_to {date_to}; expected a date range")
+        return QCResult.from_dict(qc_charts(self.conn, self._id(mix, "mix"), criteria, date_from, date_to, ndes))
 
-    def predict(self, mix: str | None = None, gyrations=300, phi0: float | None = None, *,
-                specimen: str | None = None, options: Iterable[str] = (),
-                calibration: int | None = None) -> PredictionResult:
+    def predict(self, mix: str | None = None, gyrations: int | Iterable[float] = 300, phi0: float | None = None, *,
+                specimen: str | None = None, options: Mapping[str, object] | None = None,
+                calibration: int | None = None, eq7_from_dem: str | None = None) -> PredictionResult:
         """The model's compaction curve of a mix from its design (hybrid model, Eq. 10 of
         T. Man's paper) with the active calibration.
 
@@ -602,37 +736,78 @@ class Store:
         specimen : str, optional
             A measured specimen: its mix, with phi0 from its own first record (N = 0 if
             logged) and the loading recorded on it (docs/model.md).
-        options : iterable of str
-            Model options ``NAME=VALUE`` on top of the calibration, e.g. ``tau_rp=26.3``.
+        options : mapping, optional
+            Model options on top of the calibration, name to value, e.g.
+            ``{"tau_rp": 26.3, "compaction": "additive"}`` (``labtool.model.option_names()``).
         calibration : int, optional
             A stored calibration version instead of the active one.
+        eq7_from_dem : str, optional
+            A stored DEM run: Eq. 7's A, B, tau from it (``options`` still win); the result's
+            ``eq7_source`` says which.
+
+        Raises
+        ------
+        NotFound
+            Unknown mix, specimen, calibration version or DEM run.
+        InvalidInput
+            A bad option, or an input the model refuses.
         """
         mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         from labtool.calibration.predict import predict_mix
+        from labtool.model.params import option_assignments
 
         phi0_source = "--phi0"
         if specimen is not None:
             if phi0 is not None:
-                raise LabtoolError("predict: a specimen gives phi0 itself; give phi0 without a specimen")
+                raise InvalidInput("predict: a specimen gives phi0 itself; give phi0 without a specimen")
             curve = self.curve(specimen).record
             if mix is not None and mix != curve.mix_id:
-                raise LabtoolError(f"predict: specimen '{specimen}' is of mix '{curve.mix_id}', not '{mix}'")
+                raise InvalidInput(f"predict: specimen '{specimen}' is of mix '{curve.mix_id}', not '{mix}'")
             mix = curve.mix_id
             finite = [k for k, v in enumerate(curve.pct_gmm) if not math.isnan(v)]
             if not finite:
-                raise LabtoolError(f"predict: specimen '{specimen}' has no %Gmm (no Gmm for its mix); expected a Rice result")
+                raise InvalidInput(f"predict: specimen '{specimen}' has no %Gmm (no Gmm for its mix); expected a Rice result")
             phi0 = float(curve.phi_mix[finite[0]])
             phi0_source = f"specimen {specimen} at N = {int(curve.gyration[finite[0]])}"
         elif mix is None:
-            raise LabtoolError("predict: give a mix, or a specimen")
-        mp = predict_mix(self.conn, mix, gyrations, phi0=phi0, phi0_source=phi0_source, overrides=list(options),
-                         calibration_version=calibration, specimen_id=specimen)
-        return PredictionResult(mix, mp)
+            raise InvalidInput("predict: give a mix, or a specimen")
+        merged, eq7_source = self._eq7_options(eq7_from_dem, options)
+        mp = predict_mix(self.conn, mix, gyrations, phi0=phi0, phi0_source=phi0_source,
+                         overrides=option_assignments(merged), calibration_version=calibration, specimen_id=specimen)
+        return PredictionResult(mix, mp, eq7_source)
 
-    def calibrate(self, mixes: Iterable[str] = (), *, free: str | Iterable[str] = (), curve: str = "parabola",
-                  pool: str | Iterable[str] | None = None, phi0_basis: str | None = None, options: Iterable[str] = (),
-                  include_plateau: bool = False, dry_run: bool = False, activate_anyway: bool = False,
-                  progress=None, eq7_source: dict | None = None) -> CalibrationResult:
+    def _fit_settings(self, free: Iterable[str], pool: Iterable[str] | None, eq7_from_dem: str | None,
+                      options: Mapping[str, object] | None) -> tuple[tuple, tuple, list[str], dict | None]:
+        """(free, pooled, model option assignments, Eq. 7 source) of a calibration or a
+        cross-validation: the one reading of their settings."""
+        from labtool.calibration.calibrate import DEFAULT_POOL, FREE_CHOICES, POOL_CHOICES, check_names
+        from labtool.model.params import option_assignments
+
+        if isinstance(free, str) or isinstance(pool, str):
+            raise InvalidInput("calibrate: free and pool take a list of parameter names, e.g. free=['phi0']")
+        free_list = check_names(free, FREE_CHOICES, "--free parameter")
+        merged, eq7_source = self._eq7_options(eq7_from_dem, options)
+        if pool is None and eq7_source is not None:
+            from labtool.dem.eq7 import POOL_WITH_DEM as default
+        else:
+            default = DEFAULT_POOL
+        pooled = default if pool is None else check_names(pool, POOL_CHOICES, "--pool parameter")
+        return free_list, pooled, option_assignments(merged), eq7_source
+
+    def _eq7_options(self, run: str | None, options: Mapping[str, object] | None) -> tuple[dict, dict | None]:
+        """(model options, Eq. 7 source) with Eq. 7 from DEM run ``run`` under ``options``
+        (``labtool.dem.eq7.with_eq7_from_run``); ``options`` and None without a run."""
+        if run is None:
+            return dict(options or {}), None
+        from labtool.dem.eq7 import with_eq7_from_run
+
+        return with_eq7_from_run(self.conn, run, options or {})
+
+    def calibrate(self, mixes: Iterable[str] = (), *, free: Iterable[str] = (), curve: str = "parabola",
+                  pool: Iterable[str] | None = None, phi0_basis: str | None = None,
+                  options: Mapping[str, object] | None = None, include_plateau: bool = False, dry_run: bool = False,
+                  activate_anyway: bool = False, progress: Callable[[int], None] | None = None,
+                  eq7_from_dem: str | None = None) -> CalibrationResult:
         """Calibrate the model on the measured specimens and store a new version, made active
         unless the activation guards object (docs/calibration.md). A rerun on unchanged data
         stores nothing new.
@@ -641,75 +816,110 @@ class Store:
         ----------
         mixes : iterable of str
             Only these mixes (default all).
-        free : str or iterable of str
-            Per-specimen parameters besides tau_rp: ``phi0``, ``eta_scale`` (a list, or
-            comma-separated as on the command line).
+        free : iterable of str
+            Per-specimen parameters besides tau_rp: ``phi0``, ``eta_scale``.
         curve : {"parabola", "line"}
             Form of tau_rp(r50) across specimens.
-        pool : str or iterable of str, optional
+        pool : iterable of str, optional
             Parameters fitted across all specimens (default
-            ``labtool.calibration.calibrate.DEFAULT_POOL``); ``"none"`` or ``()`` for none.
+            ``labtool.calibration.calibrate.DEFAULT_POOL``; with ``eq7_from_dem`` only
+            eta_scale); ``()`` for none.
         phi0_basis : {"packing_index", "r50_mm", "fam_fraction"}, optional
             x of the phi0 relation used for mixes without specimens (default packing_index).
-        options : iterable of str
-            Model readings ``NAME=VALUE``.
+        options : mapping, optional
+            Model readings, name to value, e.g. ``{"compaction": "additive"}``.
         include_plateau : bool
             Keep plateau curves (flat near 100 %Gmm) in the pooled fit and curves.
         dry_run : bool
             Fit and report; store nothing.
         activate_anyway : bool
             Make the new version active even when the guards object.
-        eq7_source : dict, optional
-            Where Eq. 7's A, B, tau in ``options`` came from (a DEM run, labtool.dem.eq7),
-            stored in the version's settings.
+        progress : callable, optional
+            Called with the step count (0..1000) as the fit proceeds.
+        eq7_from_dem : str, optional
+            A stored DEM run: Eq. 7's A, B, tau from it, held (``options`` still win),
+            recorded in the version's settings.
         """
-        from labtool.calibration.calibrate import (DEFAULT_PHI0_BASIS, DEFAULT_POOL, FREE_CHOICES, POOL_CHOICES,
-                                                   calibrate, parse_list)
+        from labtool.calibration.calibrate import DEFAULT_PHI0_BASIS, calibrate
 
-        def names(value):
-            return value if value is None or isinstance(value, str) else ",".join(value) or "none"
-
-        free_list = parse_list(names(free) if free else None, FREE_CHOICES, "--free parameter")
-        pooled = DEFAULT_POOL if pool is None else parse_list(names(pool), POOL_CHOICES, "--pool parameter")
-        run = calibrate(self.conn, mix_ids=tuple(self._id(m, "mix") for m in mixes), free=free_list, curve=curve, pooled=pooled,
-                        phi0_basis=phi0_basis or DEFAULT_PHI0_BASIS, overrides=tuple(options),
+        free_list, pooled, overrides, eq7_source = self._fit_settings(free, pool, eq7_from_dem, options)
+        run = calibrate(self.conn, mix_ids=tuple(self._id(m, "mix") for m in mixes), free=free_list, curve=curve,
+                        pooled=pooled, phi0_basis=phi0_basis or DEFAULT_PHI0_BASIS, overrides=overrides,
                         include_plateau=include_plateau, dry_run=dry_run, activate_anyway=activate_anyway,
                         progress=progress, eq7_source=eq7_source)
-        return CalibrationResult(run)
+        return CalibrationResult(run, eq7_source)
 
-    def calibrations(self):
+    def cross_validate(self, mixes: Iterable[str] = (), *, free: Iterable[str] = (), curve: str = "parabola",
+                       pool: Iterable[str] | None = None, phi0_basis: str | None = None,
+                       options: Mapping[str, object] | None = None, include_plateau: bool = False,
+                       progress: Callable[[int], None] | None = None,
+                       eq7_from_dem: str | None = None) -> CrossValidationResult:
+        """The held-out skill table alone (``labtool calibrate --cross-validate``): each mix
+        held out of a calibration in turn and predicted, against the log-linear and
+        mean-curve baselines (docs/calibration.md). Stores nothing. Parameters as
+        :meth:`calibrate`; ``progress`` is called once per held-out mix."""
+        from labtool.calibration.calibrate import DEFAULT_PHI0_BASIS, Settings, prepare
+        from labtool.calibration.crossval import cross_validate
+
+        free_list, pooled, overrides, eq7_source = self._fit_settings(free, pool, eq7_from_dem, options)
+        mix_ids = tuple(self._id(m, "mix") for m in mixes)
+        opts, specimens, _ = prepare(self.conn, mix_ids, overrides)
+        settings = Settings(free=tuple(p for p in free_list if p != "tau_rp"), curve=curve, pooled=pooled,
+                            phi0_basis=phi0_basis or DEFAULT_PHI0_BASIS, mixes=tuple(sorted(mix_ids)),
+                            include_plateau=include_plateau)
+        return CrossValidationResult(cross_validate(specimens, opts, settings, progress=progress), eq7_source)
+
+    def calibrations(self) -> pd.DataFrame:
         """The stored calibration versions, oldest first: version, active, created_at (UTC),
-        n_specimens, n_mixes, rmse_pct_gmm [% of Gmm], n_diagnostics."""
+        n_specimens, n_mixes, rmse_pct_gmm [% of Gmm], n_diagnostics, and the version's
+        inputs_sha256, settings and summary (dicts)."""
         from labtool.calibration.store import list_calibrations
 
         rows = [{"version": r["version"], "active": r["active"], "created_at": r["created_at"],
                  "n_specimens": r["summary"].get("n_specimens", 0), "n_mixes": r["summary"].get("n_mixes", 0),
-                 "rmse_pct_gmm": r["summary"].get("rmse_pct_gmm"), "n_diagnostics": r["n_diagnostics"]}
+                 "rmse_pct_gmm": r["summary"].get("rmse_pct_gmm"), "n_diagnostics": r["n_diagnostics"],
+                 "inputs_sha256": r["inputs_sha256"], "settings": r["settings"], "summary": r["summary"]}
                 for r in list_calibrations(self.conn)]
         return frame(rows, ("version", "active", "created_at", "n_specimens", "n_mixes", "rmse_pct_gmm",
-                            "n_diagnostics"), ("version", "n_specimens", "n_mixes", "n_diagnostics"))
+                            "n_diagnostics", "inputs_sha256", "settings", "summary"),
+                     ("version", "n_specimens", "n_mixes", "n_diagnostics"))
 
     def calibration(self, version: int | None = None):
         """A stored :class:`labtool.calibration.Calibration` (default the active one; None
-        when there is none). ``calibration_frame(cal)`` tabulates its specimens."""
+        when there is none); ``.report()`` is its text, ``calibration_frame(cal)`` tabulates
+        its specimens. Raises NotFound for a version that is not stored."""
         from labtool.calibration.predict import resolve_calibration
 
         return resolve_calibration(self.conn, version)
 
+    def activate_calibration(self, version: int) -> None:
+        """Make stored calibration ``version`` the one predictions and sheets use (audited).
+        Raises NotFound for a version that is not stored."""
+        from labtool.calibration.store import activate
+
+        activate(self.conn, version)
+
     # ---- mix design from trial binder contents ------------------------------------------
 
     def design(self, design_id: str, *, target_va: float = 4.0, criteria: str | None = None,
-               extrapolate: bool = False, include_flagged: bool = False) -> dict:
+               extrapolate: bool = False, include_flagged: bool = False) -> DesignResult:
         """A trial series (the mixes of one Design ID): per trial the mean volumetrics at
         Ndes, the optimum Pb where Va = ``target_va`` [%], the properties and criteria
         checks there, and with a calibration the model's predicted series (docs/design.md).
-        JSON-ready dict; raises LabtoolError when the target is not bracketed (unless
-        ``extrapolate``) or the design is unknown."""
+
+        Raises
+        ------
+        NotFound
+            Unknown design.
+        LabtoolError
+            The target is not bracketed by the trials (unless ``extrapolate``), too few
+            trials with specimens, or a bad ``target_va`` or criteria set.
+        """
         design_id = self._id(design_id, 'design')
         from labtool.design import design_series, json_ready
 
-        return json_ready(design_series(self.conn, design_id, target_va=target_va, criteria=criteria,
-                                        extrapolate=extrapolate, include_flagged=include_flagged))
+        return DesignResult(**json_ready(design_series(self.conn, design_id, target_va=target_va, criteria=criteria,
+                                                       extrapolate=extrapolate, include_flagged=include_flagged)))
 
     def exclude(self, specimen: str, reason: str) -> dict:
         """Leave ``specimen`` out of every mean, with the reason (audited)."""
@@ -773,7 +983,6 @@ class Store:
         if (mix is None) == (specimen is None):
             raise LabtoolError("report: give a mix or a specimen (one of them)")
         if date is None:
-            from labtool.report.cli import today
             date = today()
         else:
             try:
@@ -814,6 +1023,63 @@ class Store:
                 _, pages = render_pdf(sheet, tmp, linear=linear, page_size=page_size, model_details=model_details)
         return WrittenSheet(kind, ident, target, fmt, pages)
 
+    def export(self, mix: str | None = None, path: str | os.PathLike | None = None, *, design: str | None = None,
+               target_va: float = 4.0, criteria: str | None = None, ndes: int | None = None, lab: str | None = None,
+               date: str | None = None, force: bool = False) -> WrittenSheet:
+        """Write the numbers of a mix's sheet (or of a trial series' design sheet) to an Excel
+        workbook, one worksheet per section: unrounded values, curves gyration by gyration,
+        every specimen (docs/report.md).
+
+        Parameters
+        ----------
+        mix : str, optional
+            The mix (or give ``design``).
+        path : path
+            The workbook to write; must end in .xlsx. An existing file only with ``force``,
+            and only a workbook labtool exported.
+        design : str, optional
+            A Design ID: the design workbook (optimum with its checks, trials, the properties
+            against Pb, the specimens).
+        target_va : float
+            With ``design``: air voids at Ndes to design for [%].
+        criteria : str, optional
+            Criteria set name or TOML path (default AASHTO M 323).
+        ndes : int, optional
+            Design gyrations instead of the mix's (mix workbooks).
+        lab, date : str, optional
+            Laboratory name, and the date recorded (YYYY-MM-DD, default today).
+        force : bool
+            Replace an existing workbook that labtool exported (never any other file).
+
+        Returns
+        -------
+        WrittenSheet
+            kind ``mix`` or ``design``, format ``xlsx``, pages None.
+        """
+        from labtool.files import OutputFile
+        from labtool.report.design_sheet import design_sheet
+        from labtool.report.export import write_design_workbook, write_workbook
+        from labtool.report.sheet import mix_sheet
+        from labtool.store.db import db_file
+
+        if (mix is None) == (design is None):
+            raise InvalidInput("export: give a mix or a design (one of them)")
+        if path is None or Path(path).suffix.lower() != ".xlsx":
+            raise InvalidInput(f"export: {path}: expected a .xlsx file name")
+        target, date = Path(path), iso_date(date, "export: date") or today()
+        if design is not None:
+            ident, kind = self._id(design, "design"), "design"
+            sheet = design_sheet(self.conn, ident, criteria=criteria, lab=lab, date=date, target_va=target_va)
+            write = write_design_workbook
+        else:
+            ident, kind = self._id(mix, "mix"), "mix"
+            sheet = mix_sheet(self.conn, ident, criteria=criteria, lab=lab, date=date, ndes=ndes, specimens="all")
+            write = write_workbook
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with OutputFile(target, "xlsx", force=force, store=db_file(self.conn)) as tmp:
+            write(sheet, tmp)
+        return WrittenSheet(kind, ident, target, "xlsx", None)
+
     # ---- maintenance --------------------------------------------------------------------
 
     def check(self):
@@ -823,3 +1089,158 @@ class Store:
         from labtool.store.maintenance import check
 
         return check(self.conn)
+
+    def backup(self, path: str | os.PathLike, *, force: bool = False) -> dict:
+        """Copy the store to ``path``: one consistent, self-contained SQLite file, checked
+        before it gets its name, even while others import (docs/store.md). An existing file
+        only with ``force``, and only an SQLite file (never the store itself).
+
+        Returns
+        -------
+        dict
+            backup, source (paths), schema_version, rows (row count per table).
+        """
+        from labtool.store.maintenance import backup
+
+        return backup(self.conn, Path(path), force=force)
+
+    def restore_backup(self, backup_file: str | os.PathLike) -> dict:
+        """Make this store a copy of ``backup_file`` (written by :meth:`backup`); see
+        :func:`restore_backup`. This connection sees the restored store afterwards."""
+        return restore_backup(self.path, backup_file)
+
+    # ---- DEM of the gyratory compactor (docs/dem.md) ------------------------------------
+
+    def _dem_root(self) -> Path:
+        from labtool.dem.run import work_root
+
+        return work_root(self.path)
+
+    def dem_runs(self) -> list[dict]:
+        """The stored DEM runs (``status`` stored: run, source, grains, gyrations,
+        pressure_kpa, mix, seed, ranks, wall_s [s], phi0, phi_final [-], dphi_final, c, escaped)
+        and the unfinished ones (``unfinished``: done_gyrations of gyrations), oldest first; a
+        run that fails the checks is listed as ``invalid`` with its ``problem``."""
+        from labtool.dem.run import list_runs
+
+        return list_runs(self.conn, self._dem_root())
+
+    def dem_run(self, run: str) -> dict:
+        """One stored DEM run as its record: settings, geometry, rows (phi(N), phi_core,
+        height_mm per gyration), the Eq. 7 fits; the format :meth:`import_dem_runs` reads.
+        Raises NotFound for a run that is not stored."""
+        from labtool.dem.store import load_run
+
+        return load_run(self.conn, run)
+
+    def import_dem_runs(self, paths: str | os.PathLike | Iterable[str | os.PathLike]) -> list[str]:
+        """Import DEM run files (a folder: its .json files), all or nothing; the run ids."""
+        from labtool.dem.store import import_run_files
+
+        names = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+        files = _input_files(names, "DEM run files", lambda folder: sorted(folder.glob("*.json")))
+        if not files:
+            raise InvalidInput(f"{names[0] if names else 'dem import'}: no .json run files; expected files written by "
+                               "'labtool dem show RUN --json'")
+        return import_run_files(self.conn, files)
+
+    def delete_dem_run(self, run: str) -> dict:
+        """Remove a stored DEM run; it is kept whole in the audit trail. Returns what was kept
+        (row_count, rows)."""
+        from labtool.dem.store import delete_run
+
+        return delete_run(self.conn, run)
+
+    def run_dem(self, *, grains: int = 700, gyrations: int = 20, pressure_kpa: float = 600.0,
+                angle_deg: float = 1.25, mix: str | None = None, d_mm: float = 2.0, spread: float = 0.2,
+                mould_diameters: float = 10.0, friction: float = 0.5, seed: int = 1, ranks: int = 1,
+                period_s: float = 0.02, name: str | None = None,
+                progress: Callable[[str], None] | None = None) -> dict:
+        """Generate, prepare under load, gyrate and store one DEM run with LAMMPS (docs/dem.md);
+        its record (as :meth:`dem_run`).
+
+        Parameters
+        ----------
+        grains, gyrations : int
+            Number of grains (20 to 10000) and gyrations.
+        pressure_kpa : float
+            Dead load on the top plate [kPa].
+        angle_deg : float
+            Mould tilt [deg].
+        mix : str, optional
+            Grains from the coarse (> 2.36 mm) fraction of this stored mix, scaled to ``d_mm``.
+        d_mm : float
+            Grain diameter [mm] (with ``mix``: the scene's volume-mean diameter).
+        spread : float
+            Diameters uniform in [d(1-F), d(1+F)] (0 with ``mix``).
+        mould_diameters : float
+            Mould inner diameter in grain diameters.
+        friction : float
+            Coulomb friction of every contact [-].
+        seed, ranks : int
+            Random seed, and MPI ranks (at most the machine's cores).
+        period_s : float
+            Simulated time of one gyration [s].
+        name : str, optional
+            Run id (default ``MIX-700g-600kPa-s1``, ``mono`` without a mix).
+        progress : callable, optional
+            Called with a line per gyration.
+
+        Raises
+        ------
+        labtool.dem.run.Interrupted
+            Ctrl-C or SIGTERM: the run is kept in ``.folder``, resumable (:meth:`resume_dem`).
+        """
+        from labtool.dem.engine import find_engine
+        from labtool.dem.run import create_run, default_run_name, new_run_problem, new_settings
+        from labtool.dem.store import run_ids
+
+        settings = new_settings(self.conn, grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa,
+                                angle_deg=angle_deg, mix=self._id(mix, "mix"), d_mm=d_mm, spread=spread,
+                                mould_diameters=mould_diameters, friction=friction, seed=seed, ranks=ranks,
+                                period_s=period_s)
+        name = name or default_run_name(settings)
+        if (bad := new_run_problem(settings, name)) is not None:
+            raise InvalidInput(f"dem run: {bad}")
+        if name in run_ids(self.conn):
+            raise InvalidInput(f"DEM run '{name}' is already stored; expected a new --name")
+        engine = find_engine()
+        return self._advance_dem(create_run(self._dem_root(), name, settings, engine), engine, progress)
+
+    def resume_dem(self, run: str, *, progress: Callable[[str], None] | None = None) -> dict:
+        """Continue an interrupted DEM run from its last whole gyration and store it; its
+        record. Raises NotFound when there is no unfinished run of that name."""
+        from labtool.dem.engine import find_engine
+        from labtool.dem.run import STATE, run_folder, unfinished_folders
+
+        folder = run_folder(self._dem_root(), run)
+        if not (folder / STATE).is_file():
+            pending = [p.name for p in unfinished_folders(self._dem_root())]
+            raise NotFound(f"{folder}: no unfinished DEM run '{run}'; expected one of: {', '.join(pending) or 'none'}")
+        return self._advance_dem(folder, find_engine(), progress)
+
+    def _advance_dem(self, folder: Path, engine, progress: Callable[[str], None] | None) -> dict:
+        from labtool.dem.run import Interrupted, advance, finish_run
+
+        try:
+            state = advance(folder, engine, progress or (lambda line: None))
+        except KeyboardInterrupt:
+            raise Interrupted(folder) from None
+        return finish_run(self.conn, folder, state)
+
+
+def restore_backup(store: str | os.PathLike, backup_file: str | os.PathLike) -> dict:
+    """Make the store at ``store`` a copy of ``backup_file`` (written by ``labtool backup``):
+    a copy of the backup is migrated and checked first, and only a good one replaces the store,
+    which is saved beside it as ``STORE.replaced-UTCTIME.db``; recorded in the history
+    (docs/store.md). A function of the path, not of an open :class:`Store`: it restores onto
+    a store too damaged to open.
+
+    Returns
+    -------
+    dict
+        store, backup, sha256, previous_saved_as, schema_version_of_backup, rows.
+    """
+    from labtool.store.maintenance import restore_backup as restore
+
+    return restore(Path(store), Path(backup_file))

@@ -16,8 +16,11 @@ from pathlib import Path
 import click
 
 from labtool import __version__
+from labtool.api import open_store, restore_backup
 from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
+from labtool.frames import records
 from labtool.output import echo_csv, echo_json
+from labtool.store.db import resolve_db_path
 
 
 CREATING_COMMANDS = {"import", "dem run", "dem resume", "dem import"}
@@ -37,17 +40,18 @@ class Context:
         self.all_problems = False
 
     def store_exists(self) -> bool:
-        from labtool.store.db import resolve_db_path
-
         return self._store is not None or resolve_db_path(self.db).exists()
 
     @property
     def store(self):
         if self._store is None:
-            from labtool.api import open_store
-
             self._store = open_store(self.db, create=self.command in CREATING_COMMANDS)
         return self._store
+
+    def restore_backup(self, backup_file: Path) -> dict:
+        """``labtool.api.restore_backup`` onto the --db store, which is not opened first: a
+        restore must work on a store too damaged to open."""
+        return restore_backup(resolve_db_path(self.db), backup_file)
 
     @property
     def conn(self):
@@ -256,8 +260,6 @@ def mixes_cmd(obj, as_json, as_csv):
       labtool mixes
       labtool mixes --csv > mixes.csv
     """
-    from labtool.api import records
-
     df = obj.store.mixes()
     rows = records(df)
     if as_json:
@@ -291,7 +293,6 @@ def specimens_cmd(obj, mix_id, as_json, as_csv):
       labtool specimens --mix 3N50
       labtool specimens --csv > specimens.csv
     """
-    from labtool.api import records
     from labtool.records import INCOMPLETE_FLAG
 
     df = obj.store.specimens(mix_id)

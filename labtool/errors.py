@@ -60,7 +60,11 @@ def column_letter(index0: int) -> str:
 
 
 class LabtoolError(Exception):
-    """A failed command: bad input or a state the store refuses. Exit status 1."""
+    """A failed command: bad input or a state the store refuses. Exit status 1.
+
+    The library raises one of its subclasses: :class:`NotFound` (an unknown id),
+    :class:`InvalidInput` (a bad file, value or option) or :class:`StoreError` (the store
+    cannot be used); catching LabtoolError catches them all."""
 
     def __init__(self, problems: list[Problem] | str):
         if isinstance(problems, str):
@@ -85,7 +89,21 @@ class LabtoolError(Exception):
                                            "message": p.message, "text": str(p)} for p in self.problems]}
 
 
-class ImportFailed(LabtoolError):
+class NotFound(LabtoolError):
+    """An id that is not in the store: a mix, specimen, design, calibration version, DEM run
+    or superseded record. Exit status 1."""
+
+
+class InvalidInput(LabtoolError):
+    """A bad file, value or option: what was given cannot be used as it is. Exit status 1."""
+
+
+class StoreError(LabtoolError):
+    """The store itself cannot be used: missing, a folder, corrupt, locked, read-only, full,
+    another program's SQLite file or newer than this labtool. Exit status 1."""
+
+
+class ImportFailed(InvalidInput):
     """An import refused; nothing of it was written."""
 
 

@@ -7,7 +7,6 @@ import re
 import sys
 from pathlib import PurePath
 
-import click
 
 
 def _json_default(o):
@@ -33,7 +32,7 @@ def echo_json(data) -> None:
         where = _non_finite(json.loads(json.dumps(data, default=_json_default)), "")
         raise LabtoolError(f"the result holds a non-finite number at {where or 'the top level'}, which JSON "
                            "cannot carry; nothing was printed") from None
-    click.echo(text)
+    sys.stdout.write(text + "\n")
 
 
 def _non_finite(value, path: str) -> str | None:

@@ -134,7 +134,7 @@ def test_predict_frame_and_phi0_from_a_specimen(store):
     unbounded = phi0 + (phi_t - phi0) * t.progress
     assert np.allclose(df["phi"], 1 - 0.01 * np.logaddexp(0, (1 - unbounded) / 0.01), rtol=1e-12)
     # the paper's additive reading: the sum of the parts under the same bound
-    a = store.predict("3N50", gyrations=50, options=["compaction=additive"]).to_frame()
+    a = store.predict("3N50", gyrations=50, options={"compaction": "additive"}).to_frame()
     total = a["phi_vp"] + a["xi"] * a["dphi_rp"]
     assert np.allclose(a["phi"], 1 - 0.01 * np.logaddexp(0, (1 - total) / 0.01), rtol=1e-12)
     measured = store.curves(specimen="3N50-1")

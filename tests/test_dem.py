@@ -320,7 +320,7 @@ def test_a_run_being_advanced_elsewhere_is_not_advanced_twice(tmp_path):
 
 
 def test_a_mix_scene_takes_the_coarse_groups_of_its_gradation(store):
-    from labtool.dem.cli import mix_coarse_fraction
+    from labtool.dem.run import mix_coarse_fraction
     from labtool.model.gradation import coarse_median_mm
     from labtool.store.imports import import_files
     from labtool.store.queries import load_mix

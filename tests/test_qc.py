@@ -435,5 +435,5 @@ def test_the_python_api_gives_the_same_charts(production):
 
     with labtool.open(production) as store:
         out = store.qc(MIX_ID, "2026-04-03", "2026-04-03", criteria="dot-production")
-    va = next(q for q in out["quantities"] if q["key"] == "va")
-    assert out["n_specimens"] == 8 and [f["specimens"] for f in va["flags"] if f["rule"] == "beyond tolerance"] == [[specimen_id(HIDDEN)]]
+    va = next(q for q in out.quantities if q["key"] == "va")
+    assert out.n_specimens == 8 and [f["specimens"] for f in va["flags"] if f["rule"] == "beyond tolerance"] == [[specimen_id(HIDDEN)]]

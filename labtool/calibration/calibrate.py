@@ -17,7 +17,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 import labtool
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput, LabtoolError
 from labtool.model import ModelOptions, parse_option_assignments
 
 from .data import SpecimenData, inputs_hash, load_specimens
@@ -52,35 +52,13 @@ OUTLIER_FACTOR = 2.5
 both OUTLIER_MIN_PCT_GMM and OUTLIER_FACTOR times the median distance of its mix."""
 
 
-def parse_list(text: str | None, valid: tuple, what: str) -> tuple:
-    """A comma-separated option value as a sorted tuple of known names.
-
-    Parameters
-    ----------
-    text : str or None
-        For example ``"rp_a,rp_b"``; ``"none"`` gives an empty tuple, None too.
-    valid : tuple of str
-        The names that are allowed.
-    what : str
-        What the names are, for the message ("--pool parameter").
-
-    Returns
-    -------
-    tuple of str
-
-    Raises
-    ------
-    labtool.errors.LabtoolError
-        A name that is not in ``valid``.
-    """
-    if text is None:
-        return ()
-    items = tuple(sorted({p.strip() for p in text.split(",") if p.strip()}))
-    if items == ("none",):
-        return ()
+def check_names(names, valid: tuple, what: str) -> tuple:
+    """``names`` (an iterable of str) as a sorted tuple of distinct known names; InvalidInput
+    naming the first one not in ``valid``."""
+    items = tuple(sorted({str(n).strip() for n in names}))
     bad = [i for i in items if i not in valid]
     if bad:
-        raise LabtoolError(f"{what} {bad[0]!r} is not known; choose from {', '.join(valid)}")
+        raise InvalidInput(f"{what} {bad[0]!r} is not known; choose from {', '.join(valid)}")
     return items
 
 
@@ -675,7 +653,7 @@ def prepare(conn, mix_ids=(), overrides=()):
     try:
         options = parse_option_assignments(list(overrides))
     except ValueError as exc:
-        raise LabtoolError(f"calibrate: {exc}") from None
+        raise InvalidInput(f"calibrate: {exc}") from None
     specimens, skipped = load_specimens(conn, options, list(mix_ids) or None)
     return options, specimens, skipped
 

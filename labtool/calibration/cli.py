@@ -1,6 +1,7 @@
 """Click commands of the calibration layer: ``calibrate``, ``calibrations`` (``show``,
 ``activate``) and ``predict``. They are registered on the main group in labtool/cli.py;
-each is a thin layer over the library functions the tests also call.
+each is a thin layer over a ``Store`` method (``predict``, ``calibrate``,
+``cross_validate``, ``calibrations``, ``calibration``, ``activate_calibration``).
 """
 
 from __future__ import annotations
@@ -9,12 +10,30 @@ import sys
 
 import click
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput, LabtoolError
+from labtool.frames import records
+from labtool.model.params import option_values
 from labtool.output import echo_csv, echo_json
 
 
 def _progress_wanted(quiet: bool, as_json: bool) -> bool:
     return not (quiet or as_json) and sys.stderr.isatty()
+
+
+def _names(text: str | None) -> list[str] | None:
+    """A comma-separated list option (``--free``, ``--pool``) as names; ``none`` is the empty list."""
+    if text is None:
+        return None
+    names = [p.strip() for p in text.split(",") if p.strip()]
+    return [] if names == ["none"] else names
+
+
+def _options(command: str, assignments) -> dict:
+    """``--option NAME=VALUE`` (repeatable) as the mapping the Store takes."""
+    try:
+        return option_values(assignments)
+    except ValueError as exc:
+        raise InvalidInput(f"{command}: {exc}") from None
 
 
 @click.command("predict")
@@ -51,16 +70,11 @@ def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, eq7
         raise click.UsageError("--specimen takes phi0 from the specimen; give --phi0 without --specimen")
     if specimen_id is None and mix_id is None:
         raise click.UsageError("give a MIX, or --specimen ID")
-    eq7_source = None
-    if eq7_run is not None:
-        from labtool.dem.eq7 import eq7_from_run
-
-        dem_options, eq7_source = eq7_from_run(obj.conn, eq7_run)
-        options = dem_options + list(options)
-    result = obj.store.predict(mix_id, gyrations, phi0, specimen=specimen_id, options=options, calibration=version)
-    mp, mix_id = result.prediction, result.mix
+    result = obj.store.predict(mix_id, gyrations, phi0, specimen=specimen_id, options=_options("predict", options),
+                               calibration=version, eq7_from_dem=eq7_run)
+    mp, mix_id, eq7_source = result.prediction, result.mix, result.eq7_source
     if as_json:
-        echo_json({**mp.to_json_dict(), "eq7_source": eq7_source})
+        echo_json(result.to_json_dict())
         return
     if as_csv:
         # the columns of the model's CSV (the mix is named on the command line)
@@ -74,9 +88,7 @@ def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, eq7
         click.echo(f"mix {mix_id}: {used}; phi0 = {mp.phi0:.4f} ({mp.phi0_source}{span}); "
                    f"tau_rp = {mp.tau_rp:.3g} ({p.inputs['tau_rp']['source']})")
         if eq7_source is not None:
-            from labtool.dem.eq7 import eq7_label
-
-            click.echo(eq7_label(eq7_source))
+            click.echo(result.eq7_label())
         band = mp.band_low_pct_gmm is not None
         terminal = p.progress is not None
         if terminal:
@@ -112,14 +124,10 @@ def calibrations_cmd(ctx, as_json):
     """
     if ctx.invoked_subcommand is not None:
         return
-    from .store import list_calibrations
-
-    if as_json:  # the full records: settings and summary included
-        echo_json(list_calibrations(ctx.obj.conn))
-        return
-    from labtool.api import records
-
     rows = records(ctx.obj.store.calibrations())
+    if as_json:  # the full records: settings and summary included
+        echo_json(rows)
+        return
     if not rows:
         click.echo("no calibration yet: predictions use the model defaults (run 'labtool calibrate')")
         return
@@ -143,9 +151,7 @@ def calibrations_show(obj, version, as_json):
     Example:
       labtool calibrations show 2 --json
     """
-    from .store import load_calibration
-
-    cal = load_calibration(obj.conn, version)
+    cal = obj.store.calibration(version)
     if as_json:
         echo_json(cal.to_json_dict())
     else:
@@ -162,9 +168,7 @@ def calibrations_activate(obj, version):
     Example:
       labtool calibrations activate 1
     """
-    from .store import activate
-
-    activate(obj.conn, version)
+    obj.store.activate_calibration(version)
     click.echo(f"calibration v{version} is now active")
 
 
@@ -216,41 +220,26 @@ def calibrate_cmd(obj, mix_ids, free, curve, pool, eq7_run, phi0_basis, options,
       labtool calibrate --cross-validate --json
       labtool calibrate --eq7-from-dem sweep-700g-600kPa-s1
     """
-    from .calibrate import FREE_CHOICES, POOL_CHOICES, Settings, parse_list, prepare
-    from .crossval import cross_validate
-
-    eq7_source = None
-    if eq7_run is not None:
-        from labtool.dem.eq7 import eq7_from_run
-
-        dem_options, eq7_source = eq7_from_run(obj.conn, eq7_run)
-        options = tuple(dem_options) + tuple(options)
-    pool = pool if pool is not None else ("eta_scale" if eq7_run is not None else "eta_scale,rp_a")
-
-    free_list = parse_list(free, FREE_CHOICES, "--free parameter")
-    pooled = parse_list(pool, POOL_CHOICES, "--pool parameter")
+    fit = dict(free=_names(free) or (), curve=curve, pool=_names(pool),
+               phi0_basis=phi0_basis, options=_options("calibrate", options), include_plateau=include_plateau,
+               eq7_from_dem=eq7_run)
     show = _progress_wanted(quiet, as_json)
     if cross:
-        opts, specimens, _ = prepare(obj.conn, mix_ids, options)
-        settings = Settings(free=tuple(p for p in free_list if p != "tau_rp"), curve=curve,
-                            pooled=pooled, phi0_basis=phi0_basis, mixes=tuple(sorted(mix_ids)),
-                            include_plateau=include_plateau)
-        n_mixes = len({s.mix_id for s in specimens})
+        n_mixes = (len(mix_ids) or len(obj.store.mixes())) if show else 0  # the bar's length only
         with click.progressbar(length=n_mixes, label="leave-one-mix-out", file=sys.stderr) if show \
                 else _NoBar() as bar:
-            table = cross_validate(specimens, opts, settings, progress=lambda k: bar.update(1))
+            cv = obj.store.cross_validate(mix_ids, progress=lambda k: bar.update(1), **fit)
         if as_json:
-            echo_json(table)
+            echo_json(cv.to_json_dict())
         else:
-            click.echo(format_cv_table(table))
+            click.echo(cv.report())
         return
     with click.progressbar(length=1000, label="calibrating", file=sys.stderr) if show else _NoBar() as bar:
-        run = obj.store.calibrate(mix_ids, free=free, curve=curve, pool=pool, phi0_basis=phi0_basis,
-                                  options=options, include_plateau=include_plateau, dry_run=dry_run,
-                                  activate_anyway=activate_anyway,
-                                  progress=lambda k: bar.update(1) if k < 1000 else None, eq7_source=eq7_source).run
+        result = obj.store.calibrate(mix_ids, dry_run=dry_run, activate_anyway=activate_anyway,
+                                     progress=lambda k: bar.update(1) if k < 1000 else None, **fit)
+    run, eq7_source = result.run, result.eq7_source
     if as_json:
-        echo_json({**run.to_json_dict(), "eq7_source": eq7_source})
+        echo_json(result.to_json_dict())
         return
     cal = run.calibration
     state = "active" if run.activated else "NOT activated"
@@ -264,9 +253,7 @@ def calibrate_cmd(obj, mix_ids, free, curve, pool, eq7_run, phi0_basis, options,
     for why in run.not_activated:
         click.echo(f"not activated: {why} (use --activate-anyway to activate it)", err=True)
     if eq7_source is not None:
-        from labtool.dem.eq7 import eq7_label
-
-        click.echo(eq7_label(eq7_source))
+        click.echo(result.eq7_label())
     click.echo(cal.report())
 
 
@@ -279,10 +266,3 @@ class _NoBar:
 
     def update(self, n):
         pass
-
-
-def format_cv_table(table: dict) -> str:
-    """The held-out skill table as text (RMSE in %Gmm): the model against the log-linear and
-    mean-curve baselines, and the mean shape started at the model's phi0."""
-    from .result import skill_lines
-    return "\n".join(skill_lines(table))

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 from labtool.model import (DEFAULT_PHI0, ModelInputError, ModelOptions, Prediction, mix_inputs,
                            parse_option_assignments, predict_curve)
 from labtool.store.queries import load_mix_as_used
@@ -200,7 +200,7 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
                 loading_source if any(o.startswith(option + "=") for o in loading) else "model default")
             pred.inputs[option] = {"value": getattr(options, option), "unit": unit, "source": source}
     except (ModelInputError, ValueError) as exc:
-        raise LabtoolError(f"predict {mix_id}: {exc}") from None
+        raise InvalidInput(f"predict {mix_id}: {exc}") from None
     tau = float(pred.inputs["tau_rp"]["value"])
     warnings = list(pred.warnings)
     tau_se = None

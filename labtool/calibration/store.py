@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import sqlite3
 
-from labtool.errors import LabtoolError
+from labtool.errors import NotFound
 from labtool.store import audit
 from labtool.store.db import transaction
 
@@ -108,7 +108,7 @@ def activate(conn: sqlite3.Connection, version: int) -> None:
 def _require(conn: sqlite3.Connection, version: int) -> None:
     if conn.execute("SELECT 1 FROM calibrations WHERE version = ?", (version,)).fetchone() is None:
         known = ", ".join(f"v{v}" for v in calibration_versions(conn)) or "none yet (run 'labtool calibrate')"
-        raise LabtoolError(f"calibration version {version} is not in the store; stored versions: {known}")
+        raise NotFound(f"calibration version {version} is not in the store; stored versions: {known}")
 
 
 def load_calibration(conn: sqlite3.Connection, version: int) -> Calibration:

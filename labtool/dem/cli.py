@@ -1,5 +1,6 @@
-"""`labtool dem`: run, resume, list, show and import DEM runs of the gyratory scene
-(docs/dem.md). A thin layer over labtool.dem.run and labtool.dem.store."""
+"""`labtool dem`: run, resume, list, show, import and delete DEM runs of the gyratory scene
+(docs/dem.md). A thin layer over the Store's DEM methods (``run_dem``, ``resume_dem``,
+``dem_runs``, ``dem_run``, ``import_dem_runs``, ``delete_dem_run``)."""
 
 from __future__ import annotations
 
@@ -9,49 +10,16 @@ from pathlib import Path
 
 import click
 
-from labtool.errors import LabtoolError
+from labtool.errors import terminal_safe
 from labtool.output import echo_json
 
-def _db_path(obj) -> Path:
-    from labtool.store.db import resolve_db_path
+from .run import Interrupted, default_run_name, new_run_problem, new_settings, progress_to_stderr, thin_sample_warning
+from .store import ROW_KEYS
 
-    return resolve_db_path(obj.db)
-
-
-def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], ...], float]:
-    """The coarse (> 2.36 mm) size groups of a stored mix as (dbar mm, mass fraction) and its
-    coarse median d50c [mm]: the grains the rearrangement part needs (the finer matrix is the
-    model's continuum part)."""
-    from labtool.model.gradation import coarse_median_mm, size_groups
-    from labtool.model.params import COARSE_LIMIT_MM
-    from labtool.store.queries import load_mix
-
-    mix = load_mix(conn, mix_id)
-    if mix.gradation is None:
-        raise LabtoolError(f"mix '{mix_id}' has no gradation; expected a mix design with a sieve analysis for --mix")
-    groups = size_groups(mix.gradation.sieve_mm, mix.gradation.pct_passing)
-    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
-    if not keep.any():
-        raise LabtoolError(f"mix '{mix_id}' has nothing coarser than {COARSE_LIMIT_MM} mm; expected a coarse fraction "
-                           "to simulate (use --d-mm for a monodisperse scene)")
-    psi = groups.psi[keep] / groups.psi[keep].sum()
-    pairs = tuple((float(d), float(p)) for d, p in zip(groups.dbar_mm[keep], psi))
-    return pairs, float(coarse_median_mm(mix.gradation.sieve_mm, mix.gradation.pct_passing))
-
-
-def _finish(obj, folder: Path, state, as_json: bool) -> None:
-    from .run import remove_run_folder
-    from .store import make_record, store_run
-
-    record = make_record(state.name, state.settings, state.geometry, state.rows, engine=state.engine,
-                         created_at=state.started_at, sessions=state.sessions, wall_s=state.wall_s)
-    store_run(obj.conn, record, "run")
-    remove_run_folder(folder)
+def _say_finished(record: dict, as_json: bool) -> None:
     _print_run(record, as_json)
-    layers = record["rows"][0]["height_mm"] / (1e3 * state.geometry["d_ref_m"])
-    if layers < 4:
-        click.echo(f"warning: the prepared sample is only {layers:.1f} grain diameters high: wall layers dominate "
-                   "phi and no core is measured; use more --grains or a smaller --mould-diameters", err=True)
+    if (warning := thin_sample_warning(record)) is not None:
+        click.echo(f"warning: {warning}", err=True)
 
 
 def _print_run(record: dict, as_json: bool) -> None:
@@ -117,48 +85,30 @@ def run_cmd(obj, grains, gyrations, pressure_kpa, angle_deg, mix_id, d_mm, sprea
       labtool dem run --grains 300 --gyrations 2 --seed 1 --json
       labtool dem run --mix 3N50 --grains 700 --pressure-kpa 600 --name 3N50-a
     """
-    from .engine import find_engine
-    from .run import create_run, work_root
-    from .scene import SceneSettings
-
     obj.command = "dem run"
-    engine = find_engine()
-    gradation, reference_d = None, None
-    if mix_id is not None:
-        gradation, reference_d = mix_coarse_fraction(obj.conn, mix_id)
-    settings = SceneSettings(grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa, angle_deg=angle_deg,
-                             d_mm=d_mm, spread=0.0 if mix_id else spread, mix=mix_id, mould_diameters=mould_diameters,
-                             friction=friction, seed=seed, ranks=ranks, period_s=period_s, gradation_mm=gradation,
-                             reference_d_mm=reference_d)
-    try:
-        settings.check()
-    except ValueError as exc:
-        raise click.UsageError(str(exc)) from exc
-    name = name or (f"{mix_id or 'mono'}-{grains}g-{pressure_kpa:g}kPa-s{seed}")
-    from .run import ranks_problem
-    from .store import _exists, run_name_problem
-
-    if (bad := run_name_problem(name)) is not None:
-        raise click.UsageError(f"--name {bad}")
-    if (bad := ranks_problem(ranks)) is not None:
+    scene = dict(grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa, angle_deg=angle_deg, mix=mix_id,
+                 d_mm=d_mm, spread=spread, mould_diameters=mould_diameters, friction=friction, seed=seed, ranks=ranks,
+                 period_s=period_s)
+    settings = new_settings(**scene)  # the options alone: a bad one is a usage error
+    if (bad := new_run_problem(settings, name or default_run_name(settings))) is not None:
         raise click.UsageError(bad)
-
-    if _exists(obj.conn, name):
-        raise LabtoolError(f"DEM run '{name}' is already stored; expected a new --name")
-    folder = create_run(work_root(_db_path(obj)), name, settings, engine)
-    _advance_and_finish(obj, folder, engine, as_json)
+    with _interrupt_message():
+        record = obj.store.run_dem(name=name, progress=progress_to_stderr, **scene)
+    _say_finished(record, as_json)
 
 
-def _advance_and_finish(obj, folder, engine, as_json):
-    from .run import advance, progress_to_stderr
+class _interrupt_message:
+    """Ctrl-C or SIGTERM during a run: say where the run is kept and how to continue; exit 130."""
 
-    try:
-        state = advance(folder, engine, progress_to_stderr)
-    except KeyboardInterrupt:
-        click.echo(f"dem: interrupted; the run is kept in {folder}; continue with 'labtool dem resume {folder.name}'",
-                   err=True)
-        sys.exit(130)
-    _finish(obj, folder, state, as_json)
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if isinstance(exc, Interrupted):
+            click.echo(f"dem: interrupted; the run is kept in {exc.folder}; continue with "
+                       f"'labtool dem resume {exc.folder.name}'", err=True)
+            sys.exit(130)
+        return False
 
 
 @dem_group.command("resume")
@@ -172,16 +122,10 @@ def resume_cmd(obj, run, as_json):
     Example:
       labtool dem resume mono-700g-600kPa-s1
     """
-    from .engine import find_engine
-    from .run import STATE, run_folder, unfinished_folders, work_root
-
     obj.command = "dem resume"
-    root = work_root(_db_path(obj))
-    folder = run_folder(root, run)
-    if not (folder / STATE).is_file():
-        pending = [p.name for p in unfinished_folders(root)]
-        raise LabtoolError(f"{folder}: no unfinished DEM run '{run}'; expected one of: {', '.join(pending) or 'none'}")
-    _advance_and_finish(obj, folder, find_engine(), as_json)
+    with _interrupt_message():
+        record = obj.store.resume_dem(run, progress=progress_to_stderr)
+    _say_finished(record, as_json)
 
 
 @dem_group.command("list")
@@ -194,33 +138,7 @@ def list_cmd(obj, as_json):
     Example:
       labtool dem list --json
     """
-    from labtool.errors import terminal_safe
-
-    from .run import load_state, unfinished_folders, work_root
-    from .store import load_run, run_ids
-
-    runs = []
-    for run_id in run_ids(obj.conn):
-        try:
-            rec = load_run(obj.conn, run_id)
-        except LabtoolError as exc:  # stored by an earlier labtool that checked less: listed, not fatal
-            runs.append({"run": run_id, "status": "invalid", "problem": exc.problems[0].message})
-            continue
-        g = rec["fit"].get("global") or {}
-        runs.append({"run": run_id, "status": "stored", "source": rec["source"], "grains": rec["settings"]["grains"],
-                     "gyrations": rec["settings"]["gyrations"], "pressure_kpa": rec["settings"]["pressure_kpa"],
-                     "mix": rec["settings"]["mix"], "seed": rec["seed"], "ranks": rec["ranks"],
-                     "wall_s": rec["wall_s"], "phi0": rec["phi"][0], "phi_final": rec["phi"][-1],
-                     "dphi_final": g.get("dphi_final"), "c": (g.get("log") or {}).get("c"),
-                     "escaped": rec["escaped"]})
-    for folder in unfinished_folders(work_root(_db_path(obj))):
-        try:
-            st = load_state(folder)
-        except LabtoolError as exc:
-            runs.append({"run": folder.name, "status": "invalid", "problem": exc.problems[0].message})
-            continue
-        runs.append({"run": st.name, "status": "unfinished", "done_gyrations": max(st.done, 0),
-                     "gyrations": st.settings["gyrations"], "grains": st.settings["grains"]})
+    runs = obj.store.dem_runs()
     if as_json:
         echo_json(runs)
         return
@@ -251,9 +169,7 @@ def show_cmd(obj, run, as_csv, as_json):
       labtool dem show mono-300g-600kPa-s1 --csv
       labtool dem show mono-700g-600kPa-s1 --json > run.json
     """
-    from .store import ROW_KEYS, load_run
-
-    rec = load_run(obj.conn, run)
+    rec = obj.store.dem_run(run)
     if as_csv:
         keys = ROW_KEYS + ("cpu_s",)
         w = csv.writer(sys.stdout, lineterminator="\n")
@@ -275,15 +191,8 @@ def import_cmd(obj, paths, as_json):
     Example:
       labtool dem import sample_data/dem
     """
-    from .store import import_run_files
-
     obj.command = "dem import"
-    files = []
-    for p in paths:
-        files.extend(sorted(p.glob("*.json")) if p.is_dir() else [p])
-    if not files:
-        raise LabtoolError(f"{paths[0]}: no .json run files; expected files written by 'labtool dem show RUN --json'")
-    ids = import_run_files(obj.conn, files)
+    ids = obj.store.import_dem_runs(paths)
     if as_json:
         echo_json({"imported": ids})
     else:
@@ -302,12 +211,8 @@ def delete_cmd(obj, run, as_json):
     Example:
       labtool dem delete mono-300g-600kPa-s1
     """
-    from labtool.errors import terminal_safe
-
-    from .store import delete_run
-
     obj.command = "dem delete"
-    kept = delete_run(obj.conn, run)
+    kept = obj.store.delete_dem_run(run)
     n, whole = kept["row_count"], kept["row_count"] == len(kept["rows"])
     if as_json:
         echo_json({"deleted": run, "rows": n, "rows_kept": len(kept["rows"])})

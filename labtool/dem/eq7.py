@@ -11,31 +11,45 @@ for l = ln(1 + t*/tau) < 10 (t*/tau up to 22,000). The run is recorded as the so
 
 from __future__ import annotations
 
-from labtool.errors import LabtoolError
+from typing import Mapping
+
+from labtool.errors import InvalidInput
 
 from .store import load_run
 
 SMALL_B = 1e-3
 """B of Eq. 7 that carries the log form c·ln(1 + t*/tau) (A = c/B) [-]."""
 
+POOL_WITH_DEM = ("eta_scale",)
+"""What a calibration pools when Eq. 7 comes from a DEM run: only eta_scale, so that the
+run's A, B and tau are held (pooling rp_a would refit what the run measured)."""
 
-def eq7_from_run(conn, run_id: str) -> tuple[list[str], dict]:
-    """(option assignments, source record) of Eq. 7 taken from DEM run ``run_id``."""
+
+def eq7_from_run(conn, run_id: str) -> tuple[dict[str, float], dict]:
+    """(model options rp_a, rp_b, rp_tau, source record) of Eq. 7 taken from DEM run ``run_id``."""
     rec = load_run(conn, run_id)
     fit = (rec["fit"].get("global") or {}).get("log")
     if fit is None:
-        raise LabtoolError(f"DEM run '{run_id}' has too few gyrations for an Eq. 7 fit; expected at least 2")
+        raise InvalidInput(f"DEM run '{run_id}' has too few gyrations for an Eq. 7 fit; expected at least 2")
     if fit["status"] != "fitted" or not fit["c"] > 0:
-        raise LabtoolError(f"DEM run '{run_id}': the log form of Eq. 7 does not fit the run (c {fit['c']:.3g}, "
+        raise InvalidInput(f"DEM run '{run_id}': the log form of Eq. 7 does not fit the run (c {fit['c']:.3g}, "
                            f"tau {fit['tau']:.3g}, {fit['status']}); expected a run that compacts")
     a, b, tau = fit["c"] / SMALL_B, SMALL_B, fit["tau"]
-    options = [f"rp_a={a!r}", f"rp_b={b!r}", f"rp_tau={tau!r}"]
+    options = {"rp_a": a, "rp_b": b, "rp_tau": tau}
     s = rec["settings"]
     source = {"kind": "dem", "run": run_id, "c": fit["c"], "a": a, "b": b, "tau": tau, "fit_rmse": fit["rmse"],
               "basis": "global phi, log form c*ln(1 + t*/tau) as Eq. 7 with B -> 0 (A = c/B)",
               "grains": s["grains"], "gyrations": s["gyrations"], "pressure_kpa": s["pressure_kpa"],
               "mix": s["mix"], "seed": s["seed"], "engine": rec["engine"]}
     return options, source
+
+
+def with_eq7_from_run(conn, run_id: str, options: Mapping[str, object]) -> tuple[dict[str, object], dict]:
+    """(model options, source) for ``predict``/``calibrate`` with Eq. 7 from DEM run
+    ``run_id``: the run's rp_a, rp_b, rp_tau under the caller's ``options``, which win on a
+    name both give."""
+    dem_options, source = eq7_from_run(conn, run_id)
+    return {**dem_options, **options}, source
 
 
 def eq7_label(source: dict | None) -> str:

@@ -25,7 +25,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput, LabtoolError
 
 from .analysis import read_dump, snapshot
 from .engine import Engine
@@ -309,3 +309,116 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def progress_to_stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C or SIGTERM: ``folder`` holds it, resumable with
+    ``labtool dem resume`` (``Store.resume_dem``)."""
+
+    def __init__(self, folder: Path):
+        super().__init__(str(folder))
+        self.folder = folder
+
+
+def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], ...], float]:
+    """The coarse (> 2.36 mm) size groups of a stored mix as (dbar mm, mass fraction) and its
+    coarse median d50c [mm]: the grains the rearrangement part needs (the finer matrix is the
+    model's continuum part). The scene scales them to its own volume-mean diameter."""
+    from labtool.model.gradation import coarse_median_mm, size_groups
+    from labtool.model.params import COARSE_LIMIT_MM
+    from labtool.store.queries import load_mix
+
+    mix = load_mix(conn, mix_id)
+    if mix.gradation is None:
+        raise InvalidInput(f"mix '{mix_id}' has no gradation; expected a mix design with a sieve analysis for --mix")
+    groups = size_groups(mix.gradation.sieve_mm, mix.gradation.pct_passing)
+    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
+    if not keep.any():
+        raise InvalidInput(f"mix '{mix_id}' has nothing coarser than {COARSE_LIMIT_MM} mm; expected a coarse fraction "
+                           "to simulate (use --d-mm for a monodisperse scene)")
+    psi = groups.psi[keep] / groups.psi[keep].sum()
+    pairs = tuple((float(d), float(p)) for d, p in zip(groups.dbar_mm[keep], psi))
+    return pairs, float(coarse_median_mm(mix.gradation.sieve_mm, mix.gradation.pct_passing))
+
+
+def new_settings(conn=None, *, mix: str | None = None, spread: float = 0.2, **scene) -> SceneSettings:
+    """The settings of a new run from the options of ``dem run`` (``scene``: grains,
+    gyrations, pressure_kpa, angle_deg, d_mm, mould_diameters, friction, seed, ranks,
+    period_s). With ``mix`` (and ``conn``) the grains are the mix's coarse fraction
+    (:func:`mix_coarse_fraction`) and ``spread`` is 0; without ``conn`` the mix's
+    gradation is left out (the option checks of :func:`new_run_problem` only)."""
+    gradation, reference_d = mix_coarse_fraction(conn, mix) if mix is not None and conn is not None else (None, None)
+    return SceneSettings(spread=0.0 if mix else spread, mix=mix, gradation_mm=gradation, reference_d_mm=reference_d,
+                         **scene)
+
+
+def default_run_name(settings: SceneSettings) -> str:
+    """A run's id when none is given: ``MIX-700g-600kPa-s1`` (``mono`` without a mix)."""
+    return f"{settings.mix or 'mono'}-{settings.grains}g-{settings.pressure_kpa:g}kPa-s{settings.seed}"
+
+
+def new_run_problem(settings: SceneSettings, name: str) -> str | None:
+    """Why a new run with these settings and this name cannot start (a bad option value, run
+    name or rank count), or None: the one check of the options of ``dem run``."""
+    try:
+        settings.check()
+    except ValueError as exc:
+        return str(exc)
+    if (bad := run_name_problem(name)) is not None:
+        return f"--name {bad}"
+    return ranks_problem(settings.ranks)
+
+
+def finish_run(conn, folder: Path, state: RunState) -> dict:
+    """Store a finished run (one transaction) and remove its work folder; its record."""
+    from .store import make_record, store_run
+
+    record = make_record(state.name, state.settings, state.geometry, state.rows, engine=state.engine,
+                         created_at=state.started_at, sessions=state.sessions, wall_s=state.wall_s)
+    store_run(conn, record, "run")
+    remove_run_folder(folder)
+    return record
+
+
+THIN_SAMPLE_LAYERS = 4
+"""A prepared sample fewer grain diameters high than this has no core: wall layers dominate."""
+
+
+def thin_sample_warning(record: dict) -> str | None:
+    """A warning when the run's prepared sample is too thin to measure a core."""
+    layers = record["rows"][0]["height_mm"] / (1e3 * record["geometry"]["d_ref_m"])
+    if layers < THIN_SAMPLE_LAYERS:
+        return (f"the prepared sample is only {layers:.1f} grain diameters high: wall layers dominate phi and no core "
+                "is measured; use more --grains or a smaller --mould-diameters")
+    return None
+
+
+def list_runs(conn, root: Path) -> list[dict]:
+    """The stored runs (status ``stored``, with their main numbers) and the unfinished ones
+    under ``root`` (``unfinished``); a run that fails the checks is listed as ``invalid``
+    with the problem, never fatal (stored by an earlier labtool that checked less)."""
+    from .store import load_run, run_ids
+
+    runs: list[dict] = []
+    for run_id in run_ids(conn):
+        try:
+            rec = load_run(conn, run_id)
+        except LabtoolError as exc:
+            runs.append({"run": run_id, "status": "invalid", "problem": exc.problems[0].message})
+            continue
+        g = rec["fit"].get("global") or {}
+        runs.append({"run": run_id, "status": "stored", "source": rec["source"], "grains": rec["settings"]["grains"],
+                     "gyrations": rec["settings"]["gyrations"], "pressure_kpa": rec["settings"]["pressure_kpa"],
+                     "mix": rec["settings"]["mix"], "seed": rec["seed"], "ranks": rec["ranks"],
+                     "wall_s": rec["wall_s"], "phi0": rec["phi"][0], "phi_final": rec["phi"][-1],
+                     "dphi_final": g.get("dphi_final"), "c": (g.get("log") or {}).get("c"),
+                     "escaped": rec["escaped"]})
+    for folder in unfinished_folders(root):
+        try:
+            st = load_state(folder)
+        except LabtoolError as exc:
+            runs.append({"run": folder.name, "status": "invalid", "problem": exc.problems[0].message})
+            continue
+        runs.append({"run": st.name, "status": "unfinished", "done_gyrations": max(st.done, 0),
+                     "gyrations": st.settings["gyrations"], "grains": st.settings["grains"]})
+    return runs

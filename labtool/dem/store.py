@@ -15,7 +15,7 @@ from datetime import datetime
 from pathlib import Path
 
 from labtool import __version__
-from labtool.errors import LabtoolError, Problem
+from labtool.errors import LabtoolError, NotFound, Problem
 from labtool.store import audit
 from labtool.store.db import transaction
 
@@ -50,7 +50,7 @@ def load_run(conn: sqlite3.Connection, run_id: str, a: float = PAPER_A) -> dict:
     row = conn.execute("SELECT * FROM dem_runs WHERE id = ?", (run_id,)).fetchone()
     if row is None:
         known = ", ".join(run_ids(conn)[:10]) or "none stored"
-        raise LabtoolError(f"no DEM run '{run_id}' in the store; expected one of: {known} ('labtool dem list')")
+        raise NotFound(f"no DEM run '{run_id}' in the store; expected one of: {known} ('labtool dem list')")
     n_rows = conn.execute("SELECT count(*) FROM dem_phi WHERE run_id = ?", (run_id,)).fetchone()[0]
     rows = [] if n_rows > MAX_GYRATIONS + 1 else [dict(r) for r in conn.execute(  # a huge run is not read whole
         "SELECT gyration, phi, phi_core, height_mm, escaped, wall_s, cpu_s FROM dem_phi WHERE run_id = ? "
@@ -84,7 +84,7 @@ def delete_run(conn: sqlite3.Connection, run_id: str) -> dict:
         row = conn.execute("SELECT * FROM dem_runs WHERE id = ?", (run_id,)).fetchone()
         if row is None:
             known = ", ".join(run_ids(conn)[:10]) or "none stored"
-            raise LabtoolError(f"no DEM run '{run_id}' in the store; expected one of: {known} ('labtool dem list')")
+            raise NotFound(f"no DEM run '{run_id}' in the store; expected one of: {known} ('labtool dem list')")
         n_rows = conn.execute("SELECT count(*) FROM dem_phi WHERE run_id = ?", (run_id,)).fetchone()[0]
         # a run has at most MAX_GYRATIONS + 1 rows; one with more (stored before the checks) is
         # kept by its first rows and row count, not read whole into memory

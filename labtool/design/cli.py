@@ -30,7 +30,7 @@ def design_cmd(obj, design_id, target_va, criteria, extrapolate, include_flagged
       labtool design 3N50D --target-va 3.5 --json
     """
     r = obj.store.design(design_id, target_va=target_va, criteria=criteria, extrapolate=extrapolate,
-                         include_flagged=include_flagged)
+                         include_flagged=include_flagged).to_json_dict()
     if as_json:
         echo_json(r)
         return

@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, NotFound
 from labtool.records import Mix
 from labtool.volumetrics import formulas as f
 
@@ -51,7 +51,7 @@ def trial_mixes(conn: sqlite3.Connection, design_id: str) -> list[Mix]:
     ids = [r[0] for r in conn.execute("SELECT id FROM mixes WHERE design_id = ? ORDER BY pb_pct, id", (design_id,))]
     if not ids:
         known = ", ".join(design_ids(conn)) or "none (give the mixes a 'Design ID' row in the mix design)"
-        raise LabtoolError(f"design '{design_id}' is not in the store; expected one of: {known}")
+        raise NotFound(f"design '{design_id}' is not in the store; expected one of: {known}")
     mixes = [load_mix(conn, i) for i in ids]
     no_pb = [m.id for m in mixes if m.pb_pct is None]
     if no_pb:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field, fields
+from typing import Iterable, Mapping
 
 GRAVITY_M_S2 = 9.81
 """Gravitational acceleration [m/s²], used in Eq. 7's time scale t* = t·sqrt(g/r)."""
@@ -269,6 +270,39 @@ def _parse_value(name: str, text: str):
         parts = [p for p in text.replace(";", ",").split(",") if p.strip()]
         return tuple(float(p) for p in parts)
     return float(text)
+
+
+def option_assignments(values: Mapping[str, object]) -> list[str]:
+    """Model options given as Python values (``{"tau_rp": 26.3, "compaction": "additive",
+    "tau_rp_poly": (-13.2, 29.0, 13.0)}``) as the ``NAME=VALUE`` strings
+    :func:`parse_option_assignments` reads, which checks them: the one reading of an option.
+    None is ``none``, a bool ``true``/``false``, a sequence comma-separated, a number exactly
+    (``repr``)."""
+    def text(value) -> str:
+        if value is None:
+            return "none"
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, str):
+            return value
+        if isinstance(value, (list, tuple)):
+            return ",".join(text(v) for v in value)
+        return repr(float(value))
+
+    return [f"{name}={text(value)}" for name, value in values.items()]
+
+
+def option_values(assignments: Iterable[str]) -> dict[str, object]:
+    """``NAME=VALUE`` strings (the CLI's ``--option``) as a mapping of option name to text,
+    for the library's ``options=``: a string without ``=`` raises ValueError listing the valid
+    names (the names and values are checked where the options are used)."""
+    out: dict[str, object] = {}
+    for item in assignments:
+        if "=" not in item:
+            raise ValueError(f"model option {item!r} is not NAME=VALUE; valid options: " + ", ".join(option_names()))
+        name, text = item.split("=", 1)
+        out[name.strip()] = text
+    return out
 
 
 def parse_option_assignments(assignments, base: ModelOptions | None = None) -> ModelOptions:

@@ -1,5 +1,5 @@
 """``labtool qc``: a production mix's control charts as text or JSON. Registered on the main
-group by labtool/cli.py; a thin layer over ``labtool.qc.qc_charts``."""
+group by labtool/cli.py; a thin layer over ``Store.qc``."""
 
 from __future__ import annotations
 
@@ -49,12 +49,10 @@ def qc_cmd(obj, mix_id, date_from, date_to, criteria, ndes, by, as_json):
       labtool qc PLANT-12.5 --json > qc.json
       labtool qc PLANT-12.5 --by lot --criteria dot-production
     """
-    from labtool.qc import qc_charts
-
     date_from, date_to = _day(date_from, "--from"), _day(date_to, "--to")
     if date_from and date_to and date_from > date_to:
         raise click.BadParameter(f"--from {date_from} is after --to {date_to}", param_hint="--from")
-    result = qc_charts(obj.conn, mix_id, criteria, date_from, date_to, ndes)
+    result = obj.store.qc(mix_id, date_from, date_to, criteria=criteria, ndes=ndes).to_json_dict()
     if as_json:
         echo_json(result)
         return

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sqlite3
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, NotFound
 from labtool.store import audit
 from labtool.store.db import begin_immediate, rollback_quietly, store_errors
 
@@ -24,7 +24,7 @@ def approve(conn: sqlite3.Connection, mix_id: str, by: str, role: str = "approve
     if role not in ROLES:
         raise LabtoolError(f"approve {mix_id}: role {role!r}; expected one of {', '.join(ROLES)}")
     if conn.execute("SELECT 1 FROM mixes WHERE id = ?", (mix_id,)).fetchone() is None:
-        raise LabtoolError(f"mix {mix_id!r} is not in the store; expected a mix id from 'labtool mixes'")
+        raise NotFound(f"mix {mix_id!r} is not in the store; expected a mix id from 'labtool mixes'")
     begin_immediate(conn)
     try:
         with store_errors(conn, "cannot record the approval"):

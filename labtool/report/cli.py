@@ -14,20 +14,13 @@ from pathlib import Path
 
 import click
 
+from labtool.dates import today
 from labtool.errors import LabtoolError
 from labtool.files import KIND_NAMES, OutputFile, removed_on_terminate, write_error
 from labtool.output import echo_json
 
 LAB_ENV = "LABTOOL_LAB_NAME"
 DEFAULT_ALL_DIR = "reports"
-
-
-def today() -> str:
-    """The date printed on a sheet: SOURCE_DATE_EPOCH (reproducible builds) if set, else today."""
-    epoch = os.environ.get("SOURCE_DATE_EPOCH")
-    if epoch:
-        return dt.datetime.fromtimestamp(int(epoch), tz=dt.timezone.utc).date().isoformat()
-    return dt.date.today().isoformat()
 
 
 def _date(value: str | None) -> str:
@@ -285,29 +278,14 @@ def export_cmd(obj, mix_id, design_id, target_va, output, criteria, ndes, lab, d
       labtool export 3N50 -o 3N50.xlsx
       labtool export --design 3N50D -o 3N50D.xlsx
     """
-    from labtool.report.export import write_design_workbook, write_workbook
-    from labtool.report.sheet import mix_sheet
-    from labtool.store.db import db_file
-    from labtool.store.ids import resolve_id
-
     if (mix_id is None) == (design_id is None):
         raise click.UsageError("give MIX or --design ID (one of them)")
     if output.suffix.lower() != ".xlsx":
         raise click.BadParameter(f"{output}: expected a .xlsx file name", param_hint="-o")
-    if design_id is not None:
-        from labtool.report.design_sheet import design_sheet
-
-        design_id = resolve_id(obj.conn, design_id, "design")
-        sheet, write, what = (design_sheet(obj.conn, design_id, criteria=criteria, lab=lab, date=_date(date_text),
-                                           target_va=target_va), write_design_workbook, f"design {design_id}")
-    else:
-        mix_id = resolve_id(obj.conn, mix_id, "mix")
-        sheet, write, what = (mix_sheet(obj.conn, mix_id, criteria=criteria, lab=lab, date=_date(date_text), ndes=ndes,
-                                        specimens="all"), write_workbook, f"mix {mix_id}")
-    output.parent.mkdir(parents=True, exist_ok=True)
-    with removed_on_terminate(), OutputFile(output, "xlsx", force=force, store=db_file(obj.conn)) as tmp:
-        write(sheet, tmp)
-    click.echo(f"{output}: workbook of {what}")
+    with removed_on_terminate():
+        written = obj.store.export(mix_id, output, design=design_id, target_va=target_va, criteria=criteria, ndes=ndes,
+                                   lab=lab, date=_date(date_text), force=force)
+    click.echo(f"{output}: workbook of {written.kind} {written.id}")
 
 
 

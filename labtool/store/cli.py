@@ -56,10 +56,9 @@ def backup(obj, path, force, as_json):
       labtool backup backups/labtool-2026-05-01.db
     """
     from labtool.files import removed_on_terminate
-    from labtool.store.maintenance import backup as do_backup
 
     with removed_on_terminate():
-        summary = do_backup(obj.conn, path, force=force)
+        summary = obj.store.backup(path, force=force)
     if as_json:
         echo_json(summary)
         return
@@ -230,11 +229,9 @@ def restore_backup(obj, backup_file, as_json):
       labtool restore-backup backups/labtool-2026-05-01.db
     """
     from labtool.files import removed_on_terminate
-    from labtool.store.db import resolve_db_path
-    from labtool.store.maintenance import restore_backup as do_restore
 
     with removed_on_terminate():
-        result = do_restore(resolve_db_path(obj.db), backup_file)
+        result = obj.restore_backup(backup_file)
     if as_json:
         echo_json(result)
     else:

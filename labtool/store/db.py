@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from labtool.errors import LabtoolError, Problem
+from labtool.errors import Problem, StoreError
 
 SCHEMA_PACKAGE = "labtool.schemas"
 DEFAULT_DB_PATH = "labtool.db"
@@ -100,17 +100,17 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True, c
         Apply the schema migrations the store lacks.
     create : bool
         Make a new store when the file does not exist; when false, a missing file is a
-        LabtoolError (a mistyped path is not quietly made into an empty store).
+        StoreError (a mistyped path is not quietly made into an empty store).
     """
     path = resolve_db_path(db_path)
     if not create and not path.exists():
-        raise LabtoolError([Problem(str(path), f"no labtool store here; {MISSING_STORE_HINT}")])
+        raise StoreError([Problem(str(path), f"no labtool store here; {MISSING_STORE_HINT}")])
     if migrate:
         schema_files()  # a broken installation fails here, before it makes an empty store file
     if path.exists() and path.is_dir():
-        raise LabtoolError(f"{path}: is a folder; expected a labtool store file (--db PATH)")
+        raise StoreError(f"{path}: is a folder; expected a labtool store file (--db PATH)")
     if not path.parent.exists():
-        raise LabtoolError(f"{path}: folder {path.parent} does not exist; expected a writable folder for the store")
+        raise StoreError(f"{path}: folder {path.parent} does not exist; expected a writable folder for the store")
     try:
         conn = sqlite3.connect(path, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000)
     except sqlite3.Error as exc:
@@ -128,7 +128,7 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True, c
         conn.close()
         if _kind(exc) in ("readonly", "full", "cantopen", "ioerr"):
             raise store_error(path, exc, "cannot open the store") from exc
-        raise LabtoolError(f"{path}: cannot open as a labtool store ({exc}); expected an SQLite file made by labtool") from exc
+        raise StoreError(f"{path}: cannot open as a labtool store ({exc}); expected an SQLite file made by labtool") from exc
     if migrate:
         try:
             migrate_schema(conn, path)
@@ -144,7 +144,7 @@ def _refuse_foreign(conn: sqlite3.Connection, path: Path) -> None:
     names = _retry_busy(lambda: [r[0] for r in conn.execute("SELECT name FROM sqlite_master ORDER BY rowid")])
     if names and not LABTOOL_TABLES & set(names):
         shown = ", ".join(_short(n) for n in names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
-        raise LabtoolError([Problem(str(path), f"is an SQLite file of another program ({shown}; none of labtool's "
+        raise StoreError([Problem(str(path), f"is an SQLite file of another program ({shown}; none of labtool's "
                                     "tables); expected a labtool store or a new file (nothing was changed)")])
 
 
@@ -193,8 +193,8 @@ def _kind(exc: BaseException) -> str | None:
     return None
 
 
-def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write to the store") -> LabtoolError:
-    """A LabtoolError naming the store file and what the user can do about ``exc``."""
+def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write to the store") -> StoreError:
+    """A StoreError naming the store file and what the user can do about ``exc``."""
     kind = _kind(exc)
     folder = Path(str(path)).parent if str(path) not in ("", ":memory:") else Path(".")
     if kind in ("cantopen", "ioerr") and not _writable(Path(str(path)), folder):
@@ -209,7 +209,7 @@ def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write
         "busy": "another labtool process kept the store busy for too long; expected it to finish (retry the command)",
         "corrupt": "the store file is damaged; expected an intact SQLite file (restore the last 'labtool backup')",
     }.get(kind, "expected a working labtool store")
-    return LabtoolError([Problem(str(path), f"{doing} ({exc}); {hint}")])
+    return StoreError([Problem(str(path), f"{doing} ({exc}); {hint}")])
 
 
 def _writable(path: Path, folder: Path) -> bool:
@@ -222,7 +222,7 @@ def _writable(path: Path, folder: Path) -> bool:
 @contextmanager
 def store_errors(conn_or_path, doing: str = "cannot write to the store") -> Iterator[None]:
     """Turn SQLite failures the user can act on (read-only, disk full, busy, damaged) into a
-    LabtoolError naming the store; other SQLite errors pass through unchanged."""
+    StoreError naming the store; other SQLite errors pass through unchanged."""
     try:
         yield
     except sqlite3.Error as exc:
@@ -250,7 +250,7 @@ def _retry_busy(fn, budget_s: float = BUSY_RETRY_SECONDS):
 
 def begin_immediate(conn: sqlite3.Connection) -> None:
     """Start a write transaction, waiting (busy timeout, then retries) for other writers.
-    Raises a LabtoolError naming the store if it stays busy or cannot be written."""
+    Raises a StoreError naming the store if it stays busy or cannot be written."""
     with store_errors(conn, "cannot start a write transaction"):
         _retry_busy(lambda: conn.execute("BEGIN IMMEDIATE"))
 
@@ -281,7 +281,7 @@ def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store", *, upto
     with store_errors(path, "cannot read the store's schema version"):
         current = version_now()
     if current > len(files):
-        raise LabtoolError(
+        raise StoreError(
             f"{path}: store schema version {current} is newer than this labtool knows ({len(files)}); "
             "expected a store made by this or an older version (upgrade labtool)"
         )
@@ -304,7 +304,7 @@ def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store", *, upto
             conn.execute("COMMIT")
         except sqlite3.Error as exc:
             rollback_quietly(conn)
-            raise LabtoolError(f"{path}: cannot apply schema {sql_path.name} ({exc}); expected a writable store") from exc
+            raise StoreError(f"{path}: cannot apply schema {sql_path.name} ({exc}); expected a writable store") from exc
         except BaseException:
             rollback_quietly(conn)
             raise
@@ -341,7 +341,7 @@ def _strip_comments(sql: str) -> str:
 @contextmanager
 def transaction(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     """One write transaction: everything inside commits together or not at all. Busy stores
-    are waited for; read-only, full or failing disks become a LabtoolError naming the store."""
+    are waited for; read-only, full or failing disks become a StoreError naming the store."""
     begin_immediate(conn)
     try:
         with store_errors(conn):
@@ -402,7 +402,7 @@ def _raise_for_signal(signum: int):
 def query_time_limit(conn: sqlite3.Connection, what: str, seconds: float | None = None) -> Iterator[None]:
     """Inside the block, each statement on ``conn`` may run ``seconds`` (default
     :data:`QUERY_TIME_LIMIT_S`) from its start; a longer one is stopped (SQLite's progress
-    handler) and becomes a LabtoolError naming ``what``. Ctrl-C, SIGTERM and SIGHUP stop a
+    handler) and becomes a StoreError naming ``what``. Ctrl-C, SIGTERM and SIGHUP stop a
     running statement too (Python alone would wait for it to return) and end the command as
     they would anywhere else (KeyboardInterrupt, or SystemExit 128 + signal)."""
     limit = QUERY_TIME_LIMIT_S if seconds is None else float(seconds)
@@ -434,7 +434,7 @@ def query_time_limit(conn: sqlite3.Connection, what: str, seconds: float | None 
             _raise_for_signal(state["signal"])
         if not isinstance(exc, sqlite3.OperationalError) or "interrupted" not in str(exc):
             raise
-        raise LabtoolError([Problem(what, f"a query ran longer than {limit:g} s and was stopped; expected the SQL of "
+        raise StoreError([Problem(what, f"a query ran longer than {limit:g} s and was stopped; expected the SQL of "
                                     "a labtool store, which ends in seconds (nothing was changed)")]) from exc
     finally:
         conn.set_progress_handler(None, 0)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import difflib
 import sqlite3
 
-from labtool.errors import LabtoolError
+from labtool.errors import NotFound
 
 QUERIES = {
     "specimen": "SELECT id FROM specimens",
@@ -17,7 +17,7 @@ QUERIES = {
 LISTS = {"specimen": "labtool specimens", "mix": "labtool mixes", "design": "labtool mixes --json (design_id)"}
 
 
-class UnknownId(LabtoolError):
+class UnknownId(NotFound):
     """An id that is not stored; ``suggestions``: the nearest stored ids (may be empty)."""
 
     def __init__(self, message: str, suggestions: list[str]):
@@ -56,7 +56,7 @@ def resolve(conn: sqlite3.Connection, text: str, kinds: tuple[str, ...] = ("spec
 
     Raises
     ------
-    LabtoolError
+    UnknownId (a NotFound)
         No id matches (or several match ignoring case); the message names the nearest ids.
     """
     every = {kind: candidates(conn, kind) for kind in kinds}

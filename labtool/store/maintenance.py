@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from labtool.errors import LabtoolError, Problem
+from labtool.errors import LabtoolError, NotFound, Problem
 from labtool.files import SQLITE_HEADER, OutputFile, write_error
 from labtool.importers.parsed import OPTIONAL_MIX_FIELDS, OPTIONAL_SPECIMEN_FIELDS, content_hash
 from labtool.store.db import (describe_difference, latest_schema_version, query_time_limit, rollback_quietly, schema_differences,
@@ -104,7 +104,7 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
 
     store, backup_file = Path(store), Path(backup_file)
     if not backup_file.is_file():
-        raise LabtoolError(f"{backup_file}: no such file; expected a backup written by 'labtool backup'")
+        raise NotFound(f"{backup_file}: no such file; expected a backup written by 'labtool backup'")
     if store_file_role(backup_file, store) is not None:
         raise LabtoolError(f"{backup_file}: is the store itself or one of its -wal/-shm files; expected a backup file")
     pending = _pending_changes(backup_file)

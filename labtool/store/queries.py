@@ -9,7 +9,7 @@ import sqlite3
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, NotFound
 from labtool.records import Gradation, Mix, SpecimenCurve, incomplete_sentence, natural_sorted
 from labtool.volumetrics.density import density_curve
 
@@ -94,7 +94,7 @@ def load_mix(conn: sqlite3.Connection, mix_id: str) -> Mix:
     row = conn.execute("SELECT * FROM mixes WHERE id = ?", (mix_id,)).fetchone()
     if row is None:
         known = ", ".join(mix_ids(conn)) or "none"
-        raise LabtoolError(f"mix '{mix_id}' is not in the store; expected one of: {known}")
+        raise NotFound(f"mix '{mix_id}' is not in the store; expected one of: {known}")
     sieves = conn.execute("SELECT sieve_mm, pct_passing FROM gradations WHERE mix_id = ? ORDER BY sieve_mm DESC", (mix_id,)).fetchall()
     gradation = Gradation(tuple(s[0] for s in sieves), tuple(s[1] for s in sieves)) if sieves else None
     return Mix(
@@ -143,7 +143,7 @@ def load_curve(conn: sqlite3.Connection, specimen_id: str, gmm: float | None = N
         "SELECT s.*, b.gmb, b.absorption_pct FROM specimens s LEFT JOIN gmb_results b ON b.specimen_id = s.id WHERE s.id = ?",
         (specimen_id,)).fetchone()
     if row is None:
-        raise LabtoolError(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
+        raise NotFound(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
     g = conn.execute("SELECT n, height_mm, pct_gmm_reported FROM gyrations WHERE specimen_id = ? ORDER BY n", (specimen_id,)).fetchall()
     if gmm is None:
         gmm = mix_gmm(conn, row["mix_id"]) if own_rice_only else specimen_gmm(conn, row["mix_id"])[0]

@@ -15,7 +15,7 @@ import json
 import sqlite3
 
 from labtool import __version__
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, NotFound
 from labtool.store import audit
 from labtool.store.db import transaction
 from labtool.store.imports import _snapshot
@@ -70,7 +70,7 @@ def restore(conn: sqlite3.Connection, superseded_id: int, *, command: str | None
     with transaction(conn):
         sup = conn.execute("SELECT * FROM superseded WHERE id = ?", (superseded_id,)).fetchone()
         if sup is None:
-            raise LabtoolError(f"superseded record #{superseded_id} is not in the store; expected a number from "
+            raise NotFound(f"superseded record #{superseded_id} is not in the store; expected a number from "
                                "'labtool history ID' (the 'superseded #N' of a replace)")
         entity, key = sup["entity"], sup["entity_id"]
         snap = json.loads(sup["snapshot"])

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sqlite3
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, NotFound
 from labtool.importers.limits import SSD_ABSORPTION_LIMIT_PCT
 from labtool.records import SpecimenCurve, incomplete_sentence
 from labtool.store import audit
@@ -29,7 +29,7 @@ EXCLUDED, INCOMPLETE, NO_GMB, ABSORPTION = "excluded", "incomplete", "no measure
 def _specimen_mix(conn: sqlite3.Connection, specimen_id: str) -> str:
     row = conn.execute("SELECT mix_id FROM specimens WHERE id = ?", (specimen_id,)).fetchone()
     if row is None:
-        raise LabtoolError(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
+        raise NotFound(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
     return row[0]
 
 
