@@ -935,6 +935,42 @@ class Store:
 
         return include(self.conn, specimen)
 
+    # ---- corrections (every one audited, every removed record kept; docs/store.md) -----
+
+    def rename(self, specimen: str, new_id: str) -> dict:
+        """Give a specimen imported under a wrong id its right id, with its gyrations, Gmb and
+        exclusion; the old record is kept (:meth:`restore` undoes it)."""
+        from labtool.store.correct import rename_specimen
+
+        return rename_specimen(self.conn, specimen, new_id)
+
+    def delete(self, target: str, *, reason: str, rice: str | None = None, gmb: bool = False) -> dict:
+        """Delete a specimen (with its Gmb), a mix without specimens (with its Rice results),
+        one Rice result of mix ``target`` (``rice``: its sample) or a specimen's Gmb (``gmb``);
+        what is deleted is kept as superseded (:meth:`restore` puts it back)."""
+        from labtool.store.correct import delete
+
+        if rice is not None and gmb:
+            raise InvalidInput(f"delete {target}: give rice or gmb, not both")
+        return delete(self.conn, target, reason, rice=rice, gmb=gmb)
+
+    def restore(self, record: str | None = None, *, superseded: int | None = None) -> dict:
+        """Put back the newest superseded version of mix or specimen ``record``, or exactly
+        superseded version ``superseded`` (the N of "superseded #N" in :meth:`history`); the
+        record it replaces is kept as superseded in turn."""
+        from labtool.store.restore import latest_superseded, restore
+
+        if (record is None) == (superseded is None):
+            raise InvalidInput("restore: give a mix or specimen id, or superseded=N (one of them)")
+        return restore(self.conn, latest_superseded(self.conn, record) if superseded is None else superseded)
+
+    def approve(self, mix: str, by: str, role: str = "approved") -> dict:
+        """Record that ``by`` reviewed (``role="reviewed"``) or approved the sheet of ``mix``
+        (audited, dated UTC); the mix's sheets print the latest reviewer and approver."""
+        from labtool.report.approvals import approve
+
+        return approve(self.conn, mix, by, role)
+
     # ---- report -----------------------------------------------------------------------
 
     def report(self, mix: str | None = None, path: str | os.PathLike | None = None, *, specimen: str | None = None,
@@ -1234,7 +1270,7 @@ def restore_backup(store: str | os.PathLike, backup_file: str | os.PathLike) -> 
     a copy of the backup is migrated and checked first, and only a good one replaces the store,
     which is saved beside it as ``STORE.replaced-UTCTIME.db``; recorded in the history
     (docs/store.md). A function of the path, not of an open :class:`Store`: it restores onto
-    a store too damaged to open.
+    a store this labtool cannot open (a newer schema, say), or where there is none.
 
     Returns
     -------

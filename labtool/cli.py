@@ -50,7 +50,7 @@ class Context:
 
     def restore_backup(self, backup_file: Path) -> dict:
         """``labtool.api.restore_backup`` onto the --db store, which is not opened first: a
-        restore must work on a store too damaged to open."""
+        restore must work on a store this labtool cannot open, or where there is none."""
         return restore_backup(resolve_db_path(self.db), backup_file)
 
     @property

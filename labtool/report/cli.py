@@ -305,9 +305,7 @@ def approve_cmd(obj, mix_id, by, role, as_json):
       labtool approve 20RAP --by "A. Engineer"
       labtool approve 20RAP --by "B. Reviewer" --as reviewed
     """
-    from labtool.report.approvals import approve
-
-    done = approve(obj.conn, mix_id, by, role)
+    done = obj.store.approve(mix_id, by, role)
     if as_json:
         echo_json(done)
     else:

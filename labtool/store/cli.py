@@ -146,14 +146,9 @@ def restore(obj, record_id, superseded_id, as_json):
       labtool restore 3N50-1          # the newest superseded version
       labtool restore --superseded 4
     """
-    from labtool.store.restore import latest_superseded, restore as do_restore
-
     if (record_id is None) == (superseded_id is None):
         raise click.UsageError("give a mix or specimen id, or --superseded N")
-    conn = obj.conn
-    if superseded_id is None:
-        superseded_id = latest_superseded(conn, record_id)
-    result = do_restore(conn, superseded_id)
+    result = obj.store.restore(record_id, superseded=superseded_id)
     if as_json:
         echo_json(result)
         return
@@ -174,9 +169,7 @@ def rename(obj, specimen, new_id, as_json):
     Example:
       labtool rename 3n50-1 3N50-1
     """
-    from labtool.store.correct import rename_specimen
-
-    result = rename_specimen(obj.conn, specimen, new_id)
+    result = obj.store.rename(specimen, new_id)
     if as_json:
         echo_json(result)
         return
@@ -201,11 +194,9 @@ def delete(obj, target, reason, rice, gmb, as_json):
       labtool delete 3N50-9 --reason "compacted from the wrong bag"
       labtool delete 3N50 --rice 2 --reason "bowl not de-aired"
     """
-    from labtool.store.correct import delete as do_delete
-
     if rice is not None and gmb:
         raise click.UsageError("give --rice or --gmb, not both")
-    result = do_delete(obj.conn, target, reason, rice=rice, gmb=gmb)
+    result = obj.store.delete(target, reason=reason, rice=rice, gmb=gmb)
     if as_json:
         echo_json(result)
         return

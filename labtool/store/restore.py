@@ -53,7 +53,7 @@ def latest_superseded(conn: sqlite3.Connection, record_id: str) -> int:
         row = conn.execute("SELECT max(id) FROM superseded WHERE entity = ? AND entity_id = ?", (entity, record_id)).fetchone()
         if row[0] is not None:
             return row[0]
-    raise LabtoolError(f"'{record_id}' has no superseded version in the store; expected a mix or specimen replaced "
+    raise NotFound(f"'{record_id}' has no superseded version in the store; expected a mix or specimen replaced "
                        "by 'labtool import --replace' (see 'labtool history ID')")
 
 
