@@ -10,8 +10,13 @@ line is a thin layer over these methods (docs/api.md has a walk-through)::
     store.curves(specimen="3N50-1")          # DataFrame, one row per gyration
 
 Units are in the column names (``height_mm``, ``pct_gmm`` in percent of Gmm, ``phi_mix``
-dimensionless). Nothing here writes outside labtool's own transactions; pandas is imported
-only by the methods that return DataFrames.
+dimensionless). Nothing here writes outside labtool's own transactions.
+
+Imports are deferred here, at the library's entry point: a Store method imports the
+subsystem it drives (calibration, DEM, sheets, QC) when it is first called, and pandas loads
+with the first table (``labtool.frames.pandas``), so that ``labtool import`` does not pay
+for scipy, matplotlib, WeasyPrint and pandas (bench/import_cost.py; docs/data-flow.md
+"Layers").
 """
 
 from __future__ import annotations

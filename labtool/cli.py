@@ -7,9 +7,12 @@ the input is bad or a command fails (one line per problem:
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
+import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
 
@@ -91,7 +94,11 @@ LAZY_COMMANDS = {
 
 class LabtoolGroup(click.Group):
     """Turns LabtoolError into exit 1 with one line per problem, and any other failure into
-    one line (set LABTOOL_DEBUG=1 for the traceback). Loads LAZY_COMMANDS on first use."""
+    one line (set LABTOOL_DEBUG=1 for the traceback). Loads LAZY_COMMANDS on first use.
+
+    Like the Store's methods, the commands here import the library code they drive inside the
+    command: importing the importers, numpy and the records with the group would cost every
+    command (``labtool --help``, ``check``, ``backup``) about 0.3 s of CPU (bench/import_cost.py)."""
 
     def list_commands(self, ctx):
         return sorted(set(super().list_commands(ctx)) | set(LAZY_COMMANDS))
@@ -99,8 +106,6 @@ class LabtoolGroup(click.Group):
     def get_command(self, ctx, name):
         command = super().get_command(ctx, name)
         if command is None and name in LAZY_COMMANDS:
-            import importlib
-
             module, attr = LAZY_COMMANDS[name]
             command = getattr(importlib.import_module(module), attr)
             self.add_command(command, name)
@@ -233,9 +238,6 @@ def _seconds(value: float, which: str) -> float:
 
 
 def _watch(obj, folder: Path, interval: float, quiet_s: float, options: dict) -> None:
-    import signal
-    import threading
-
     from labtool.store.watch import watch_folder
 
     stop = threading.Event()  # Ctrl+C or SIGTERM: the file being imported is finished, then the watch ends

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 from pathlib import PurePath
+
+from labtool.errors import LabtoolError
 
 
 
@@ -27,8 +30,6 @@ def echo_json(data) -> None:
     try:
         text = json.dumps(data, indent=2, default=_json_default, allow_nan=False)
     except ValueError:
-        from labtool.errors import LabtoolError
-
         where = _non_finite(json.loads(json.dumps(data, default=_json_default)), "")
         raise LabtoolError(f"the result holds a non-finite number at {where or 'the top level'}, which JSON "
                            "cannot carry; nothing was printed") from None
@@ -37,8 +38,6 @@ def echo_json(data) -> None:
 
 def _non_finite(value, path: str) -> str | None:
     """The key path (``curve.phi[533]``) of the first NaN or infinity in ``value``."""
-    import math
-
     if isinstance(value, float) and not math.isfinite(value):
         return path
     items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()

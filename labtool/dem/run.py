@@ -26,11 +26,15 @@ from pathlib import Path
 from typing import Callable
 
 from labtool.errors import InvalidInput, LabtoolError
+from labtool.model.gradation import coarse_median_mm, size_groups
+from labtool.model.params import COARSE_LIMIT_MM
+from labtool.store.queries import load_mix
 
 from .analysis import read_dump, snapshot
 from .engine import Engine
 from .scene import SceneSettings, build, input_script
-from .store import MAX_RUN_FILE_BYTES, normal_rows, run_name_problem, run_problems
+from .store import (MAX_RUN_FILE_BYTES, load_run, make_record, normal_rows, run_ids, run_name_problem, run_problems,
+                    store_run)
 
 STATE = "state.json"
 _STATE_KEYS = ("name", "settings", "geometry", "engine", "started_at", "centre_z_m", "wall_s", "cpu_s", "sessions", "rows")
@@ -324,10 +328,6 @@ def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], .
     """The coarse (> 2.36 mm) size groups of a stored mix as (dbar mm, mass fraction) and its
     coarse median d50c [mm]: the grains the rearrangement part needs (the finer matrix is the
     model's continuum part). The scene scales them to its own volume-mean diameter."""
-    from labtool.model.gradation import coarse_median_mm, size_groups
-    from labtool.model.params import COARSE_LIMIT_MM
-    from labtool.store.queries import load_mix
-
     mix = load_mix(conn, mix_id)
     if mix.gradation is None:
         raise InvalidInput(f"mix '{mix_id}' has no gradation; expected a mix design with a sieve analysis for --mix")
@@ -371,8 +371,6 @@ def new_run_problem(settings: SceneSettings, name: str) -> str | None:
 
 def finish_run(conn, folder: Path, state: RunState) -> dict:
     """Store a finished run (one transaction) and remove its work folder; its record."""
-    from .store import make_record, store_run
-
     record = make_record(state.name, state.settings, state.geometry, state.rows, engine=state.engine,
                          created_at=state.started_at, sessions=state.sessions, wall_s=state.wall_s)
     store_run(conn, record, "run")
@@ -397,8 +395,6 @@ def list_runs(conn, root: Path) -> list[dict]:
     """The stored runs (status ``stored``, with their main numbers) and the unfinished ones
     under ``root`` (``unfinished``); a run that fails the checks is listed as ``invalid``
     with the problem, never fatal (stored by an earlier labtool that checked less)."""
-    from .store import load_run, run_ids
-
     runs: list[dict] = []
     for run_id in run_ids(conn):
         try:

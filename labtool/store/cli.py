@@ -11,7 +11,9 @@ from pathlib import Path
 import click
 
 from labtool.errors import LabtoolError, Problem, terminal_safe
+from labtool.files import removed_on_terminate
 from labtool.output import echo_json
+from labtool.store.audit import describe
 
 
 @click.command("history")
@@ -30,8 +32,6 @@ def history(obj, target, as_json):
       labtool history 3N50-1
       labtool history 3N50 --json
     """
-    from labtool.store.audit import describe
-
     entries = obj.store.history(target)
     if as_json:
         echo_json(entries)
@@ -55,8 +55,6 @@ def backup(obj, path, force, as_json):
     Example:
       labtool backup backups/labtool-2026-05-01.db
     """
-    from labtool.files import removed_on_terminate
-
     with removed_on_terminate():
         summary = obj.store.backup(path, force=force)
     if as_json:
@@ -219,8 +217,6 @@ def restore_backup(obj, backup_file, as_json):
     Example:
       labtool restore-backup backups/labtool-2026-05-01.db
     """
-    from labtool.files import removed_on_terminate
-
     with removed_on_terminate():
         result = obj.restore_backup(backup_file)
     if as_json:
