@@ -422,7 +422,7 @@ def open_store(path: str | os.PathLike | None = None, *, create: bool = False) -
 
     Raises
     ------
-    labtool.errors.LabtoolError
+    labtool.errors.StoreError
         No store at ``path`` (and ``create`` is false), a folder, an unreadable file or a
         store newer than this labtool.
     """
@@ -492,8 +492,8 @@ class Store:
 
         Raises
         ------
-        labtool.errors.LabtoolError
-            One problem per bad value, naming file, sheet, row and column.
+        labtool.errors.InvalidInput
+            One problem per bad value, naming file, sheet, row and column (``ImportFailed``), or a path that does not exist.
         """
         from labtool.importers import limits
         from labtool.store.imports import import_files
@@ -540,7 +540,7 @@ class Store:
         reason given to ``exclude``, or None), qc_gmm [-] and qc_gmm_source: the Gmm the
         specimen is judged against in production QC and where it comes from (``own``,
         ``day``, ``earlier``, ``design``; ``labtool.qc.gmm``, default window), while gmm and
-        the %Gmm columns use the mix's Gmm. Raises LabtoolError for an unknown mix.
+        the %Gmm columns use the mix's Gmm. Raises NotFound for an unknown mix.
         """
         mix = self._id(mix, 'mix')
         import json
@@ -589,7 +589,7 @@ class Store:
 
     def curve(self, specimen: str) -> Curve:
         """One specimen's curve, recomputed from its stored heights and gravities (AASHTO
-        T 312 correction; docs/volumetrics.md). Raises LabtoolError for an unknown id."""
+        T 312 correction; docs/volumetrics.md). Raises NotFound for an unknown id."""
         specimen = self._id(specimen)
         from labtool.store.queries import load_curve
 
@@ -610,6 +610,13 @@ class Store:
         pandas.DataFrame
             specimen, mix, gyration, height_mm [mm], gmb_est [-], pct_gmm [% of Gmm],
             phi_mix [-]; ordered by mix, specimen and gyration.
+
+        Raises
+        ------
+        NotFound
+            Unknown mix or specimen (as :meth:`predict` raises for the same id).
+        InvalidInput
+            Both ``mix`` and ``specimen``.
         """
         mix, specimen = self._id(mix, 'mix'), self._id(specimen)
         from labtool.store.queries import load_mix, specimen_rows

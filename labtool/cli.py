@@ -51,6 +51,13 @@ class Context:
             self._store = open_store(self.db, create=self.command in CREATING_COMMANDS)
         return self._store
 
+    def close(self) -> None:
+        """Close the store when the command is done (its -wal and -shm files go with the last
+        connection)."""
+        if self._store is not None:
+            self._store.close()
+            self._store = None
+
     def restore_backup(self, backup_file: Path) -> dict:
         """``labtool.api.restore_backup`` onto the --db store, which is not opened first: a
         restore must work on a store this labtool cannot open, or where there is none."""
@@ -145,6 +152,7 @@ def cli(ctx, db):
       labtool curve 3N50-1 --csv
     """
     ctx.obj = Context(db, ctx.invoked_subcommand)
+    ctx.call_on_close(ctx.obj.close)
 
 
 @cli.command("import")

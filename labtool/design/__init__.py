@@ -9,6 +9,7 @@ Library functions (the CLI's ``labtool design`` and ``report --design`` call the
 - ``design_ids(conn) -> list[str]``, ``json_ready(result) -> dict``
 """
 
-from labtool.design.series import DEFAULT_TARGET_VA_PCT, design_ids, design_series, json_ready
+from labtool.design.series import DEFAULT_TARGET_VA_PCT, design_series, json_ready
+from labtool.store.trials import design_ids
 
 __all__ = ["DEFAULT_TARGET_VA_PCT", "design_ids", "design_series", "json_ready"]

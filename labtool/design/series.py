@@ -23,8 +23,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from labtool.errors import LabtoolError, NotFound
+from labtool.errors import LabtoolError
 from labtool.records import Mix
+from labtool.store.trials import trial_gmm, trial_mixes
 from labtool.volumetrics import formulas as f
 
 PROPERTIES = ("va", "vma", "vfa", "pct_gmm_nini", "pct_gmm_nmax", "dp", "gmb")
@@ -37,47 +38,6 @@ MAX_EXTRAPOLATION_PB_PCT = 0.5
 """How far beyond the trials' Pb range ``extrapolate`` may read the fit [% of mix mass]: one
 usual trial step (AASHTO R 35 spaces trials 0.5 % apart). Farther, the fitted curve says
 nothing about the mix, and the optimum is refused (docs/design.md)."""
-
-
-def design_ids(conn: sqlite3.Connection) -> list[str]:
-    return [r[0] for r in conn.execute("SELECT DISTINCT design_id FROM mixes WHERE design_id IS NOT NULL ORDER BY design_id")]
-
-
-def trial_mixes(conn: sqlite3.Connection, design_id: str) -> list[Mix]:
-    """The design's trial mixes by increasing Pb; refuses an unknown design or a trial
-    without Pb."""
-    from labtool.store.queries import load_mix
-
-    ids = [r[0] for r in conn.execute("SELECT id FROM mixes WHERE design_id = ? ORDER BY pb_pct, id", (design_id,))]
-    if not ids:
-        known = ", ".join(design_ids(conn)) or "none (give the mixes a 'Design ID' row in the mix design)"
-        raise NotFound(f"design '{design_id}' is not in the store; expected one of: {known}")
-    mixes = [load_mix(conn, i) for i in ids]
-    no_pb = [m.id for m in mixes if m.pb_pct is None]
-    if no_pb:
-        raise LabtoolError(f"design {design_id}: trial mix {', '.join(no_pb)} has no Pb; expected each trial's binder content")
-    ndes = {m.ndes for m in mixes}
-    if len(ndes) > 1:
-        raise LabtoolError(f"design {design_id}: the trials have different Ndes ({', '.join(str(n) for n in sorted(ndes, key=str))}); "
-                           "expected one design gyration level for the whole series")
-    return mixes
-
-
-def trial_gmm(mix: Mix, trials: list[Mix]) -> tuple[float | None, str]:
-    """(Gmm, where it came from) of one trial of a series."""
-    if mix.gmm is not None:
-        return mix.gmm, "Rice test of this trial"
-    if mix.gb is None:
-        return None, "no Rice test and no Gb to carry Gse from another trial"
-    if mix.gse is not None:
-        return f.gmm_at_binder_content(mix.pb_pct, mix.gse, mix.gb), f"from this trial's Gse {mix.gse:.3f}"
-    tested = [t for t in trials if t.gmm is not None and t.gb is not None]
-    if not tested:
-        return None, "no trial of the series has a Rice test"
-    ref = min(tested, key=lambda t: (abs(t.pb_pct - mix.pb_pct), t.pb_pct))
-    gse = f.effective_gravity(ref.gmm, ref.pb_pct, ref.gb)
-    return (f.gmm_at_binder_content(mix.pb_pct, gse, mix.gb),
-            f"Gse {gse:.3f} of trial {ref.id} (Rice at Pb {ref.pb_pct:g} %) carried to Pb {mix.pb_pct:g} %")
 
 
 def _fit_kind(x: np.ndarray, y: np.ndarray) -> tuple[str, np.ndarray | None]:

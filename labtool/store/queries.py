@@ -41,7 +41,7 @@ def specimen_gmm(conn: sqlite3.Connection, mix_id: str) -> tuple[float | None, s
 
     The mean of the mix's Rice results (AASHTO T 209); for a trial of a design series (a mix
     with a Design ID) without a Rice result of its own, the design rule of
-    ``labtool.design.series.trial_gmm`` (its own Gse, else the Gse of the series' trial with a
+    ``labtool.store.trials.trial_gmm`` (its own Gse, else the Gse of the series' trial with a
     Rice test nearest in Pb, carried to its Pb); otherwise none. Design mode only: a mix
     without a Design ID (production) uses its own Rice results alone."""
     rice = mix_gmm(conn, mix_id)
@@ -50,7 +50,7 @@ def specimen_gmm(conn: sqlite3.Connection, mix_id: str) -> tuple[float | None, s
     row = conn.execute("SELECT design_id FROM mixes WHERE id = ?", (mix_id,)).fetchone()
     if row is None or row["design_id"] is None:
         return None, "no Rice result"
-    from labtool.design.series import trial_gmm, trial_mixes
+    from labtool.store.trials import trial_gmm, trial_mixes  # trials loads mixes with load_mix
 
     try:
         trials = trial_mixes(conn, row["design_id"])
