@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from labtool.errors import LabtoolError, Problem
+from labtool.errors import InvalidInput, LabtoolError, Problem
 
 STORE_SIDE_SUFFIXES = ("", "-wal", "-shm", "-journal")
 """The store file and the files SQLite keeps beside it."""
@@ -114,17 +114,17 @@ def check_target(target: Path, kind: str, *, force: bool, store: str | os.PathLi
     a_what = f"{_ARTICLE[kind]} {what}"
     role = store_file_role(target, store)
     if role is not None:
-        raise LabtoolError([Problem(str(target), f"is {role} ({store}); expected another file name for the {what} "
+        raise InvalidInput([Problem(str(target), f"is {role} ({store}); expected another file name for the {what} "
                                     "(the store and its -wal/-shm files are never written over, even with --force)")])
     if target.is_dir():
-        raise LabtoolError([Problem(str(target), f"is a folder; expected a file name for the {what}")])
+        raise InvalidInput([Problem(str(target), f"is a folder; expected a file name for the {what}")])
     if not target.exists() and not target.is_symlink():
         return
     if not force:
-        raise LabtoolError([Problem(str(target), f"already exists; expected a new file name (or --force to replace "
+        raise InvalidInput([Problem(str(target), f"already exists; expected a new file name (or --force to replace "
                                     f"{a_what} labtool wrote)")])
     if not target.is_file() or not is_labtool_output(target, kind):
-        raise LabtoolError([Problem(str(target), f"already exists and is not {a_what} written by labtool; expected a new "
+        raise InvalidInput([Problem(str(target), f"already exists and is not {a_what} written by labtool; expected a new "
                                     "file name (labtool never replaces other files, even with --force)")])
 
 
@@ -238,7 +238,7 @@ class OutputFile:
         self.what = KIND_NAMES[kind]
         check_target(self.target, kind, force=force, store=store)
         if not self.target.parent.is_dir():
-            raise LabtoolError([Problem(str(self.target), f"folder {self.target.parent} does not exist; "
+            raise InvalidInput([Problem(str(self.target), f"folder {self.target.parent} does not exist; "
                                         f"expected an existing folder for the {self.what}")])
         sweep_partials(self.target)
         self.tmp = partial_name(self.target)
@@ -254,13 +254,13 @@ class OutputFile:
                 try:
                     os.link(self.tmp, self.target)  # fails if the name appeared meanwhile
                 except FileExistsError:
-                    raise LabtoolError([Problem(str(self.target), "already exists (written meanwhile); expected a new "
+                    raise InvalidInput([Problem(str(self.target), "already exists (written meanwhile); expected a new "
                                                 f"file name (or --force to replace a {self.what} labtool wrote)")]) from None
                 except OSError as exc:
                     if exc.errno in (errno.ENOSPC, errno.EIO, errno.EROFS, errno.EACCES):
                         raise
                     if self.target.exists():  # a file system without hard links
-                        raise LabtoolError([Problem(str(self.target), "already exists; expected a new file name")]) from None
+                        raise InvalidInput([Problem(str(self.target), "already exists; expected a new file name")]) from None
                     os.replace(self.tmp, self.target)
             fsync_dir(self.target.parent)
         except OSError as exc:

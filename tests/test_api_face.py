@@ -271,6 +271,35 @@ def test_an_unknown_mix_is_not_found_through_predict_and_curves(paper):
         assert len(out.stderr.strip().splitlines()) == 1 and args[1] in out.stderr
 
 
+def test_corrections_and_runs_say_which_kind_of_problem(tmp_path):
+    with labtool.open(tmp_path / "c.db", create=True) as store:
+        store.import_files([SAMPLE / "paper-3N"])
+        with pytest.raises(InvalidInput, match="no reason given"):
+            store.exclude("3N50-1", " ")
+        with pytest.raises(InvalidInput, match="not excluded"):
+            store.include("3N50-1")
+        with pytest.raises(NotFound, match="no Rice result 'Z'"):
+            store.delete("3N50", reason="test", rice="Z")
+        with pytest.raises(InvalidInput, match="has 4 specimens"):
+            store.delete("3N50", reason="test")
+        with pytest.raises(InvalidInput, match="is already in the store"):
+            store.rename("3N50-1", "3N50-2")
+        with pytest.raises(NotFound, match="no superseded version"):
+            store.restore("3N50-1")
+        with pytest.raises(NotFound, match="no history"):
+            store.history("NO-SUCH-ID")
+        with pytest.raises(NotFound, match="no unfinished DEM run 'nope'"):
+            store.resume_dem("nope")
+        with pytest.raises(InvalidInput, match="--grains 5"):
+            store.run_dem(grains=5)
+        with pytest.raises(NotFound):
+            store.approve("NO-MIX", "A. Engineer")
+        done = store.backup(tmp_path / "b.db")
+        with pytest.raises(InvalidInput, match="already exists"):
+            store.backup(tmp_path / "b.db")
+        assert done["rows"]["specimens"] == len(store.specimens())
+
+
 def test_store_problems_are_store_errors(tmp_path):
     with pytest.raises(StoreError, match="no labtool store here"):
         labtool.open(tmp_path / "missing.db")

@@ -17,7 +17,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 import labtool
-from labtool.errors import InvalidInput, LabtoolError
+from labtool.errors import InvalidInput
 from labtool.model import ModelOptions, parse_option_assignments
 
 from .data import SpecimenData, inputs_hash, load_specimens
@@ -357,7 +357,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
     against the calibrated r50 range.
     """
     if settings.phi0_basis not in PHI0_BASES:
-        raise LabtoolError(f"phi0 basis {settings.phi0_basis!r} is not known; choose from {', '.join(PHI0_BASES)}")
+        raise InvalidInput(f"phi0 basis {settings.phi0_basis!r} is not known; choose from {', '.join(PHI0_BASES)}")
     specimens = sorted(specimens, key=lambda s: s.id)
     if options.compaction == "terminal":
         return _terminal_calibration(specimens, options, settings, skipped=skipped,
@@ -518,7 +518,7 @@ def _terminal_calibration(specimens, options, settings, *, skipped=(), other_inp
         else:
             used.append(s)
     if not used:
-        raise LabtoolError("calibrate: no specimen has a mix with a given Gsb; the terminal reading "
+        raise InvalidInput("calibrate: no specimen has a mix with a given Gsb; the terminal reading "
                            "needs Gsb (give it in the mix design, or use --option compaction=additive)")
     fit = fit_terminal(used, options)
     params = {}
@@ -688,7 +688,7 @@ def calibrate(conn: sqlite3.Connection, *, mix_ids=(), free=(), curve: str = "pa
     ``dry_run`` fits and stores nothing.
     """
     if curve not in CURVE_DEGREE:
-        raise LabtoolError(f"curve {curve!r} is not known; choose from {', '.join(CURVE_DEGREE)}")
+        raise InvalidInput(f"curve {curve!r} is not known; choose from {', '.join(CURVE_DEGREE)}")
     options, specimens, skipped = prepare(conn, mix_ids, overrides)
     settings = Settings(free=tuple(sorted(set(free) - {"tau_rp"})), curve=curve,
                         pooled=tuple(p for p in POOL_CHOICES if p in pooled), phi0_basis=phi0_basis,

@@ -10,7 +10,7 @@ import sys
 
 import click
 
-from labtool.errors import InvalidInput, LabtoolError
+from labtool.errors import InvalidInput
 from labtool.frames import records
 from labtool.model.params import option_values
 from labtool.output import echo_csv, echo_json
@@ -65,7 +65,7 @@ def predict_cmd(obj, mix_id, specimen_id, gyrations, phi0, options, version, eq7
       labtool predict 3N50 --eq7-from-dem sweep-700g-600kPa-s1
     """
     if as_csv and as_json:
-        raise LabtoolError("predict: choose one of --csv and --json")
+        raise InvalidInput("predict: choose one of --csv and --json")
     if specimen_id is not None and phi0 is not None:
         raise click.UsageError("--specimen takes phi0 from the specimen; give --phi0 without --specimen")
     if specimen_id is None and mix_id is None:

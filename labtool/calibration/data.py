@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 from labtool.model import ModelInputError, ModelOptions, mix_inputs, model_terms
 from labtool.model.rearrangement import eq7_time
 from labtool.records import Mix, SpecimenCurve
@@ -224,7 +224,7 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
     if not out:
         what = f"mixes {', '.join(sorted(set(mix_ids)))}" if mix_ids else "the store"
         reasons = "; ".join(f"{s}: {why}" for s, why in skipped[:5])
-        raise LabtoolError(f"calibrate: no specimen of {what} has a measured curve to fit"
+        raise InvalidInput(f"calibrate: no specimen of {what} has a measured curve to fit"
                            + (f" ({reasons})" if reasons else "; import SGC logs first"))
     return out, skipped
 

@@ -16,6 +16,7 @@ from labtool.output import echo_json
 from .run import Interrupted, default_run_name, new_run_problem, new_settings, progress_to_stderr, thin_sample_warning
 from .store import ROW_KEYS
 
+
 def _say_finished(record: dict, as_json: bool) -> None:
     _print_run(record, as_json)
     if (warning := thin_sample_warning(record)) is not None:

@@ -25,7 +25,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
-from labtool.errors import InvalidInput, LabtoolError
+from labtool.errors import InvalidInput, LabtoolError, NotFound, StoreError
 from labtool.model.gradation import coarse_median_mm, size_groups
 from labtool.model.params import COARSE_LIMIT_MM
 from labtool.store.queries import load_mix
@@ -78,10 +78,10 @@ def run_folder(root: Path, name: str) -> Path:
     must be a run name (store.run_name_problem: no '..', no '/', no absolute path) and the
     folder, if it exists, a real folder, not a symbolic link to somewhere else."""
     if (bad := run_name_problem(name)) is not None:
-        raise LabtoolError(f"DEM run {bad}")
+        raise InvalidInput(f"DEM run {bad}")
     folder = Path(root) / name
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
-        raise LabtoolError(f"{folder}: is a symbolic link; expected a run folder made by 'labtool dem run'"
+        raise InvalidInput(f"{folder}: is a symbolic link; expected a run folder made by 'labtool dem run'"
                            if folder.is_symlink() else f"{folder}: is not a folder; expected a run folder made by "
                            "'labtool dem run'")
     return folder
@@ -128,10 +128,10 @@ def load_state(folder: Path) -> RunState:
             raise ValueError(f"larger than {MAX_RUN_FILE_BYTES:,} bytes")
         data = json.loads(path.read_text())
     except (OSError, ValueError, RecursionError) as exc:
-        raise LabtoolError(f"{path}: cannot read the run's state ({exc}); expected a run folder "
+        raise InvalidInput(f"{path}: cannot read the run's state ({exc}); expected a run folder "
                            "made by 'labtool dem run'") from None
     if not isinstance(data, dict) or set(data) != set(_STATE_KEYS):
-        raise LabtoolError(f"{path}: expected the keys {', '.join(_STATE_KEYS)} (a run folder made by 'labtool dem run')")
+        raise InvalidInput(f"{path}: expected the keys {', '.join(_STATE_KEYS)} (a run folder made by 'labtool dem run')")
     problems = run_problems(data, id_key="name", time_key="started_at", complete=False)
     if not problems and data["name"] != folder.name:
         problems.append(f"key 'name' {data['name']!r}: expected the folder's name {folder.name!r}")
@@ -142,7 +142,7 @@ def load_state(folder: Path) -> RunState:
             problems.append(f"key '{key}' {str(v)[:40]!r}: expected a finite number >= 0")
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise LabtoolError(f"{path}: {problems[0]}{more}; expected the state of a run made by 'labtool dem run' "
+        raise InvalidInput(f"{path}: {problems[0]}{more}; expected the state of a run made by 'labtool dem run' "
                            "(it was changed outside labtool; start the run again under a new name)")
     data["settings"] = SceneSettings.checked(data["settings"]).to_dict()
     data["rows"] = normal_rows(data["rows"])
@@ -160,9 +160,9 @@ def create_run(root: Path, name: str, settings: SceneSettings, engine: Engine) -
     MPI ranks than this machine has cores."""
     folder = run_folder(root, name)
     if (bad := ranks_problem(settings.ranks)) is not None:
-        raise LabtoolError(bad)
+        raise InvalidInput(bad)
     if folder.exists():
-        raise LabtoolError(f"{folder}: a run named '{name}' is already in progress; expected a new --name, "
+        raise InvalidInput(f"{folder}: a run named '{name}' is already in progress; expected a new --name, "
                            f"or 'labtool dem resume {name}'")
     geo, data = build(settings)
     root.mkdir(parents=True, exist_ok=True)
@@ -205,17 +205,17 @@ def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lamb
     One process at a time: a second one on the same folder is refused."""
     folder = run_folder(folder.parent, folder.name)
     if not (folder / STATE).is_file():
-        raise LabtoolError(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
+        raise NotFound(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
                            "by 'labtool dem run'")
     link = next((p for p in folder.iterdir() if p.is_symlink()), None)
     if link is not None:  # labtool and LAMMPS write these names: a link would send the writes elsewhere
-        raise LabtoolError(f"{link}: is a symbolic link; expected a run folder holding only the files labtool wrote")
+        raise InvalidInput(f"{link}: is a symbolic link; expected a run folder holding only the files labtool wrote")
     lock = open(folder / "lock", "w")
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         lock.close()
-        raise LabtoolError(f"{folder}: run '{folder.name}' is being advanced by another labtool process; "
+        raise StoreError(f"{folder}: run '{folder.name}' is being advanced by another labtool process; "
                            "expected it to finish (or that process to be stopped) first") from None
     try:
         return _advance_locked(folder, engine, progress)
@@ -237,7 +237,7 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
     if state.done >= 0:
         restart = f"gyration_{state.done}.restart"
         if not (folder / restart).exists():
-            raise LabtoolError(f"{folder / restart}: the restart file of gyration {state.done} is missing; "
+            raise InvalidInput(f"{folder / restart}: the restart file of gyration {state.done} is missing; "
                                "expected it beside state.json (the run cannot be resumed; start it again)")
     script = input_script(settings, geo, str(engine.plugin()), start_gyration=max(state.done, 0),
                           restart_file=restart, centre_z_m=state.centre_z_m)

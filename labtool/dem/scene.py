@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 
 WALL_SPHERE_D_M = 1.0e-3
 """Diameter of the spheres that make the mould wall and the top plate [m], at most; smaller
@@ -349,13 +349,13 @@ def build(s: SceneSettings) -> tuple[Geometry, str]:
     column = float(np.sum(np.pi * d ** 3 / 6)) / (INSERT_PHI * np.pi * (r_in - 0.5 * float(d.mean())) ** 2)
     room = 1.1 * float(d.max())  # the largest grain and the insertion gaps
     if column < room:
-        raise LabtoolError(f"--grains {s.grains}: too few grains for a mould of {s.mould_diameters:g} grain diameters "
+        raise InvalidInput(f"--grains {s.grains}: too few grains for a mould of {s.mould_diameters:g} grain diameters "
                            f"(a loose column {column / d_ref:.2f} grain diameters high); expected at least "
                            f"{math.ceil(s.grains * room / column)} grains or a smaller --mould-diameters")
     try:
         pos, height = insert_grains(d, r_in, rng)
     except RuntimeError as exc:
-        raise LabtoolError(f"--grains {s.grains}: {exc}; expected more grains or a larger --mould-diameters") from None
+        raise InvalidInput(f"--grains {s.grains}: {exc}; expected more grains or a larger --mould-diameters") from None
     dw = wall_sphere_d_m(float(d.min()))
     mould = mould_spheres(r_in, height, dw)
     plate_z = height + 0.5 * dw + 0.05 * d_ref

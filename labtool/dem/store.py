@@ -15,7 +15,7 @@ from datetime import datetime
 from pathlib import Path
 
 from labtool import __version__
-from labtool.errors import LabtoolError, NotFound, Problem
+from labtool.errors import InvalidInput, NotFound, Problem, StoreError
 from labtool.store import audit
 from labtool.store.db import transaction
 
@@ -35,7 +35,7 @@ def store_run(conn: sqlite3.Connection, record: dict, source: str) -> None:
     run_id = record["run"]
     with transaction(conn):
         if _exists(conn, run_id):
-            raise LabtoolError(f"DEM run '{run_id}' is already stored; expected a new name (--name)")
+            raise InvalidInput(f"DEM run '{run_id}' is already stored; expected a new name (--name)")
         _insert_nested(conn, record, source)
 
 
@@ -68,7 +68,7 @@ def load_run(conn: sqlite3.Connection, run_id: str, a: float = PAPER_A) -> dict:
     if n_rows > MAX_GYRATIONS + 1:
         problems.insert(0, f"{n_rows:,} phi rows; expected at most {MAX_GYRATIONS + 1} (gyrations + 1)")
     if problems:
-        raise LabtoolError(f"DEM run '{run_id}' in the store: {'; '.join(problems[:5])}; expected a run that passes the checks of "
+        raise StoreError(f"DEM run '{run_id}' in the store: {'; '.join(problems[:5])}; expected a run that passes the checks of "
                            f"'dem import' (remove it with 'labtool dem delete RUN')")
     return make_record(run_id, data["settings"], data["geometry"], rows,
                        engine=row["engine"], created_at=row["created_at"], sessions=row["sessions"],
@@ -259,27 +259,27 @@ def read_run_file(path: Path) -> dict:
     try:
         path = Path(path)
         if not path.is_file():
-            raise LabtoolError([Problem(name, "is not a regular file; expected a DEM run file written by "
+            raise InvalidInput([Problem(name, "is not a regular file; expected a DEM run file written by "
                                               "'labtool dem show RUN --json'")])
         with path.open("rb") as f:
             raw = f.read(MAX_RUN_FILE_BYTES + 1)
         if len(raw) > MAX_RUN_FILE_BYTES:
-            raise LabtoolError([Problem(name, f"is larger than {MAX_RUN_FILE_BYTES:,} bytes; expected a DEM run file of "
+            raise InvalidInput([Problem(name, f"is larger than {MAX_RUN_FILE_BYTES:,} bytes; expected a DEM run file of "
                                               f"at most {MAX_RUN_FILE_BYTES:,} bytes (a run is a few kB)")])
         data = json.loads(raw.decode("utf-8"))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         detail = "nested too deeply" if isinstance(exc, RecursionError) else exc
-        raise LabtoolError([Problem(name, f"cannot read as JSON ({detail}); expected a DEM run file written by "
+        raise InvalidInput([Problem(name, f"cannot read as JSON ({detail}); expected a DEM run file written by "
                                           "'labtool dem show RUN --json'")]) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         got = _short(data.get("format")) if isinstance(data, dict) else None
-        raise LabtoolError([Problem(name, f"key 'format' is {got}; expected '{FORMAT}' (a file written by "
+        raise InvalidInput([Problem(name, f"key 'format' is {got}; expected '{FORMAT}' (a file written by "
                                           "'labtool dem show RUN --json')")])
     problems = run_problems(data, id_key="run", time_key="created_at", complete=True)
     if (bad := _text_problem(path.name)) is not None:
         problems.append(f"the file name {bad} (it is stored as the run's source; rename the file)")
     if problems:
-        raise LabtoolError([Problem(name, p) for p in problems])
+        raise InvalidInput([Problem(name, p) for p in problems])
     rec = {k: data[k] for k in ("run", "created_at", "engine", "sessions", "wall_s", "geometry")}
     rec.update(tool_version=data.get("tool_version"), settings=SceneSettings.checked(data["settings"]).to_dict(),
                rows=normal_rows(data["rows"]), source=path.name)
@@ -292,10 +292,10 @@ def import_run_files(conn: sqlite3.Connection, paths: list[Path]) -> list[str]:
     ids = [r["run"] for _, r in records]
     dupes = sorted({i for i in ids if ids.count(i) > 1})
     if dupes:
-        raise LabtoolError(f"the files hold the run id(s) {', '.join(dupes)} more than once; expected one file per run")
+        raise InvalidInput(f"the files hold the run id(s) {', '.join(dupes)} more than once; expected one file per run")
     stored = [i for i in ids if _exists(conn, i)]
     if stored:
-        raise LabtoolError(f"DEM run(s) {', '.join(stored)} already stored; expected runs not in the store "
+        raise InvalidInput(f"DEM run(s) {', '.join(stored)} already stored; expected runs not in the store "
                            "(stored runs are never replaced)")
     with transaction(conn):
         for path, rec in records:

@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 from labtool.records import Mix
 from labtool.store.trials import trial_gmm, trial_mixes
 from labtool.volumetrics import formulas as f
@@ -91,7 +91,7 @@ def solve_optimum(va_fit: dict, target_va: float, extrapolate: bool = False) -> 
     if not bracketed and not extrapolate:
         side = "above" if target_va > y.max() else "below"
         need = "lower" if target_va > y.max() else "higher"
-        raise LabtoolError(f"target Va {target_va:g} % is not bracketed by the trials: their mean Va run from "
+        raise InvalidInput(f"target Va {target_va:g} % is not bracketed by the trials: their mean Va run from "
                            f"{y.max():.2f} % to {y.min():.2f} %, all {'below' if side == 'above' else 'above'} the target; "
                            f"expected a trial on each side of the target (add a trial at {need} Pb), "
                            "or --extrapolate to read the fit beyond the trials")
@@ -105,19 +105,19 @@ def solve_optimum(va_fit: dict, target_va: float, extrapolate: bool = False) -> 
                 return float(xs[i]), False
             if a * b <= 0:
                 return float(xs[i] + (xs[i + 1] - xs[i]) * a / (a - b)), False
-        raise LabtoolError(f"the trials' Va never reach the target {target_va:g} %; expected a bracketing trial")
+        raise InvalidInput(f"the trials' Va never reach the target {target_va:g} %; expected a bracketing trial")
     c = np.array(coef, dtype=float)
     c[-1] -= target_va
     roots = [r.real for r in np.roots(c) if abs(r.imag) < 1e-9]
     if not roots:
-        raise LabtoolError(f"the fitted Va(Pb) never reaches the target {target_va:g} %; expected trials that bracket it")
+        raise InvalidInput(f"the fitted Va(Pb) never reaches the target {target_va:g} %; expected trials that bracket it")
     mid = 0.5 * (lo_pb + hi_pb)
     inside = [r for r in roots if lo_pb - 1e-9 <= r <= hi_pb + 1e-9]
     pb = min(inside or roots, key=lambda r: abs(r - mid))
     beyond = max(lo_pb - pb, pb - hi_pb, 0.0)
     if beyond > MAX_EXTRAPOLATION_PB_PCT + 1e-9:
         need = "higher" if pb > hi_pb else "lower"
-        raise LabtoolError(f"the fit reaches the target Va {target_va:g} % at Pb {pb:.3g} %, {beyond:.3g} % beyond the "
+        raise InvalidInput(f"the fit reaches the target Va {target_va:g} % at Pb {pb:.3g} %, {beyond:.3g} % beyond the "
                            f"trials' Pb {lo_pb:g}-{hi_pb:g} %; extrapolation reads the fit at most "
                            f"{MAX_EXTRAPOLATION_PB_PCT:g} % of Pb beyond the trials (docs/design.md): "
                            f"expected a trial at {need} Pb")
@@ -157,9 +157,9 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
     try:
         crit = load_criteria(criteria)
     except CriteriaError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
     if not (0 < target_va < 20):
-        raise LabtoolError(f"--target-va {target_va:g} is not an air-void content; expected a percentage, e.g. 4.0")
+        raise InvalidInput(f"--target-va {target_va:g} is not an air-void content; expected a percentage, e.g. 4.0")
     mixes = trial_mixes(conn, design_id)
     work = [_trial(conn, m, mixes, crit, include_flagged) for m in mixes]
     trials = [w["row"] for w in work]
@@ -171,7 +171,7 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
             f"{t['mix']} ({t['not_available'].get('va', 'no specimens').removeprefix('not available: ')})"
             for t in trials if t["va"] is None))
     if len({t["pb_pct"] for t in usable}) < 2:
-        raise LabtoolError(f"design {design_id}: {len(usable)} trial{'s' if len(usable) != 1 else ''} with a mean Va at Ndes; "
+        raise InvalidInput(f"design {design_id}: {len(usable)} trial{'s' if len(usable) != 1 else ''} with a mean Va at Ndes; "
                            "expected at least two trials at different Pb with compacted specimens")
     pb = [t["pb_pct"] for t in usable]
     fits = {k: smooth_fit(pb, [t[k] for t in usable]) for k in FITTED}

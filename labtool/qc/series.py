@@ -15,7 +15,7 @@ from __future__ import annotations
 import sqlite3
 import statistics
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 from labtool.qc import charts
 from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
 from labtool.qc.pwl import lot_of, lot_results, pay_table
@@ -62,7 +62,7 @@ def load_set(criteria):
     try:
         return criteria if hasattr(criteria, "data") else load_criteria(criteria)
     except CriteriaError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
 
 
 def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = None,
@@ -107,7 +107,7 @@ def lots_and_pay(points: list[dict], limits: dict, crit) -> dict:
     try:
         table, info = pay_table(crit)
     except ValueError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
     return {"lots": lot_results(points, limits, table),
             "pay": {**info, "table": [{"pwl_min": a, "factor": b} for a, b in table]}}
 
@@ -117,7 +117,7 @@ def settings(crit) -> tuple[int, str]:
     try:
         return production_settings(crit)
     except ValueError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
 
 
 def gmm_points(conn: sqlite3.Connection, mix, crit, date_from: str | None = None,
@@ -161,7 +161,7 @@ def mix_limits(conn, mix, crit, ndes: int | None = None) -> tuple[dict, object]:
     try:
         return quantity_limits(crit, mix, levels, values.get("nmas_mm"), design_gmm(conn, mix.id)), levels
     except ToleranceError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
 
 
 def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: str | None = None,

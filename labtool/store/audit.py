@@ -39,7 +39,7 @@ import sys
 from datetime import datetime, timezone
 
 from labtool import __version__
-from labtool.errors import LabtoolError
+from labtool.errors import NotFound, StoreError
 
 ACTIONS = ("import", "replace", "restore", "calibrate", "activate", "delete", "rename", "migrate", "exclude", "include",
            "simulate", "approve")
@@ -123,7 +123,7 @@ def history(conn: sqlite3.Connection, target: str | None = None) -> list[dict]:
     results, and its specimens with their Gmb. A ``replace`` row carries the superseded
     record (``superseded``: the old row and its child rows as stored before the replace)."""
     if not _has_audit(conn):
-        raise LabtoolError(f"{_db_name(conn)}: store has no audit trail yet (schema older than 3); expected a store "
+        raise StoreError(f"{_db_name(conn)}: store has no audit trail yet (schema older than 3); expected a store "
                            "opened by this labtool once (it migrates)")
     sql = "SELECT * FROM audit_log"
     args: tuple = ()
@@ -138,7 +138,7 @@ def history(conn: sqlite3.Connection, target: str | None = None) -> list[dict]:
     if target is not None and not rows:
         known = conn.execute("SELECT 1 FROM mixes WHERE id = ? UNION SELECT 1 FROM specimens WHERE id = ?", (target, target)).fetchone()
         if known is None:
-            raise LabtoolError(f"'{target}' has no history in the store; expected a specimen or mix id "
+            raise NotFound(f"'{target}' has no history in the store; expected a specimen or mix id "
                                "from 'labtool specimens' or 'labtool mixes'")
     out = []
     for r in rows:

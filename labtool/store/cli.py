@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from labtool.errors import LabtoolError, Problem, terminal_safe
+from labtool.errors import Problem, StoreError, terminal_safe
 from labtool.files import removed_on_terminate
 from labtool.output import echo_json
 from labtool.store.audit import describe
@@ -87,7 +87,7 @@ def check(obj, as_json):
             raise click.exceptions.Exit(1)
         return
     if not report.ok:
-        raise LabtoolError(report.problems + [Problem(report.store, f"{len(report.problems)} problems found; expected none")])
+        raise StoreError(report.problems + [Problem(report.store, f"{len(report.problems)} problems found; expected none")])
     c = report.checked
     click.echo(f"{report.store}: ok (integrity, foreign keys, schema and append-only triggers; "
                f"{c.get('gmm_recomputed', 0)} Gmm and {c.get('gmb_recomputed', 0)} Gmb recomputed from masses; "

@@ -19,7 +19,7 @@ import json
 import sqlite3
 
 from labtool import __version__
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput, NotFound
 from labtool.importers.guards import id_problem, shown
 from labtool.importers.parsed import content_hash
 from labtool.store import audit
@@ -32,7 +32,7 @@ from labtool.store.maintenance import specimen_content
 def _reason(reason: str | None, what: str) -> str:
     text = " ".join((reason or "").split())
     if not text:
-        raise LabtoolError(f"{what}: no reason given; expected --reason TEXT (what was wrong)")
+        raise InvalidInput(f"{what}: no reason given; expected --reason TEXT (what was wrong)")
     return text
 
 
@@ -98,10 +98,10 @@ def _check_new_id(conn, new_id: str, old_id: str) -> str:
     new_id = (new_id or "").strip()
     bad = "is empty; expected an id" if not new_id else id_problem(new_id)
     if bad:
-        raise LabtoolError(f"rename {old_id}: new id '{shown(new_id)}' {bad}")
+        raise InvalidInput(f"rename {old_id}: new id '{shown(new_id)}' {bad}")
     taken = match(new_id, candidates(conn, "specimen"))
     if taken is not None and taken != old_id:
-        raise LabtoolError(f"rename {old_id}: specimen '{taken}' is already in the store; expected a new id")
+        raise InvalidInput(f"rename {old_id}: specimen '{taken}' is already in the store; expected a new id")
     return new_id
 
 
@@ -112,7 +112,7 @@ def rename_specimen(conn: sqlite3.Connection, specimen: str, new_id: str, *, com
     _, old_id = resolve(conn, specimen, ("specimen",))
     new_id = _check_new_id(conn, new_id, old_id)
     if new_id == old_id:
-        raise LabtoolError(f"rename {old_id}: the new id is the id it has; nothing to rename")
+        raise InvalidInput(f"rename {old_id}: the new id is the id it has; nothing to rename")
     with transaction(conn):
         snap = specimen_snapshot(conn, old_id)
         entry = _entry(conn, "rename", f"rename {old_id} -> {new_id}", snap, {"specimen": 1}, command)
@@ -142,12 +142,12 @@ def delete(conn: sqlite3.Connection, target: str, reason: str | None, *, rice: s
             row = conn.execute("SELECT * FROM gmm_results WHERE mix_id = ? AND sample = ?", (key, rice)).fetchone()
             if row is None:
                 samples = ", ".join(r[0] for r in conn.execute("SELECT sample FROM gmm_results WHERE mix_id = ?", (key,)))
-                raise LabtoolError(f"mix {key} has no Rice result '{rice}'; expected one of: {samples or 'none'}")
+                raise NotFound(f"mix {key} has no Rice result '{rice}'; expected one of: {samples or 'none'}")
             kept = [_remove_row(conn, "gmm", f"{key} / {rice}", row, command, details, f"delete Rice {key} / {rice}")]
         elif gmb:
             row = conn.execute("SELECT * FROM gmb_results WHERE specimen_id = ?", (key,)).fetchone()
             if row is None:
-                raise LabtoolError(f"specimen {key} has no Gmb result; nothing to delete")
+                raise NotFound(f"specimen {key} has no Gmb result; nothing to delete")
             kept = [_remove_row(conn, "gmb", key, row, command, details, f"delete Gmb {key}")]
         elif kind == "specimen":
             snap = specimen_snapshot(conn, key)
@@ -156,7 +156,7 @@ def delete(conn: sqlite3.Connection, target: str, reason: str | None, *, rice: s
         else:
             count = conn.execute("SELECT count(*) FROM specimens WHERE mix_id = ?", (key,)).fetchone()[0]
             if count:
-                raise LabtoolError(f"mix {key} has {count} specimen{'s' if count > 1 else ''}; expected a mix without "
+                raise InvalidInput(f"mix {key} has {count} specimen{'s' if count > 1 else ''}; expected a mix without "
                                    "specimens (delete or rename its specimens first)")
             kept = [_remove_row(conn, "gmm", f"{key} / {r['sample']}", r, command, details, f"delete mix {key}")
                     for r in conn.execute("SELECT * FROM gmm_results WHERE mix_id = ?", (key,)).fetchall()]

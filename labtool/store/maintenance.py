@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from labtool.errors import LabtoolError, NotFound, Problem
+from labtool.errors import InvalidInput, NotFound, Problem, StoreError
 from labtool.files import SQLITE_HEADER, OutputFile, write_error
 from labtool.importers.parsed import OPTIONAL_MIX_FIELDS, OPTIONAL_SPECIMEN_FIELDS, content_hash
 from labtool.store.db import (describe_difference, latest_schema_version, query_time_limit, rollback_quietly, schema_differences,
@@ -57,7 +57,7 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
     out = OutputFile(target, "backup", force=force, store=source)
     pending = _side_files(target) if target.exists() else []
     if pending:  # a live store: its -wal would be replayed onto the copy, its users' writes lost
-        raise LabtoolError([Problem(str(target), f"is an SQLite file in use or not closed cleanly ({pending[0].name} beside "
+        raise InvalidInput([Problem(str(target), f"is an SQLite file in use or not closed cleanly ({pending[0].name} beside "
                                     "it, which SQLite would replay onto the new backup); expected a backup no program "
                                     "holds open (labtool never writes over a live store, even with --force)")])
     try:
@@ -68,7 +68,7 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
                 dest.execute("PRAGMA journal_mode = DELETE")  # one file, no -wal beside it
                 ok = dest.execute("PRAGMA integrity_check").fetchall()
                 if [r[0] for r in ok] != ["ok"]:
-                    raise LabtoolError(f"{target}: the copy failed its integrity check ({ok[0][0]}); expected an intact copy "
+                    raise StoreError(f"{target}: the copy failed its integrity check ({ok[0][0]}); expected an intact copy "
                                        "(run 'labtool check' on the store)")
                 summary = {"backup": str(target), "source": source, "schema_version": dest.execute("PRAGMA user_version").fetchone()[0],
                            "rows": _row_counts(dest)}
@@ -106,10 +106,10 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
     if not backup_file.is_file():
         raise NotFound(f"{backup_file}: no such file; expected a backup written by 'labtool backup'")
     if store_file_role(backup_file, store) is not None:
-        raise LabtoolError(f"{backup_file}: is the store itself or one of its -wal/-shm files; expected a backup file")
+        raise InvalidInput(f"{backup_file}: is the store itself or one of its -wal/-shm files; expected a backup file")
     pending = _pending_changes(backup_file)
     if pending:
-        raise LabtoolError(f"{backup_file}: has {pending[0].name} beside it with changes not yet in the file (the backup "
+        raise InvalidInput(f"{backup_file}: has {pending[0].name} beside it with changes not yet in the file (the backup "
                            "is open, or was not closed cleanly: its hash would not cover what is restored); expected a "
                            "single-file backup as 'labtool backup' writes (close what holds it open)")
     saved = None
@@ -125,7 +125,7 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
         try:
             report = check(conn, name=str(backup_file))  # its schema objects again, after the migration
             if not report.ok:
-                raise LabtoolError(report.problems + [Problem(str(backup_file), f"the backup fails 'labtool check' "
+                raise InvalidInput(report.problems + [Problem(str(backup_file), f"the backup fails 'labtool check' "
                                                       f"({len(report.problems)} problems); expected a good backup "
                                                       f"(the store {store} was not changed)")])
             with transaction(conn):
@@ -177,7 +177,7 @@ def _copy_hashed(backup_file: Path, tmp: Path) -> str:
     except OSError as exc:
         raise write_error(tmp, exc, f"copy of {backup_file} (the store was not changed)") from exc
     if size == 0:
-        raise LabtoolError(f"{backup_file}: is not an SQLite file; expected a backup written by 'labtool backup'")
+        raise InvalidInput(f"{backup_file}: is not an SQLite file; expected a backup written by 'labtool backup'")
     return digest.hexdigest()
 
 
@@ -206,16 +206,16 @@ def _checked_copy_version(backup_file: Path, tmp: Path, page_size: int | None) -
                 dest.execute("PRAGMA journal_mode = DELETE")  # one file, whatever mode the backup was in
                 ok = [r[0] for r in dest.execute("PRAGMA integrity_check")]
                 if ok != ["ok"]:
-                    raise LabtoolError(f"{backup_file}: the backup is damaged ({ok[0]}); expected an intact backup "
+                    raise InvalidInput(f"{backup_file}: the backup is damaged ({ok[0]}); expected an intact backup "
                                        "(try an older one)")
                 version = dest.execute("PRAGMA user_version").fetchone()[0]
                 latest = latest_schema_version()
                 tables = {r[0] for r in dest.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
                 if version == 0 or not tables:
-                    raise LabtoolError(f"{backup_file}: is an SQLite file but not a labtool store (schema version "
+                    raise InvalidInput(f"{backup_file}: is an SQLite file but not a labtool store (schema version "
                                        f"{version}); expected a backup written by 'labtool backup'")
                 if version > latest:
-                    raise LabtoolError(f"{backup_file}: schema version {version} is newer than this labtool knows "
+                    raise InvalidInput(f"{backup_file}: schema version {version} is newer than this labtool knows "
                                        f"({latest}); expected a backup made by this or an older version")
                 differences = schema_differences(dest, version)
                 if not differences and page_size and dest.execute("PRAGMA page_size").fetchone()[0] != page_size:
@@ -224,7 +224,7 @@ def _checked_copy_version(backup_file: Path, tmp: Path, page_size: int | None) -
         finally:
             dest.close()
     if differences:
-        raise LabtoolError([Problem(str(backup_file), describe_difference(*d, version)) for d in differences[:20]]
+        raise InvalidInput([Problem(str(backup_file), describe_difference(*d, version)) for d in differences[:20]]
                            + [Problem(str(backup_file), f"is not a store labtool made ({len(differences)} schema objects "
                                       f"differ from schema version {version}); expected a backup written by 'labtool backup' "
                                       "(nothing was changed)")])

@@ -15,7 +15,7 @@ import json
 import sqlite3
 
 from labtool import __version__
-from labtool.errors import LabtoolError, NotFound
+from labtool.errors import InvalidInput, NotFound
 from labtool.store import audit
 from labtool.store.db import transaction
 from labtool.store.imports import _snapshot
@@ -79,10 +79,10 @@ def restore(conn: sqlite3.Connection, superseded_id: int, *, command: str | None
         key_values = tuple(row[k] for k in keys)
         current = _row_of(conn, table, keys, key_values)
         if current is not None and _comparable(_snapshot(conn, entity, current)) == _comparable(snap):
-            raise LabtoolError(f"{entity} {key}: the store already holds the version kept as superseded "
+            raise InvalidInput(f"{entity} {key}: the store already holds the version kept as superseded "
                                f"#{superseded_id}; nothing to restore")
         if entity == "specimen" and conn.execute("SELECT 1 FROM mixes WHERE id = ?", (row["mix_id"],)).fetchone() is None:
-            raise LabtoolError(f"specimen {key}: its mix '{row['mix_id']}' is not in the store; expected the mix first")
+            raise InvalidInput(f"specimen {key}: its mix '{row['mix_id']}' is not in the store; expected the mix first")
         digest = hashlib.sha256(sup["snapshot"].encode("utf-8")).hexdigest()
         entry = conn.execute(
             "INSERT INTO imports (file_name, sha256, kind, imported_at, tool_version, os_user, command, row_counts) "

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sqlite3
 
-from labtool.errors import LabtoolError, NotFound
+from labtool.errors import InvalidInput, NotFound
 from labtool.importers.limits import SSD_ABSORPTION_LIMIT_PCT
 from labtool.records import SpecimenCurve, incomplete_sentence
 from labtool.store import audit
@@ -49,7 +49,7 @@ def exclude(conn: sqlite3.Connection, specimen_id: str, reason: str) -> dict:
     again with a new reason records the new reason."""
     reason = " ".join((reason or "").split())
     if not reason:
-        raise LabtoolError(f"exclude {specimen_id}: no reason given; expected --reason TEXT (what is wrong with the specimen)")
+        raise InvalidInput(f"exclude {specimen_id}: no reason given; expected --reason TEXT (what is wrong with the specimen)")
     mix_id = _specimen_mix(conn, specimen_id)
     previous = exclusions(conn, mix_id).get(specimen_id)
     begin_immediate(conn)
@@ -79,7 +79,7 @@ def include(conn: sqlite3.Connection, specimen_id: str) -> dict:
         flag = flag_of(load_curve(conn, specimen_id), absorption_by_specimen(conn, mix_id).get(specimen_id))
         why = (f" (it is flagged, {flag[1]}: --include-flagged counts it in the means of volumetrics, report and "
                "design)") if flag else ""
-        raise LabtoolError(f"include {specimen_id}: the specimen is not excluded{why}; expected a specimen excluded "
+        raise InvalidInput(f"include {specimen_id}: the specimen is not excluded{why}; expected a specimen excluded "
                            "with 'labtool exclude'")
     begin_immediate(conn)
     try:

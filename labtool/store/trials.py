@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import sqlite3
 
-from labtool.errors import LabtoolError, NotFound
+from labtool.errors import InvalidInput, NotFound
 from labtool.records import Mix
 from labtool.volumetrics import formulas as f
 
@@ -27,10 +27,10 @@ def trial_mixes(conn: sqlite3.Connection, design_id: str) -> list[Mix]:
     mixes = [load_mix(conn, i) for i in ids]
     no_pb = [m.id for m in mixes if m.pb_pct is None]
     if no_pb:
-        raise LabtoolError(f"design {design_id}: trial mix {', '.join(no_pb)} has no Pb; expected each trial's binder content")
+        raise InvalidInput(f"design {design_id}: trial mix {', '.join(no_pb)} has no Pb; expected each trial's binder content")
     ndes = {m.ndes for m in mixes}
     if len(ndes) > 1:
-        raise LabtoolError(f"design {design_id}: the trials have different Ndes ({', '.join(str(n) for n in sorted(ndes, key=str))}); "
+        raise InvalidInput(f"design {design_id}: the trials have different Ndes ({', '.join(str(n) for n in sorted(ndes, key=str))}); "
                            "expected one design gyration level for the whole series")
     return mixes
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-from labtool.errors import NUMBER, SHOWN_PLACES, LabtoolError, Problem, terminal_safe
+from labtool.errors import InvalidInput, LabtoolError, NUMBER, Problem, SHOWN_PLACES, terminal_safe
 from labtool.importers.tables import TEXT_EXTENSIONS, WORKBOOK_EXTENSIONS
 from labtool.store.imports import FileOutcome, import_checked
 
@@ -121,7 +121,7 @@ def importable_files(folder: Path) -> list[Path]:
     a folder import reads all of it or nothing."""
     scan = scan_folder(folder)
     if scan.notes:
-        raise LabtoolError([Problem(str(folder), note) for note in scan.notes])
+        raise InvalidInput([Problem(str(folder), note) for note in scan.notes])
     return sorted(map(Path, scan.files))
 
 
@@ -265,7 +265,7 @@ def watch_folder(folder: Path, open_store: Callable, store_exists: Callable[[], 
     ``import_checked`` (replace, gmm_d2s, gmb_d2s, command)."""
     for name, value, bounds in (("interval", interval_s, INTERVAL_RANGE_S), ("quiet period", quiet_s, QUIET_RANGE_S)):
         if (msg := seconds_problem(value, bounds)) is not None:
-            raise LabtoolError(f"watch: {name} {msg}")
+            raise InvalidInput(f"watch: {name} {msg}")
     watch = FolderWatch(folder, lambda path: _import_one(path, open_store, store_exists, watch.log, options), log,
                         quiet_s=quiet_s, stop=stop)
     imported = 0
