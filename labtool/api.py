@@ -539,13 +539,13 @@ class Store:
         (list of notes), metadata (the log's other label/value rows, a dict), excluded (the
         reason given to ``exclude``, or None), qc_gmm [-] and qc_gmm_source: the Gmm the
         specimen is judged against in production QC and where it comes from (``own``,
-        ``day``, ``earlier``, ``design``; ``labtool.qc.gmm``, default window), while gmm and
+        ``day``, ``earlier``, ``design``; ``labtool.store.gmm``, default window), while gmm and
         the %Gmm columns use the mix's Gmm. Raises NotFound for an unknown mix.
         """
         mix = self._id(mix, 'mix')
         import json
 
-        from labtool.qc.gmm import specimen_gmms
+        from labtool.store.gmm import specimen_gmms
         from labtool.store.queries import load_curve, load_mix, specimen_rows
         from labtool.store.status import exclusions
         from labtool.volumetrics import load_criteria
@@ -661,7 +661,7 @@ class Store:
             (excluded specimens are never averaged; ``result["left_out"]`` lists them).
         """
         target = self._id(target, 'mix', 'specimen')
-        from labtool.qc.gmm import specimen_gmms
+        from labtool.store.gmm import specimen_gmms
         from labtool.qc.series import settings
         from labtool.store.queries import load_curve, load_curves, load_mix_as_used
         from labtool.store.status import split_specimens

@@ -4,7 +4,7 @@ compaction order, with the control charts and run rules of each quantity.
 ``production_points`` reads the specimens one at a time (``iter_curves``), so a mix of
 thousands of specimens never has all its curves in memory; each point keeps a handful of
 numbers. %Gmm at Nini and Ndes, Va and VMA come from ``level_volumetrics`` (the corrected
-curve) against the specimen's production Gmm (``labtool.qc.gmm``: its own Rice, else its
+curve) against the specimen's production Gmm (``labtool.store.gmm``: its own Rice, else its
 day's, else the nearest earlier day's within the window, else the design's), Gmb as
 measured. The Gmm chart has one point per dated Rice test (or per day); Rice results of no
 specimen (the design's) carry no date and are not charted.
@@ -17,7 +17,7 @@ import statistics
 
 from labtool.errors import InvalidInput
 from labtool.qc import charts
-from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
+from labtool.store.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
 from labtool.qc.pwl import lot_of, lot_results, pay_table
 from labtool.qc.tolerances import QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
@@ -69,7 +69,7 @@ def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = No
                       date_from: str | None = None, date_to: str | None = None):
     """(points, undated ids, left out): a point per dated specimen of ``mix`` in compaction
     order, with the design-level values of ``level_volumetrics`` computed against the
-    specimen's production Gmm (``labtool.qc.gmm.specimen_gmms``, window from the set's
+    specimen's production Gmm (``labtool.store.gmm.specimen_gmms``, window from the set's
     ``[production]`` table). The specimens the mix's means leave out (excluded with
     ``labtool exclude``, or flagged: no measured Gmb, SSD absorption above 2 %;
     ``labtool.store.status``) are not charted, as on the mix sheet: they come back in

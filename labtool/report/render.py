@@ -235,7 +235,7 @@ def render_html(sheet: Sheet, *, linear: bool = False, page_size: str = "letter"
     plots = {k: [_data_uri(x) for x in v] if isinstance(v, list) else _data_uri(v) for k, v in raw.items()}
     css = env.get_template("sheet.css").render(fonts=font_faces(), page_size=PAGE_SIZES[page_size.lower()],
                                                family=FONT_FAMILY)
-    from labtool.qc.gmm import SOURCE_NAMES
+    from labtool.store.gmm import SOURCE_NAMES
     from labtool.report.plots import CHART_COLOUR_NAMES
 
     return env.get_template("design.html" if design else "sheet.html").render(

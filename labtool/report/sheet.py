@@ -635,7 +635,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     specimen_table = [_specimen_row(c, rows.get(c.id), vol.get("ndes"), status) for c, status in listed]
     qc = None
     if summary:
-        # production values: each specimen against its own day's Rice (labtool.qc.gmm), a
+        # production values: each specimen against its own day's Rice (labtool.store.gmm), a
         # second pass over the curves; the design values above keep the mix's pooled Gmm
         limits_by_key, _ = mix_limits(conn, mix, crit, ndes)
         points, undated_ids, qc_left_out = production_points(conn, mix, crit, ndes)
@@ -676,7 +676,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
 
 
 def _gmm_sources(points: list[dict]) -> list[dict]:
-    """How many charted specimens took their Gmm from each source (labtool.qc.gmm)."""
+    """How many charted specimens took their Gmm from each source (labtool.store.gmm)."""
     counts: dict = {}
     for p in points:
         kind = p["gmm_source"] or "none"

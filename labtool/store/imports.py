@@ -522,10 +522,10 @@ def replicate_warnings(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: fl
 
 def replicate_flags(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: float, gmb_d2s: float) -> list[tuple[str, str]]:
     """(mix id, warning) for each replicate range above its d2s limit. Replicates are the
-    results of one production day or sample (``labtool.qc.gmm.replicate_groups``; the design
+    results of one production day or sample (``labtool.store.gmm.replicate_groups``; the design
     Rice results are one group), and the Gmb of specimens compacted to the same gyration
     count on the same date: a season's spread is not a replicate range."""
-    from labtool.qc.gmm import replicate_groups
+    from labtool.store.gmm import replicate_groups  # gmm reads the store through queries
 
     out = []
     for mix_id in mix_ids:

@@ -229,7 +229,7 @@ def iter_curves(conn: sqlite3.Connection, mix_id: str, specimen_ids=None, gmm_of
     """The curves of a mix one at a time (``specimen_ids``: only these, in this order;
     default every specimen in id order), so that a mix of thousands of specimens is never
     held in memory at once. Same values as ``load_curve``; ``gmm_of`` (specimen id -> Gmm or
-    None) replaces the mix's Gmm per specimen (production QC, ``labtool.qc.gmm``)."""
+    None) replaces the mix's Gmm per specimen (production QC, ``labtool.store.gmm``)."""
     gmm = specimen_gmm(conn, mix_id)[0]
     if specimen_ids is None:
         specimen_ids = natural_sorted(r[0] for r in conn.execute("SELECT id FROM specimens WHERE mix_id = ?", (mix_id,)))

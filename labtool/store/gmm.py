@@ -1,5 +1,6 @@
 """The Gmm a production specimen is judged against (docs/qc.md, "The Gmm of a production
-specimen").
+specimen"): a rule of the store, as the specimen listing, volumetrics, an import's replicate
+check, production QC and the sheets all apply it.
 
 A plant lab runs a Rice test (AASHTO T 209) on the day's production and judges the day's
 specimens against it, not against a season's mean. For each specimen, in order:
