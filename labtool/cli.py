@@ -7,17 +7,23 @@ the input is bad or a command fails (one line per problem:
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
+import signal
 import sys
+import threading
 import traceback
 from pathlib import Path
 
 import click
 
 from labtool import __version__
+from labtool.api import open_store, restore_backup
 from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
+from labtool.frames import records
 from labtool.output import echo_csv, echo_json
+from labtool.store.db import resolve_db_path
 
 
 CREATING_COMMANDS = {"import", "dem run", "dem resume", "dem import"}
@@ -37,17 +43,25 @@ class Context:
         self.all_problems = False
 
     def store_exists(self) -> bool:
-        from labtool.store.db import resolve_db_path
-
         return self._store is not None or resolve_db_path(self.db).exists()
 
     @property
     def store(self):
         if self._store is None:
-            from labtool.api import open_store
-
             self._store = open_store(self.db, create=self.command in CREATING_COMMANDS)
         return self._store
+
+    def close(self) -> None:
+        """Close the store when the command is done (its -wal and -shm files go with the last
+        connection)."""
+        if self._store is not None:
+            self._store.close()
+            self._store = None
+
+    def restore_backup(self, backup_file: Path) -> dict:
+        """``labtool.api.restore_backup`` onto the --db store, which is not opened first: a
+        restore must work on a store this labtool cannot open, or where there is none."""
+        return restore_backup(resolve_db_path(self.db), backup_file)
 
     @property
     def conn(self):
@@ -87,7 +101,11 @@ LAZY_COMMANDS = {
 
 class LabtoolGroup(click.Group):
     """Turns LabtoolError into exit 1 with one line per problem, and any other failure into
-    one line (set LABTOOL_DEBUG=1 for the traceback). Loads LAZY_COMMANDS on first use."""
+    one line (set LABTOOL_DEBUG=1 for the traceback). Loads LAZY_COMMANDS on first use.
+
+    Like the Store's methods, the commands here import the library code they drive inside the
+    command: importing the importers, numpy and the records with the group would cost every
+    command (``labtool --help``, ``check``, ``backup``) about 0.3 s of CPU (bench/import_cost.py)."""
 
     def list_commands(self, ctx):
         return sorted(set(super().list_commands(ctx)) | set(LAZY_COMMANDS))
@@ -95,8 +113,6 @@ class LabtoolGroup(click.Group):
     def get_command(self, ctx, name):
         command = super().get_command(ctx, name)
         if command is None and name in LAZY_COMMANDS:
-            import importlib
-
             module, attr = LAZY_COMMANDS[name]
             command = getattr(importlib.import_module(module), attr)
             self.add_command(command, name)
@@ -136,6 +152,7 @@ def cli(ctx, db):
       labtool curve 3N50-1 --csv
     """
     ctx.obj = Context(db, ctx.invoked_subcommand)
+    ctx.call_on_close(ctx.obj.close)
 
 
 @cli.command("import")
@@ -229,9 +246,6 @@ def _seconds(value: float, which: str) -> float:
 
 
 def _watch(obj, folder: Path, interval: float, quiet_s: float, options: dict) -> None:
-    import signal
-    import threading
-
     from labtool.store.watch import watch_folder
 
     stop = threading.Event()  # Ctrl+C or SIGTERM: the file being imported is finished, then the watch ends
@@ -256,8 +270,6 @@ def mixes_cmd(obj, as_json, as_csv):
       labtool mixes
       labtool mixes --csv > mixes.csv
     """
-    from labtool.api import records
-
     df = obj.store.mixes()
     rows = records(df)
     if as_json:
@@ -291,7 +303,6 @@ def specimens_cmd(obj, mix_id, as_json, as_csv):
       labtool specimens --mix 3N50
       labtool specimens --csv > specimens.csv
     """
-    from labtool.api import records
     from labtool.records import INCOMPLETE_FLAG
 
     df = obj.store.specimens(mix_id)

@@ -25,12 +25,16 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput, LabtoolError, NotFound, StoreError
+from labtool.model.gradation import coarse_median_mm, size_groups
+from labtool.model.params import COARSE_LIMIT_MM
+from labtool.store.queries import load_mix
 
 from .analysis import read_dump, snapshot
 from .engine import Engine
 from .scene import SceneSettings, build, input_script
-from .store import MAX_RUN_FILE_BYTES, normal_rows, run_name_problem, run_problems
+from .store import (MAX_RUN_FILE_BYTES, load_run, make_record, normal_rows, run_ids, run_name_problem, run_problems,
+                    store_run)
 
 STATE = "state.json"
 _STATE_KEYS = ("name", "settings", "geometry", "engine", "started_at", "centre_z_m", "wall_s", "cpu_s", "sessions", "rows")
@@ -74,10 +78,10 @@ def run_folder(root: Path, name: str) -> Path:
     must be a run name (store.run_name_problem: no '..', no '/', no absolute path) and the
     folder, if it exists, a real folder, not a symbolic link to somewhere else."""
     if (bad := run_name_problem(name)) is not None:
-        raise LabtoolError(f"DEM run {bad}")
+        raise InvalidInput(f"DEM run {bad}")
     folder = Path(root) / name
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
-        raise LabtoolError(f"{folder}: is a symbolic link; expected a run folder made by 'labtool dem run'"
+        raise InvalidInput(f"{folder}: is a symbolic link; expected a run folder made by 'labtool dem run'"
                            if folder.is_symlink() else f"{folder}: is not a folder; expected a run folder made by "
                            "'labtool dem run'")
     return folder
@@ -124,10 +128,10 @@ def load_state(folder: Path) -> RunState:
             raise ValueError(f"larger than {MAX_RUN_FILE_BYTES:,} bytes")
         data = json.loads(path.read_text())
     except (OSError, ValueError, RecursionError) as exc:
-        raise LabtoolError(f"{path}: cannot read the run's state ({exc}); expected a run folder "
+        raise InvalidInput(f"{path}: cannot read the run's state ({exc}); expected a run folder "
                            "made by 'labtool dem run'") from None
     if not isinstance(data, dict) or set(data) != set(_STATE_KEYS):
-        raise LabtoolError(f"{path}: expected the keys {', '.join(_STATE_KEYS)} (a run folder made by 'labtool dem run')")
+        raise InvalidInput(f"{path}: expected the keys {', '.join(_STATE_KEYS)} (a run folder made by 'labtool dem run')")
     problems = run_problems(data, id_key="name", time_key="started_at", complete=False)
     if not problems and data["name"] != folder.name:
         problems.append(f"key 'name' {data['name']!r}: expected the folder's name {folder.name!r}")
@@ -138,7 +142,7 @@ def load_state(folder: Path) -> RunState:
             problems.append(f"key '{key}' {str(v)[:40]!r}: expected a finite number >= 0")
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise LabtoolError(f"{path}: {problems[0]}{more}; expected the state of a run made by 'labtool dem run' "
+        raise InvalidInput(f"{path}: {problems[0]}{more}; expected the state of a run made by 'labtool dem run' "
                            "(it was changed outside labtool; start the run again under a new name)")
     data["settings"] = SceneSettings.checked(data["settings"]).to_dict()
     data["rows"] = normal_rows(data["rows"])
@@ -156,9 +160,9 @@ def create_run(root: Path, name: str, settings: SceneSettings, engine: Engine) -
     MPI ranks than this machine has cores."""
     folder = run_folder(root, name)
     if (bad := ranks_problem(settings.ranks)) is not None:
-        raise LabtoolError(bad)
+        raise InvalidInput(bad)
     if folder.exists():
-        raise LabtoolError(f"{folder}: a run named '{name}' is already in progress; expected a new --name, "
+        raise InvalidInput(f"{folder}: a run named '{name}' is already in progress; expected a new --name, "
                            f"or 'labtool dem resume {name}'")
     geo, data = build(settings)
     root.mkdir(parents=True, exist_ok=True)
@@ -201,17 +205,17 @@ def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lamb
     One process at a time: a second one on the same folder is refused."""
     folder = run_folder(folder.parent, folder.name)
     if not (folder / STATE).is_file():
-        raise LabtoolError(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
+        raise NotFound(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
                            "by 'labtool dem run'")
     link = next((p for p in folder.iterdir() if p.is_symlink()), None)
     if link is not None:  # labtool and LAMMPS write these names: a link would send the writes elsewhere
-        raise LabtoolError(f"{link}: is a symbolic link; expected a run folder holding only the files labtool wrote")
+        raise InvalidInput(f"{link}: is a symbolic link; expected a run folder holding only the files labtool wrote")
     lock = open(folder / "lock", "w")
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         lock.close()
-        raise LabtoolError(f"{folder}: run '{folder.name}' is being advanced by another labtool process; "
+        raise StoreError(f"{folder}: run '{folder.name}' is being advanced by another labtool process; "
                            "expected it to finish (or that process to be stopped) first") from None
     try:
         return _advance_locked(folder, engine, progress)
@@ -233,7 +237,7 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
     if state.done >= 0:
         restart = f"gyration_{state.done}.restart"
         if not (folder / restart).exists():
-            raise LabtoolError(f"{folder / restart}: the restart file of gyration {state.done} is missing; "
+            raise InvalidInput(f"{folder / restart}: the restart file of gyration {state.done} is missing; "
                                "expected it beside state.json (the run cannot be resumed; start it again)")
     script = input_script(settings, geo, str(engine.plugin()), start_gyration=max(state.done, 0),
                           restart_file=restart, centre_z_m=state.centre_z_m)
@@ -309,3 +313,108 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def progress_to_stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C or SIGTERM: ``folder`` holds it, resumable with
+    ``labtool dem resume`` (``Store.resume_dem``)."""
+
+    def __init__(self, folder: Path):
+        super().__init__(str(folder))
+        self.folder = folder
+
+
+def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], ...], float]:
+    """The coarse (> 2.36 mm) size groups of a stored mix as (dbar mm, mass fraction) and its
+    coarse median d50c [mm]: the grains the rearrangement part needs (the finer matrix is the
+    model's continuum part). The scene scales them to its own volume-mean diameter."""
+    mix = load_mix(conn, mix_id)
+    if mix.gradation is None:
+        raise InvalidInput(f"mix '{mix_id}' has no gradation; expected a mix design with a sieve analysis for --mix")
+    groups = size_groups(mix.gradation.sieve_mm, mix.gradation.pct_passing)
+    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
+    if not keep.any():
+        raise InvalidInput(f"mix '{mix_id}' has nothing coarser than {COARSE_LIMIT_MM} mm; expected a coarse fraction "
+                           "to simulate (use --d-mm for a monodisperse scene)")
+    psi = groups.psi[keep] / groups.psi[keep].sum()
+    pairs = tuple((float(d), float(p)) for d, p in zip(groups.dbar_mm[keep], psi))
+    return pairs, float(coarse_median_mm(mix.gradation.sieve_mm, mix.gradation.pct_passing))
+
+
+def new_settings(conn=None, *, mix: str | None = None, spread: float = 0.2, **scene) -> SceneSettings:
+    """The settings of a new run from the options of ``dem run`` (``scene``: grains,
+    gyrations, pressure_kpa, angle_deg, d_mm, mould_diameters, friction, seed, ranks,
+    period_s). With ``mix`` (and ``conn``) the grains are the mix's coarse fraction
+    (:func:`mix_coarse_fraction`) and ``spread`` is 0; without ``conn`` the mix's
+    gradation is left out (the option checks of :func:`new_run_problem` only)."""
+    gradation, reference_d = mix_coarse_fraction(conn, mix) if mix is not None and conn is not None else (None, None)
+    return SceneSettings(spread=0.0 if mix else spread, mix=mix, gradation_mm=gradation, reference_d_mm=reference_d,
+                         **scene)
+
+
+def default_run_name(settings: SceneSettings) -> str:
+    """A run's id when none is given: ``MIX-700g-600kPa-s1`` (``mono`` without a mix)."""
+    return f"{settings.mix or 'mono'}-{settings.grains}g-{settings.pressure_kpa:g}kPa-s{settings.seed}"
+
+
+def new_run_problem(settings: SceneSettings, name: str) -> str | None:
+    """Why a new run with these settings and this name cannot start (a bad option value, run
+    name or rank count), or None: the one check of the options of ``dem run``."""
+    try:
+        settings.check()
+    except ValueError as exc:
+        return str(exc)
+    if (bad := run_name_problem(name)) is not None:
+        return f"--name {bad}"
+    return ranks_problem(settings.ranks)
+
+
+def finish_run(conn, folder: Path, state: RunState) -> dict:
+    """Store a finished run (one transaction) and remove its work folder; its record."""
+    record = make_record(state.name, state.settings, state.geometry, state.rows, engine=state.engine,
+                         created_at=state.started_at, sessions=state.sessions, wall_s=state.wall_s)
+    store_run(conn, record, "run")
+    remove_run_folder(folder)
+    return record
+
+
+THIN_SAMPLE_LAYERS = 4
+"""A prepared sample fewer grain diameters high than this has no core: wall layers dominate."""
+
+
+def thin_sample_warning(record: dict) -> str | None:
+    """A warning when the run's prepared sample is too thin to measure a core."""
+    layers = record["rows"][0]["height_mm"] / (1e3 * record["geometry"]["d_ref_m"])
+    if layers < THIN_SAMPLE_LAYERS:
+        return (f"the prepared sample is only {layers:.1f} grain diameters high: wall layers dominate phi and no core "
+                "is measured; use more --grains or a smaller --mould-diameters")
+    return None
+
+
+def list_runs(conn, root: Path) -> list[dict]:
+    """The stored runs (status ``stored``, with their main numbers) and the unfinished ones
+    under ``root`` (``unfinished``); a run that fails the checks is listed as ``invalid``
+    with the problem, never fatal (stored by an earlier labtool that checked less)."""
+    runs: list[dict] = []
+    for run_id in run_ids(conn):
+        try:
+            rec = load_run(conn, run_id)
+        except LabtoolError as exc:
+            runs.append({"run": run_id, "status": "invalid", "problem": exc.problems[0].message})
+            continue
+        g = rec["fit"].get("global") or {}
+        runs.append({"run": run_id, "status": "stored", "source": rec["source"], "grains": rec["settings"]["grains"],
+                     "gyrations": rec["settings"]["gyrations"], "pressure_kpa": rec["settings"]["pressure_kpa"],
+                     "mix": rec["settings"]["mix"], "seed": rec["seed"], "ranks": rec["ranks"],
+                     "wall_s": rec["wall_s"], "phi0": rec["phi"][0], "phi_final": rec["phi"][-1],
+                     "dphi_final": g.get("dphi_final"), "c": (g.get("log") or {}).get("c"),
+                     "escaped": rec["escaped"]})
+    for folder in unfinished_folders(root):
+        try:
+            st = load_state(folder)
+        except LabtoolError as exc:
+            runs.append({"run": folder.name, "status": "invalid", "problem": exc.problems[0].message})
+            continue
+        runs.append({"run": st.name, "status": "unfinished", "done_gyrations": max(st.done, 0),
+                     "gyrations": st.settings["gyrations"], "grains": st.settings["grains"]})
+    return runs

@@ -23,8 +23,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 from labtool.records import Mix
+from labtool.store.trials import trial_gmm, trial_mixes
 from labtool.volumetrics import formulas as f
 
 PROPERTIES = ("va", "vma", "vfa", "pct_gmm_nini", "pct_gmm_nmax", "dp", "gmb")
@@ -37,47 +38,6 @@ MAX_EXTRAPOLATION_PB_PCT = 0.5
 """How far beyond the trials' Pb range ``extrapolate`` may read the fit [% of mix mass]: one
 usual trial step (AASHTO R 35 spaces trials 0.5 % apart). Farther, the fitted curve says
 nothing about the mix, and the optimum is refused (docs/design.md)."""
-
-
-def design_ids(conn: sqlite3.Connection) -> list[str]:
-    return [r[0] for r in conn.execute("SELECT DISTINCT design_id FROM mixes WHERE design_id IS NOT NULL ORDER BY design_id")]
-
-
-def trial_mixes(conn: sqlite3.Connection, design_id: str) -> list[Mix]:
-    """The design's trial mixes by increasing Pb; refuses an unknown design or a trial
-    without Pb."""
-    from labtool.store.queries import load_mix
-
-    ids = [r[0] for r in conn.execute("SELECT id FROM mixes WHERE design_id = ? ORDER BY pb_pct, id", (design_id,))]
-    if not ids:
-        known = ", ".join(design_ids(conn)) or "none (give the mixes a 'Design ID' row in the mix design)"
-        raise LabtoolError(f"design '{design_id}' is not in the store; expected one of: {known}")
-    mixes = [load_mix(conn, i) for i in ids]
-    no_pb = [m.id for m in mixes if m.pb_pct is None]
-    if no_pb:
-        raise LabtoolError(f"design {design_id}: trial mix {', '.join(no_pb)} has no Pb; expected each trial's binder content")
-    ndes = {m.ndes for m in mixes}
-    if len(ndes) > 1:
-        raise LabtoolError(f"design {design_id}: the trials have different Ndes ({', '.join(str(n) for n in sorted(ndes, key=str))}); "
-                           "expected one design gyration level for the whole series")
-    return mixes
-
-
-def trial_gmm(mix: Mix, trials: list[Mix]) -> tuple[float | None, str]:
-    """(Gmm, where it came from) of one trial of a series."""
-    if mix.gmm is not None:
-        return mix.gmm, "Rice test of this trial"
-    if mix.gb is None:
-        return None, "no Rice test and no Gb to carry Gse from another trial"
-    if mix.gse is not None:
-        return f.gmm_at_binder_content(mix.pb_pct, mix.gse, mix.gb), f"from this trial's Gse {mix.gse:.3f}"
-    tested = [t for t in trials if t.gmm is not None and t.gb is not None]
-    if not tested:
-        return None, "no trial of the series has a Rice test"
-    ref = min(tested, key=lambda t: (abs(t.pb_pct - mix.pb_pct), t.pb_pct))
-    gse = f.effective_gravity(ref.gmm, ref.pb_pct, ref.gb)
-    return (f.gmm_at_binder_content(mix.pb_pct, gse, mix.gb),
-            f"Gse {gse:.3f} of trial {ref.id} (Rice at Pb {ref.pb_pct:g} %) carried to Pb {mix.pb_pct:g} %")
 
 
 def _fit_kind(x: np.ndarray, y: np.ndarray) -> tuple[str, np.ndarray | None]:
@@ -131,7 +91,7 @@ def solve_optimum(va_fit: dict, target_va: float, extrapolate: bool = False) -> 
     if not bracketed and not extrapolate:
         side = "above" if target_va > y.max() else "below"
         need = "lower" if target_va > y.max() else "higher"
-        raise LabtoolError(f"target Va {target_va:g} % is not bracketed by the trials: their mean Va run from "
+        raise InvalidInput(f"target Va {target_va:g} % is not bracketed by the trials: their mean Va run from "
                            f"{y.max():.2f} % to {y.min():.2f} %, all {'below' if side == 'above' else 'above'} the target; "
                            f"expected a trial on each side of the target (add a trial at {need} Pb), "
                            "or --extrapolate to read the fit beyond the trials")
@@ -145,19 +105,19 @@ def solve_optimum(va_fit: dict, target_va: float, extrapolate: bool = False) -> 
                 return float(xs[i]), False
             if a * b <= 0:
                 return float(xs[i] + (xs[i + 1] - xs[i]) * a / (a - b)), False
-        raise LabtoolError(f"the trials' Va never reach the target {target_va:g} %; expected a bracketing trial")
+        raise InvalidInput(f"the trials' Va never reach the target {target_va:g} %; expected a bracketing trial")
     c = np.array(coef, dtype=float)
     c[-1] -= target_va
     roots = [r.real for r in np.roots(c) if abs(r.imag) < 1e-9]
     if not roots:
-        raise LabtoolError(f"the fitted Va(Pb) never reaches the target {target_va:g} %; expected trials that bracket it")
+        raise InvalidInput(f"the fitted Va(Pb) never reaches the target {target_va:g} %; expected trials that bracket it")
     mid = 0.5 * (lo_pb + hi_pb)
     inside = [r for r in roots if lo_pb - 1e-9 <= r <= hi_pb + 1e-9]
     pb = min(inside or roots, key=lambda r: abs(r - mid))
     beyond = max(lo_pb - pb, pb - hi_pb, 0.0)
     if beyond > MAX_EXTRAPOLATION_PB_PCT + 1e-9:
         need = "higher" if pb > hi_pb else "lower"
-        raise LabtoolError(f"the fit reaches the target Va {target_va:g} % at Pb {pb:.3g} %, {beyond:.3g} % beyond the "
+        raise InvalidInput(f"the fit reaches the target Va {target_va:g} % at Pb {pb:.3g} %, {beyond:.3g} % beyond the "
                            f"trials' Pb {lo_pb:g}-{hi_pb:g} %; extrapolation reads the fit at most "
                            f"{MAX_EXTRAPOLATION_PB_PCT:g} % of Pb beyond the trials (docs/design.md): "
                            f"expected a trial at {need} Pb")
@@ -197,9 +157,9 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
     try:
         crit = load_criteria(criteria)
     except CriteriaError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
     if not (0 < target_va < 20):
-        raise LabtoolError(f"--target-va {target_va:g} is not an air-void content; expected a percentage, e.g. 4.0")
+        raise InvalidInput(f"--target-va {target_va:g} is not an air-void content; expected a percentage, e.g. 4.0")
     mixes = trial_mixes(conn, design_id)
     work = [_trial(conn, m, mixes, crit, include_flagged) for m in mixes]
     trials = [w["row"] for w in work]
@@ -211,7 +171,7 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
             f"{t['mix']} ({t['not_available'].get('va', 'no specimens').removeprefix('not available: ')})"
             for t in trials if t["va"] is None))
     if len({t["pb_pct"] for t in usable}) < 2:
-        raise LabtoolError(f"design {design_id}: {len(usable)} trial{'s' if len(usable) != 1 else ''} with a mean Va at Ndes; "
+        raise InvalidInput(f"design {design_id}: {len(usable)} trial{'s' if len(usable) != 1 else ''} with a mean Va at Ndes; "
                            "expected at least two trials at different Pb with compacted specimens")
     pb = [t["pb_pct"] for t in usable]
     fits = {k: smooth_fit(pb, [t[k] for t in usable]) for k in FITTED}

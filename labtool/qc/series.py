@@ -4,7 +4,7 @@ compaction order, with the control charts and run rules of each quantity.
 ``production_points`` reads the specimens one at a time (``iter_curves``), so a mix of
 thousands of specimens never has all its curves in memory; each point keeps a handful of
 numbers. %Gmm at Nini and Ndes, Va and VMA come from ``level_volumetrics`` (the corrected
-curve) against the specimen's production Gmm (``labtool.qc.gmm``: its own Rice, else its
+curve) against the specimen's production Gmm (``labtool.store.gmm``: its own Rice, else its
 day's, else the nearest earlier day's within the window, else the design's), Gmb as
 measured. The Gmm chart has one point per dated Rice test (or per day); Rice results of no
 specimen (the design's) carry no date and are not charted. A mix with production samples
@@ -17,9 +17,9 @@ from __future__ import annotations
 import sqlite3
 import statistics
 
-from labtool.errors import LabtoolError
+from labtool.errors import InvalidInput
 from labtool.qc import charts
-from labtool.qc.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
+from labtool.store.gmm import SpecimenGmm, production_settings, rice_points, rice_tests, specimen_gmms
 from labtool.qc.pwl import lot_results, pay_table, specimen_lot
 from labtool.qc.samples import sample_keys, sample_points
 from labtool.qc.tolerances import QC_KEYS, QC_QUANTITIES, ToleranceError, quantity_limits
@@ -59,20 +59,20 @@ def load_set(criteria):
 
     Raises
     ------
-    labtool.errors.LabtoolError
+    labtool.errors.InvalidInput
         The set cannot be found or read.
     """
     try:
         return criteria if hasattr(criteria, "data") else load_criteria(criteria)
     except CriteriaError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
 
 
 def production_points(conn: sqlite3.Connection, mix, crit, ndes: int | None = None,
                       date_from: str | None = None, date_to: str | None = None):
     """(points, undated ids, left out): a point per dated specimen of ``mix`` in compaction
     order, with the design-level values of ``level_volumetrics`` computed against the
-    specimen's production Gmm (``labtool.qc.gmm.specimen_gmms``, window from the set's
+    specimen's production Gmm (``labtool.store.gmm.specimen_gmms``, window from the set's
     ``[production]`` table). The specimens the mix's means leave out (excluded with
     ``labtool exclude``, or flagged: no measured Gmb, SSD absorption above 2 %;
     ``labtool.store.status``) are not charted, as on the mix sheet: they come back in
@@ -112,18 +112,18 @@ def lots_and_pay(points: list[dict], limits: dict, crit, samples: dict | None = 
     try:
         table, info = pay_table(crit)
     except ValueError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
     samples = samples or {"points": [], "quantities": ()}
     return {"lots": lot_results(points, limits, table, samples["points"], tuple(q[0] for q in samples["quantities"])),
             "pay": {**info, "table": [{"pwl_min": a, "factor": b} for a, b in table]}}
 
 
 def settings(crit) -> tuple[int, str]:
-    """``production_settings`` with a bad value as a LabtoolError."""
+    """``production_settings`` with a bad value as an InvalidInput."""
     try:
         return production_settings(crit)
     except ValueError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
 
 
 def gmm_points(conn: sqlite3.Connection, mix, crit, date_from: str | None = None,
@@ -142,7 +142,7 @@ def sample_series(conn: sqlite3.Connection, mix, crit, date_from: str | None = N
     try:
         quantities = sample_keys(conn, mix.id, crit)
     except ValueError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
     sieves = [float(k[len("passing_"):]) for k, *_ in quantities if k.startswith("passing_")]
     return {"quantities": quantities,
             "points": sample_points(conn, mix.id, sieves, date_from, date_to) if quantities else []}
@@ -187,7 +187,7 @@ def mix_limits(conn, mix, crit, ndes: int | None = None, samples: dict | None = 
     try:
         return quantity_limits(crit, mix, levels, values.get("nmas_mm"), design_gmm(conn, mix.id), extra), levels
     except ToleranceError as exc:
-        raise LabtoolError(str(exc)) from None
+        raise InvalidInput(str(exc)) from None
 
 
 def qc_charts(conn: sqlite3.Connection, mix_id: str, criteria=None, date_from: str | None = None,

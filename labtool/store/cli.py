@@ -10,8 +10,10 @@ from pathlib import Path
 
 import click
 
-from labtool.errors import LabtoolError, Problem, terminal_safe
+from labtool.errors import Problem, StoreError, terminal_safe
+from labtool.files import removed_on_terminate
 from labtool.output import echo_json
+from labtool.store.audit import describe
 
 
 @click.command("history")
@@ -30,8 +32,6 @@ def history(obj, target, as_json):
       labtool history 3N50-1
       labtool history 3N50 --json
     """
-    from labtool.store.audit import describe
-
     entries = obj.store.history(target)
     if as_json:
         echo_json(entries)
@@ -55,11 +55,8 @@ def backup(obj, path, force, as_json):
     Example:
       labtool backup backups/labtool-2026-05-01.db
     """
-    from labtool.files import removed_on_terminate
-    from labtool.store.maintenance import backup as do_backup
-
     with removed_on_terminate():
-        summary = do_backup(obj.conn, path, force=force)
+        summary = obj.store.backup(path, force=force)
     if as_json:
         echo_json(summary)
         return
@@ -90,7 +87,7 @@ def check(obj, as_json):
             raise click.exceptions.Exit(1)
         return
     if not report.ok:
-        raise LabtoolError(report.problems + [Problem(report.store, f"{len(report.problems)} problems found; expected none")])
+        raise StoreError(report.problems + [Problem(report.store, f"{len(report.problems)} problems found; expected none")])
     c = report.checked
     click.echo(f"{report.store}: ok (integrity, foreign keys, schema and append-only triggers; "
                f"{c.get('gmm_recomputed', 0)} Gmm and {c.get('gmb_recomputed', 0)} Gmb recomputed from masses; "
@@ -147,14 +144,9 @@ def restore(obj, record_id, superseded_id, as_json):
       labtool restore 3N50-1          # the newest superseded version
       labtool restore --superseded 4
     """
-    from labtool.store.restore import latest_superseded, restore as do_restore
-
     if (record_id is None) == (superseded_id is None):
         raise click.UsageError("give a mix or specimen id, or --superseded N")
-    conn = obj.conn
-    if superseded_id is None:
-        superseded_id = latest_superseded(conn, record_id)
-    result = do_restore(conn, superseded_id)
+    result = obj.store.restore(record_id, superseded=superseded_id)
     if as_json:
         echo_json(result)
         return
@@ -175,9 +167,7 @@ def rename(obj, specimen, new_id, as_json):
     Example:
       labtool rename 3n50-1 3N50-1
     """
-    from labtool.store.correct import rename_specimen
-
-    result = rename_specimen(obj.conn, specimen, new_id)
+    result = obj.store.rename(specimen, new_id)
     if as_json:
         echo_json(result)
         return
@@ -202,11 +192,9 @@ def delete(obj, target, reason, rice, gmb, as_json):
       labtool delete 3N50-9 --reason "compacted from the wrong bag"
       labtool delete 3N50 --rice 2 --reason "bowl not de-aired"
     """
-    from labtool.store.correct import delete as do_delete
-
     if rice is not None and gmb:
         raise click.UsageError("give --rice or --gmb, not both")
-    result = do_delete(obj.conn, target, reason, rice=rice, gmb=gmb)
+    result = obj.store.delete(target, reason=reason, rice=rice, gmb=gmb)
     if as_json:
         echo_json(result)
         return
@@ -229,12 +217,8 @@ def restore_backup(obj, backup_file, as_json):
     Example:
       labtool restore-backup backups/labtool-2026-05-01.db
     """
-    from labtool.files import removed_on_terminate
-    from labtool.store.db import resolve_db_path
-    from labtool.store.maintenance import restore_backup as do_restore
-
     with removed_on_terminate():
-        result = do_restore(resolve_db_path(obj.db), backup_file)
+        result = obj.restore_backup(backup_file)
     if as_json:
         echo_json(result)
     else:

@@ -9,7 +9,7 @@ import sqlite3
 
 import numpy as np
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, NotFound
 from labtool.records import Gradation, Mix, SpecimenCurve, incomplete_sentence, natural_sorted
 from labtool.volumetrics.density import density_curve
 
@@ -41,7 +41,7 @@ def specimen_gmm(conn: sqlite3.Connection, mix_id: str) -> tuple[float | None, s
 
     The mean of the mix's Rice results (AASHTO T 209); for a trial of a design series (a mix
     with a Design ID) without a Rice result of its own, the design rule of
-    ``labtool.design.series.trial_gmm`` (its own Gse, else the Gse of the series' trial with a
+    ``labtool.store.trials.trial_gmm`` (its own Gse, else the Gse of the series' trial with a
     Rice test nearest in Pb, carried to its Pb); otherwise none. Design mode only: a mix
     without a Design ID (production) uses its own Rice results alone."""
     rice = mix_gmm(conn, mix_id)
@@ -50,7 +50,7 @@ def specimen_gmm(conn: sqlite3.Connection, mix_id: str) -> tuple[float | None, s
     row = conn.execute("SELECT design_id FROM mixes WHERE id = ?", (mix_id,)).fetchone()
     if row is None or row["design_id"] is None:
         return None, "no Rice result"
-    from labtool.design.series import trial_gmm, trial_mixes
+    from labtool.store.trials import trial_gmm, trial_mixes  # trials loads mixes with load_mix
 
     try:
         trials = trial_mixes(conn, row["design_id"])
@@ -94,7 +94,7 @@ def load_mix(conn: sqlite3.Connection, mix_id: str) -> Mix:
     row = conn.execute("SELECT * FROM mixes WHERE id = ?", (mix_id,)).fetchone()
     if row is None:
         known = ", ".join(mix_ids(conn)) or "none"
-        raise LabtoolError(f"mix '{mix_id}' is not in the store; expected one of: {known}")
+        raise NotFound(f"mix '{mix_id}' is not in the store; expected one of: {known}")
     sieves = conn.execute("SELECT sieve_mm, pct_passing FROM gradations WHERE mix_id = ? ORDER BY sieve_mm DESC", (mix_id,)).fetchall()
     gradation = Gradation(tuple(s[0] for s in sieves), tuple(s[1] for s in sieves)) if sieves else None
     return Mix(
@@ -143,7 +143,7 @@ def load_curve(conn: sqlite3.Connection, specimen_id: str, gmm: float | None = N
         "SELECT s.*, b.gmb, b.absorption_pct FROM specimens s LEFT JOIN gmb_results b ON b.specimen_id = s.id WHERE s.id = ?",
         (specimen_id,)).fetchone()
     if row is None:
-        raise LabtoolError(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
+        raise NotFound(f"specimen '{specimen_id}' is not in the store; expected an id from 'labtool specimens'")
     g = conn.execute("SELECT n, height_mm, pct_gmm_reported FROM gyrations WHERE specimen_id = ? ORDER BY n", (specimen_id,)).fetchall()
     if gmm is None:
         gmm = mix_gmm(conn, row["mix_id"]) if own_rice_only else specimen_gmm(conn, row["mix_id"])[0]
@@ -229,7 +229,7 @@ def iter_curves(conn: sqlite3.Connection, mix_id: str, specimen_ids=None, gmm_of
     """The curves of a mix one at a time (``specimen_ids``: only these, in this order;
     default every specimen in id order), so that a mix of thousands of specimens is never
     held in memory at once. Same values as ``load_curve``; ``gmm_of`` (specimen id -> Gmm or
-    None) replaces the mix's Gmm per specimen (production QC, ``labtool.qc.gmm``)."""
+    None) replaces the mix's Gmm per specimen (production QC, ``labtool.store.gmm``)."""
     gmm = specimen_gmm(conn, mix_id)[0]
     if specimen_ids is None:
         specimen_ids = natural_sorted(r[0] for r in conn.execute("SELECT id FROM specimens WHERE mix_id = ?", (mix_id,)))
