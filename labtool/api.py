@@ -290,6 +290,9 @@ class QCResult:
     quantities: list
     """Per quantity: key, label, unit, digits, limits (target, low, high), control (centre,
     sd, lcl, ucl, ...), points (specimen, date, value, moving_range), flags."""
+    samples: list = field(default_factory=list)
+    """Production samples (sample, date, lot, sublot, binder content [% by mass of mix],
+    % passing per sieve), one per sample: the binder-content and gradation charts' data."""
 
     @classmethod
     def from_dict(cls, d: dict) -> QCResult:

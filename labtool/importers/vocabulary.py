@@ -12,6 +12,7 @@ message when a required field is missing (``nearest``).
 from __future__ import annotations
 
 import difflib
+import json
 import re
 from dataclasses import dataclass
 
@@ -182,3 +183,17 @@ def missing_hint(key: str, seen: list[str], unknown: list[str]) -> str:
     close = nearest(key, unknown)
     near = f"; '{close[0]}' is nearest to the accepted '{close[1]}'" if close else ""
     return f" (labels seen in this block: {shown}{near})"
+
+
+def lot_of(metadata: str | dict) -> tuple[str | None, str | None]:
+    """(lot, sublot) a specimen's log metadata names (the 'Lot' and 'Sublot' labels of this
+    vocabulary), None where it names none."""
+    meta = json.loads(metadata or "{}") if isinstance(metadata, str) else metadata
+    lot = sublot = None
+    for label, value in meta.items():
+        text = str(value).strip() or None
+        if BY_KEY["lot"].matches(label) and lot is None:
+            lot = text
+        elif BY_KEY["sublot"].matches(label) and sublot is None:
+            sublot = text
+    return lot, sublot

@@ -22,30 +22,13 @@ The pay factor of a characteristic is read from the criteria set's ``[[pay_facto
 
 from __future__ import annotations
 
-import json
 import math
 import statistics
 
-from labtool.importers import vocabulary
+from labtool.importers.vocabulary import lot_of
 
-LOT_FIELD, SUBLOT_FIELD = vocabulary.BY_KEY["lot"], vocabulary.BY_KEY["sublot"]
-"""Log metadata labels naming a specimen's lot and sublot ('Lot', 'Lot no.', 'Sublot',
-'Sub-lot'; the shared vocabulary, as a production sample sheet's columns)."""
 PWL_QUANTITIES = ("va", "pct_gmm_nini", "pct_gmm_ndes", "gmb", "vma")
 """The specimen quantities analysed per lot (Gmm is a Rice test's, not a specimen's)."""
-
-
-def lot_of(metadata: str | dict) -> tuple[str | None, str | None]:
-    """(lot, sublot) a specimen's log metadata names, None where it names none."""
-    meta = json.loads(metadata or "{}") if isinstance(metadata, str) else metadata
-    lot = sublot = None
-    for label, value in meta.items():
-        text = str(value).strip() or None
-        if LOT_FIELD.matches(label) and lot is None:
-            lot = text
-        elif SUBLOT_FIELD.matches(label) and sublot is None:
-            sublot = text
-    return lot, sublot
 
 
 def specimen_lot(metadata: str | dict, bench_lot: str | None, bench_sublot: str | None) -> tuple[str | None, str | None]:

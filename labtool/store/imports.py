@@ -196,7 +196,7 @@ def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> Non
 def _lot_disagrees(conn: sqlite3.Connection, g, logs: dict) -> list[Problem]:
     """A bench sheet's Lot/Sublot for a specimen whose log names another one: one of them is
     wrong, and the lot decides the specimen's percent within limits (docs/qc.md)."""
-    from labtool.qc.pwl import lot_of
+    from labtool.importers.vocabulary import lot_of
 
     if g.specimen_id in logs:
         metadata = logs[g.specimen_id]
