@@ -116,7 +116,7 @@ def incomplete_sentence(last_gyration: int | None, target: int | None) -> str | 
     return f"{INCOMPLETE_FLAG} the log ends at gyration {last_gyration} before its target of {target}"
 
 
-def natural_key(text) -> list:
+def natural_key(text) -> list | tuple:
     """Sort key that reads digit runs as numbers: LAB12-2 before LAB12-10 (ids everywhere).
     A tuple of ids (mix, specimen) sorts by each in turn."""
     if isinstance(text, tuple):

@@ -25,10 +25,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, cast
 
 import numpy as np
 
 from .gradation import ModelInputError
+
+# The solve_ivp methods; the model's ode_solver option is validated against a subset (params).
+IvpMethod = Literal["RK23", "RK45", "DOP853", "Radau", "BDF", "LSODA"]
 
 CLOSED_FORM_MAX_KAPPA = 1e-4
 """Largest normal-stress ratio kappa the closed form may neglect [-]. The default reading
@@ -255,7 +259,7 @@ def log_gap_overdamped_ode(tau, a_over_h0sq: float, kappa: float = 0.0, method: 
         with np.errstate(all="ignore"):  # rejected trial steps may overflow; results are checked
             from scipy.integrate import solve_ivp  # only the ODE readings need it (start-up cost)
 
-            sol = solve_ivp(rhs, (0.0, grid[-1]), [0.0], method=method, t_eval=grid, rtol=rtol,
+            sol = solve_ivp(rhs, (0.0, grid[-1]), [0.0], method=cast(IvpMethod, method), t_eval=grid, rtol=rtol,
                             atol=rtol if atol is None else atol, **extra)
         if not sol.success:
             raise ModelInputError(f"option vp_method=overdamped_ode: solver {method} failed: {sol.message}")
@@ -312,7 +316,7 @@ def log_gap_second_order(tau, a_over_h0sq: float, kappa: float, eps0: float,
         with np.errstate(all="ignore"):
             from scipy.integrate import solve_ivp  # only the ODE readings need it (start-up cost)
 
-            sol = solve_ivp(rhs, (0.0, grid[-1]), [0.0, 0.0], method=method, t_eval=grid,
+            sol = solve_ivp(rhs, (0.0, grid[-1]), [0.0, 0.0], method=cast(IvpMethod, method), t_eval=grid,
                             rtol=rtol, atol=tol, jac=jac)
         if not sol.success:
             raise ModelInputError(f"option vp_method=second_order: solver {method} failed: {sol.message}")

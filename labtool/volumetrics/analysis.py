@@ -65,12 +65,14 @@ def mix_properties(mix: Mix) -> tuple[dict, dict, list[str]]:
     if mix.gse is not None:
         values["gse"], values["gse_source"] = mix.gse, "mix"
     elif (why := _lacking(Gmm=mix.gmm, Pb=mix.pb_pct, Gb=mix.gb)) is None:
+        assert mix.gmm is not None and mix.pb_pct is not None and mix.gb is not None  # none lacking
         values["gse"] = f.effective_gravity(mix.gmm, mix.pb_pct, mix.gb)
         values["gse_source"] = "computed from Gmm, Pb and Gb"
     else:
         values["gse"], values["gse_source"], na["gse"] = None, None, why
 
     if (why := _lacking(Gse=values["gse"], Gsb=mix.gsb, Gb=mix.gb)) is None:
+        assert mix.gsb is not None and mix.gb is not None  # none lacking
         values["pba"] = f.absorbed_binder_pct(values["gse"], mix.gsb, mix.gb)
     else:
         values["pba"], na["pba"] = None, why
@@ -170,13 +172,14 @@ def level_volumetrics(curve: SpecimenCurve, mix: Mix, levels: Levels | None) -> 
                      "the specimen's (the one its %Gmm used) is used")
     pct_ndes = out["pct_gmm_ndes"]
     gmb_heights = _gmb_at_ndes_from_heights(curve, levels) if no_pct else None
-    if gmb_heights is not None:
+    if gmb_heights is not None and no_pct is not None:  # heights are read only without %Gmm
         # no Gmm, but Gmb at Ndes from the heights (C·Gmb_est, AASHTO T 312) gives VMA; Va and VFA need Gmm
         out["gmb_ndes"] = gmb_heights
         out["va"] = out["vfa"] = None
         na["va"] = no_pct
         why = _lacking(Gsb=mix.gsb, Pb=mix.pb_pct)
-        out["vma"] = f.vma_pct(gmb_heights, mix.gsb, mix.pb_pct) if why is None else None
+        out["vma"] = (f.vma_pct(gmb_heights, mix.gsb, mix.pb_pct)
+                      if mix.gsb is not None and mix.pb_pct is not None else None)
         if why is not None:
             na["vma"] = why
         na["vfa"] = _needs("Va", no_pct)
@@ -192,13 +195,14 @@ def level_volumetrics(curve: SpecimenCurve, mix: Mix, levels: Levels | None) -> 
             na["gmb_ndes"] = "not available: specimen and mix have no Gmm"
         why = _lacking(Gmm=gmm, Gsb=mix.gsb, Pb=mix.pb_pct)
         if why is None:
+            assert mix.gsb is not None and mix.pb_pct is not None  # none lacking
             out["vma"] = f.vma_pct(out["gmb_ndes"], mix.gsb, mix.pb_pct)
             out["vfa"] = f.vfa_pct(out["vma"], out["va"])
         else:
             out["vma"] = out["vfa"] = None
             na["vma"] = why
             na["vfa"] = _needs("VMA", why)
-        if (curve.gmb is not None and out["gmb_ndes"] is not None and last == levels.ndes
+        if (curve.gmb is not None and out["gmb_ndes"] is not None and levels is not None and last == levels.ndes
                 and abs(curve.gmb - out["gmb_ndes"]) > 0.001):
             notes.append(f"measured Gmb {curve.gmb:.3f} and Gmm·%Gmm(Ndes)/100 = "
                          f"{out['gmb_ndes']:.3f} disagree although the log ends at Ndes")

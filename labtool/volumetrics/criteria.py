@@ -278,7 +278,7 @@ def check_values(values: dict, criteria: CriteriaSet, levels: Levels | None,
 
     traffic = levels.traffic_mesal if levels is not None else None
     vfa = (criteria.vfa_range(traffic, nmas_mm, levels.traffic_source)
-           if traffic is not None else None)
+           if levels is not None and traffic is not None else None)
     if vfa is None:
         checks.append(_check("vfa", values.get("vfa"), "", None,
                              reason="traffic level not known" if traffic is None
