@@ -143,7 +143,7 @@ def _check_duplicates(parsed: ParsedFile) -> None:
         ("Gmb of specimen", parsed.gmb, lambda g: g.specimen_id),
         ("Gmm sample", parsed.gmm, lambda g: f"{g.mix_id} / {g.sample}"),
     ):
-        seen = {}
+        seen: dict[str, str] = {}
         for rec in records:
             k = key(rec)
             if k in seen:

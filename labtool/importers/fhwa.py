@@ -110,13 +110,15 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
         sheet, row and column.
     """
     file = table.file
-    problems, warnings = [], []
+    problems: list[Problem] = []
+    warnings: list[Problem] = []
     mixes: dict[str, ParsedMix] = {}
 
     # Job-mix formula: row 0 mix names over (as-designed, as-built) column pairs.
     jmf = _jmf_sheet(table)
+    assert jmf is not None  # the caller has checked looks_like_fhwa
     names = jmf.rows[0]
-    pairs = [(i, mix_name(c)) for i, c in enumerate(names) if mix_name(c)]
+    pairs = [(i, m) for i, c in enumerate(names) if (m := mix_name(c))]
     jmf_values: dict[str, dict[str, dict]] = {m: {"as_designed": {}, "as_built": {}} for _, m in pairs}
     for r, row in enumerate(jmf.rows[2:], start=2):
         label = norm_label(row[0]) if row else ""
@@ -127,6 +129,7 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
                 cell = row[i + offset] if i + offset < len(row) else None
                 if cell is None:
                     continue
+                value: float | str | None
                 try:
                     value = parse_number(cell)
                 except ValueError:
@@ -149,7 +152,7 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
         mix.notes = "FHWA TFHRC PITC study (MIT licence); as-built JMF values where given"
         mix.extra = {"jmf_as_designed": designed, "jmf_as_built": built}
         gmm, va, vma = (built.get(k, designed.get(k)) for k in ("gmm", "va at ndes pct", "vma pct"))
-        if all(isinstance(v, float) for v in (gmm, va, vma)) and mix.pb_pct is not None:
+        if isinstance(gmm, float) and isinstance(va, float) and isinstance(vma, float) and mix.pb_pct is not None:
             # The workbook gives no Gsb; its JMF's VMA and Va at Ndes imply one (docs/import-formats.md).
             mix.gsb = gsb_from_vma(gmm, va, mix.pb_pct, vma)
             mix.extra["gsb_source"] = "JMF: Gsb = Gmm·(1 - Va/100)·(100 - Pb)/(100 - VMA)"
@@ -162,6 +165,7 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
 
     # Gradation: sieve mm in the column headed 'Sieve size (mm)', mixes '(as-produced)'.
     grad = _gradation_sheet(table)
+    assert grad is not None  # the caller has checked looks_like_fhwa
     sieve_col = next(i for i, c in enumerate(grad.rows[0]) if norm_label(c) == "sieve size mm")
     produced = [(i, mix_name(c)) for i, c in enumerate(grad.rows[1]) if "as produced" in norm_label(c)]
     target_col = next((i for i, c in enumerate(grad.rows[1]) if norm_label(c) == "target"), None)
@@ -184,6 +188,7 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
 
     # Curves: %Gmm per gyration, mixture names every three columns.
     curves = _curve_sheet(table)
+    assert curves is not None  # the caller has checked looks_like_fhwa
     top, reps = curves.rows[0], curves.rows[1]
     specimens = []
     current = None
@@ -193,8 +198,8 @@ def parse_fhwa(table: Table) -> tuple[list[ParsedMix], list[ParsedSpecimen], lis
         rep = clean_text(reps[i])
         if current is None or rep is None:
             continue
-        m = re.search(r"(\d+)", rep)
-        spec_id = f"{current}-R{m.group(1) if m else i}"
+        digits = re.search(r"(\d+)", rep)
+        spec_id = f"{current}-R{digits.group(1) if digits else i}"
         gyrations = []
         for r, row in enumerate(curves.rows[2:], start=2):
             n = parse_number(row[0]) if row[0] is not None else None

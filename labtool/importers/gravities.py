@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 
-from labtool.errors import column_letter
+from labtool.errors import Problem, column_letter
 from labtool.importers import limits, vocabulary
 from labtool.importers.cells import clean_text, norm_label, parse_number
 from labtool.importers.parsed import ParsedGmb, ParsedGmm, Where
@@ -106,7 +106,8 @@ def parse_gravities(sheet: Sheet, file: str) -> tuple[list[ParsedGmm], list[Pars
         (Gmm results, Gmb results, problems, warnings).
     """
     where = Where(file, sheet.name)
-    problems, warnings = [], []
+    problems: list[Problem] = []
+    warnings: list[Problem] = []
     header = find_header(sheet)
     if header is None:
         return [], [], [where.problem("no header with a 'Test' column and a 'Value' or 'A' mass column")], []

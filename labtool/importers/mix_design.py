@@ -127,7 +127,7 @@ def _check_summary(mix: ParsedMix, at: dict, where: Where) -> list:
         key = f"pct_gmm_{level}"
         if key not in d:
             continue
-        where_at = at.get(key) or at.get("va_ndes_pct")
+        where_at = at.get(key) or at["va_ndes_pct"]  # %Gmm at Ndes may stand for the Va row
         if levels[level] is None:
             problems.append(where.problem(f"mix {mix.id}: %Gmm at {name} given without an '{name}' row; "
                                           f"expected the gyration count {name}", *where_at))
@@ -182,10 +182,10 @@ def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[Par
     if mix_row is None or sieve_row is None:
         return [], [], [where.problem("no 'Mix ID' row followed by a 'Sieve (mm)' row; expected the mix design layout")], []
     ids_row = rows[mix_row]
-    columns = [(i, clean_text(c)) for i, c in enumerate(ids_row) if i > 0 and clean_text(c) is not None]
+    columns = [(i, t) for i, c in enumerate(ids_row) if i > 0 and (t := clean_text(c)) is not None]
     if not columns:
         return [], [], [where.problem("'Mix ID' row has no mix ids; expected one column per mix", mix_row + 1)], []
-    seen = {}
+    seen: dict[str, int] = {}
     for i, mix_id in columns:
         if mix_id in seen:
             problems.append(where.problem(f"mix '{mix_id}' appears in two columns ({column_letter(seen[mix_id])} and {column_letter(i)}); expected each mix once", mix_row + 1, column_letter(i)))
@@ -217,6 +217,8 @@ def parse_mix_design(sheet: Sheet, file: str) -> tuple[list[ParsedMix], list[Par
                 continue
             try:
                 x = parse_number(cell)
+                if x is None:  # a text cell with no digits at all, such as '%'
+                    raise ValueError(f"'{cell}' is not a number")
             except ValueError as exc:
                 problems.append(where.problem(f"{row[0]}: {exc}; expected a number", *at))
                 continue

@@ -84,7 +84,7 @@ class Header:
 
 def _label_values(row: list[Cell]) -> tuple[str, int, list[tuple[int, Cell]]] | None:
     """(label, label column, [(column, value), ...]) of a label/value row, else None."""
-    cells = [(i, c) for i, c in enumerate(row) if c is not None]
+    cells: list[tuple[int, Cell]] = [(i, c) for i, c in enumerate(row) if c is not None]
     if not cells:
         return None
     i, label_cell = cells[0]
@@ -194,7 +194,7 @@ def header_candidate(rows: list[list[Cell]]) -> tuple[int, list[str]] | None:
     """The row that looks most like a table header (text cells over rows of numbers), for a
     message about a sheet that was not recognised: (0-based row, its cells)."""
     for r in range(len(rows) - 1):
-        texts = [clean_text(c) for c in rows[r] if c is not None]
+        texts = [t for c in rows[r] if (t := clean_text(c)) is not None]
         if len(texts) >= 2 and not any(is_number(c) for c in rows[r] if c is not None):
             below = [c for c in rows[r + 1] if c is not None]
             if below and all(is_number(c) for c in below):
@@ -261,7 +261,7 @@ def parse_sgc_log(sheet: Sheet, file: str, date_format: str | None = None
             start -= 1  # metadata rows (Date, Mass, ...) just above the Specimen ID row belong to its block
         prev[2] = start
         blocks.append([h, start, end, last, set()])
-    out = ([], [], [], [], [])
+    out: tuple[list, list, list, list, list] = ([], [], [], [], [])
     for h, r0, r1, _, repeated in blocks:
         gyr = sorted(h.gyrations)
         for j, gcol in enumerate(gyr):  # side-by-side tables: one band of columns per gyration column
@@ -293,7 +293,9 @@ class _Spec:
 
     @property
     def curve_col(self) -> int:
-        return self.hcol if self.hcol is not None else self.pcol
+        col = self.hcol if self.hcol is not None else self.pcol
+        assert col is not None  # a band's specimen has a height or a %Gmm column
+        return col
 
 
 PER_SPECIMEN = {"specimen_id", "mass", "gmb"}
@@ -395,13 +397,13 @@ def _parse_band(rows: list[list[Cell]], h: Header, r0: int, r1: int, file: str, 
         if i in used or c is None:
             continue
         name, unit = clean_text(c), unit_of(i)
-        extra_cols.append((i, f"{name} ({unit})" if unit and "(" not in name and "[" not in name else name))
+        extra_cols.append((i, f"{name} ({unit})" if unit and name and "(" not in name and "[" not in name else name))
 
     skip = set(repeated) | {r + 1 for r in repeated if r + 1 < len(rows) and _is_units_row(rows[r + 1])}
     _read_rows(rows, first, last, gcol, specs, scales, extra_cols, problems, warnings, where, skip)
 
     warnings.sort(key=lambda w: w.row or 0)  # footers are looked at before the rows above them
-    results = ([], [], [], problems, warnings)
+    results: tuple[list, list, list, list, list] = ([], [], [], problems, warnings)
     for spec in specs:
         built = _build(spec, h, extra_cols, file, sheet, problems, warnings, multi, date_format)
         if built is None:
@@ -437,12 +439,12 @@ def _match_specimens(h: Header, meta_rows, where: Where) -> tuple[list[_Spec], o
     if h.named and len(h.named) > 1:  # columns headed by their specimen ids: matched by id
         by_id = {clean_text(v): c for c, v in ids}
         heights = {h.named[c]: c for c in h.heights}
-        pcts = {h.named[c]: c for c in h.pcts}
-        lead = heights or pcts
-        if unmatched := [t for t in by_id if t not in lead]:
-            return [], where.problem(f"Specimen ID {', '.join(unmatched)} has no {'height' if heights else '%Gmm'} column headed "
+        pct_cols = {h.named[c]: c for c in h.pcts}
+        lead = heights or pct_cols
+        if (unmatched := [t for t in by_id if t not in lead]) and id_row is not None:
+            return [], where.problem(f"Specimen ID {', '.join(map(str, unmatched))} has no {'height' if heights else '%Gmm'} column headed "
                                      f"with its id; expected one column per specimen", id_row[0] + 1)
-        return [_Spec(by_id[t], heights.get(t), pcts.get(t)) for t, _ in sorted(lead.items(), key=lambda x: x[1])], None
+        return [_Spec(by_id[t], heights.get(t), pct_cols.get(t)) for t, _ in sorted(lead.items(), key=lambda x: x[1])], None
     curve = h.heights or h.pcts
     pcts = h.pcts if h.heights else []
     if pcts and len(pcts) != len(curve):
@@ -545,7 +547,7 @@ def _plausible(row: list[Cell], spec: _Spec, scales: dict) -> bool:
     """Whether a row holds what could be a reading of this specimen (a height or %Gmm in range)."""
     for col, lo_hi, scale in ((spec.hcol, limits.HEIGHT_RANGE_MM, scales.get(spec.hcol, 1.0)), (spec.pcol, limits.PCT_GMM_RANGE, 1.0)):
         if col is not None and col < len(row) and is_number(row[col]):
-            if lo_hi[0] <= parse_number(row[col]) * scale <= lo_hi[1]:
+            if (x := parse_number(row[col])) is not None and lo_hi[0] <= x * scale <= lo_hi[1]:
                 return True
     return False
 
@@ -621,6 +623,8 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
         value, norm, _, _ = meta[key]
         try:
             x = parse_number(value)
+            if x is None:  # a text cell with no digits at all, such as '%'
+                raise ValueError(f"'{value}' is not a number")
         except ValueError as exc:
             problems.append(where.problem(f"{label}: {exc}; expected a number", *loc(key)))
             return None
@@ -691,7 +695,7 @@ def _build(spec: _Spec, h: Header, extra_cols, file: str, sheet: str | None, pro
         problems.append(where.problem(f"Gmb {gmb:g} is not below Gmm {gmm:g}; expected Gmb < Gmm (air voids > 0)", *loc("gmb")))
 
     if not spec.gyrations and not any(p.row and p.row > hrow + 1 for p in problems):
-        col = column_letter(spec.hcol if spec.hcol is not None else spec.pcol) if multi else None
+        col = column_letter(spec.curve_col) if multi else None
         problems.append(where.problem(f"{who}no gyration rows under the header; expected one row per gyration", hrow + 1, col))
     if specimen_id is None or mix_id is None:
         return None
