@@ -19,7 +19,7 @@ import sqlite3
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 from labtool.errors import LabtoolError, Problem
 
@@ -208,7 +208,7 @@ def store_error(path: Path | str, exc: BaseException, doing: str = "cannot write
                  "run 'labtool check')",
         "busy": "another labtool process kept the store busy for too long; expected it to finish (retry the command)",
         "corrupt": "the store file is damaged; expected an intact SQLite file (restore the last 'labtool backup')",
-    }.get(kind, "expected a working labtool store")
+    }.get(kind or "", "expected a working labtool store")
     return LabtoolError([Problem(str(path), f"{doing} ({exc}); {hint}")])
 
 
@@ -406,7 +406,7 @@ def query_time_limit(conn: sqlite3.Connection, what: str, seconds: float | None 
     running statement too (Python alone would wait for it to return) and end the command as
     they would anywhere else (KeyboardInterrupt, or SystemExit 128 + signal)."""
     limit = QUERY_TIME_LIMIT_S if seconds is None else float(seconds)
-    state = {"deadline": time.monotonic() + limit, "signal": None}
+    state: dict[str, Any] = {"deadline": time.monotonic() + limit, "signal": None}
 
     def started(_statement):
         state["deadline"] = time.monotonic() + limit

@@ -23,7 +23,7 @@ from labtool.errors import ImportFailed, Problem
 from labtool.importers import limits, read_file
 from labtool.importers.guards import check_records, incomplete_warnings, lookalike_warnings
 from labtool.importers.tables import size_problem
-from labtool.importers.parsed import ParsedFile, content_hash
+from labtool.importers.parsed import ParsedFile, Where, content_hash
 from labtool.records import DEFAULT_BINDER_VISCOSITY_PA_S, incomplete_sentence
 from labtool.store import audit
 from labtool.records import natural_sorted
@@ -173,13 +173,13 @@ def _check_references(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> Non
             if g.mix_id not in mixes:
                 w = g.where
                 problems.append(Problem(w.file, f"Gmm for mix '{g.mix_id}': the mix is not in the store or in this import; expected its mix design first", w.sheet, w.row, w.column))
-        for g in f.gmb:
-            mix_of = specimens.get(g.specimen_id, stored.get(g.specimen_id))
-            w = g.where
+        for b in f.gmb:
+            mix_of = specimens.get(b.specimen_id, stored.get(b.specimen_id))
+            w = b.where
             if mix_of is None:
-                problems.append(Problem(w.file, f"Gmb for specimen '{g.specimen_id}': the specimen is not in the store or in this import; expected its height log first or in the same command", w.sheet, w.row, w.column))
-            elif g.mix_id is not None and g.mix_id != mix_of:
-                problems.append(Problem(w.file, f"Gmb row says specimen '{g.specimen_id}' is of mix '{g.mix_id}', but the specimen is of mix '{mix_of}'", w.sheet, w.row, w.column))
+                problems.append(Problem(w.file, f"Gmb for specimen '{b.specimen_id}': the specimen is not in the store or in this import; expected its height log first or in the same command", w.sheet, w.row, w.column))
+            elif b.mix_id is not None and b.mix_id != mix_of:
+                problems.append(Problem(w.file, f"Gmb row says specimen '{b.specimen_id}' is of mix '{b.mix_id}', but the specimen is of mix '{mix_of}'", w.sheet, w.row, w.column))
     if problems:
         raise ImportFailed(problems)
 
@@ -189,7 +189,7 @@ def _check_gmb_below_gmm(conn: sqlite3.Connection, parsed: list[ParsedFile]) -> 
     Gmm (the mean of its Rice results) as they are once the import is written. Run inside the
     write transaction; raising rolls it back."""
     gmb_at = {g.specimen_id: g.where for f in parsed for g in f.gmb}
-    gmm_at: dict[str, object] = {}
+    gmm_at: dict[str, Where] = {}
     for f in parsed:
         for g in f.gmm:
             gmm_at.setdefault(g.mix_id, g.where)
@@ -244,10 +244,10 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
         pending.append((f, outcome))
 
     conflicts: list[Problem] = []
-    events: dict[int, list[tuple]] = {}
+    events: dict[int | None, list[tuple]] = {}
     """Audit rows per import id, written once it is known which files changed anything."""
 
-    written: dict[tuple[str, str], object] = {}
+    written: dict[tuple[str, str], Where] = {}
     """(entity, key) -> where of the record this command wrote, to tell two files of one command apart."""
 
     def upsert(f: ParsedFile, outcome: FileOutcome, entity: str, key: str, table: str, where_sql: str,
@@ -309,9 +309,9 @@ def _store_files(conn: sqlite3.Connection, files: list[ParsedFile], *, replace: 
             upsert(f, o, "gmm", f"{g.mix_id} / {g.sample}", "gmm_results", "mix_id = ? AND sample = ?",
                    (g.mix_id, g.sample), g.content(), lambda sha, g=g, o=o: _insert_gmm(db, g, o.import_id), g.where,
                    g.sample_numbered)
-        for g in f.gmb:
-            upsert(f, o, "gmb", g.specimen_id, "gmb_results", "specimen_id = ?", (g.specimen_id,), g.content(),
-                   lambda sha, g=g, o=o: _insert_gmb(db, g, o.import_id), g.where)
+        for b in f.gmb:
+            upsert(f, o, "gmb", b.specimen_id, "gmb_results", "specimen_id = ?", (b.specimen_id,), b.content(),
+                   lambda sha, b=b, o=o: _insert_gmb(db, b, o.import_id), b.where)
     if conflicts:
         raise ImportFailed(conflicts)
     _kept_gmb_warnings(conn, files, pending, events)
@@ -363,7 +363,7 @@ def _door_warnings(conn, pending) -> None:
             if s.curve_kind != "heights":
                 continue
             c = load_curve(conn, s.id)
-            if c.correction is not None and not lo <= c.correction <= hi:
+            if c.correction is not None and c.gmb is not None and not lo <= c.correction <= hi:
                 o.warnings.append(str(s.where.problem(
                     f"specimen {s.id}: correction factor C = Gmb measured/Gmb estimated = {c.gmb:.3f}/{c.gmb / c.correction:.3f} "
                     f"= {c.correction:.3f} is outside {lo:g}–{hi:g}; expected C near 1: check the mass, diameter, final "
@@ -495,7 +495,7 @@ def _show(x) -> str:
 
 
 def _snapshot(conn, entity: str, row: sqlite3.Row) -> dict:
-    snap = {"row": dict(row)}
+    snap: dict[str, object] = {"row": dict(row)}
     if entity == "mix":
         snap["gradations"] = [dict(r) for r in conn.execute("SELECT * FROM gradations WHERE mix_id = ?", (row["id"],))]
     elif entity == "specimen":

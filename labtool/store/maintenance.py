@@ -524,12 +524,12 @@ def _check_views(conn, report: CheckReport) -> None:
         at_ndes = None
         if s is not None and s["ndes"] is not None and int(s["ndes"]) in {int(n) for n in c.gyration}:
             at_ndes = pct_gmm_at(c.gyration, c.pct_gmm, int(s["ndes"]))
-        expected = {"gmb": c.gmb, "gmm": c.gmm, "correction": c.correction,
-                    "n_first": int(c.gyration[0]) if len(c.gyration) else None,
-                    "n_final": int(c.gyration[-1]) if len(c.gyration) else None,
-                    "pct_gmm_first": float(c.pct_gmm[0]) if len(c.pct_gmm) else None,
-                    "pct_gmm_final": float(c.pct_gmm[-1]) if len(c.pct_gmm) else None, "pct_gmm_ndes": at_ndes}
-        for column, value in expected.items():
+        summary = {"gmb": c.gmb, "gmm": c.gmm, "correction": c.correction,
+                   "n_first": int(c.gyration[0]) if len(c.gyration) else None,
+                   "n_final": int(c.gyration[-1]) if len(c.gyration) else None,
+                   "pct_gmm_first": float(c.pct_gmm[0]) if len(c.pct_gmm) else None,
+                   "pct_gmm_final": float(c.pct_gmm[-1]) if len(c.pct_gmm) else None, "pct_gmm_ndes": at_ndes}
+        for column, value in summary.items():
             if s is None or not _close(s[column], value):
                 report.add(f"view specimen_summary, specimen {sid}: {column} {None if s is None else s[column]} but "
                            f"labtool computes {value}; expected the view to agree with the Python computation")

@@ -89,6 +89,7 @@ def restore(conn: sqlite3.Connection, superseded_id: int, *, command: str | None
             "VALUES (?,?,?,?,?,?,?,?)",
             (f"superseded #{superseded_id}", digest, "restore", audit.utc_now(), __version__, audit.os_user(), command,
              json.dumps({entity: 1}))).lastrowid
+        assert entry is not None  # the INSERT gave the row its id
         replaced = None
         if current is not None:
             kept = conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
