@@ -274,7 +274,7 @@ def _identifiability(name: str, subject: str, p, corr, names, what: str) -> list
 
 
 def _correlations(subject: str, corr, names, what: str) -> list[Diagnostic]:
-    out = []
+    out: list[Diagnostic] = []
     if corr is None:
         return out
     for i in range(len(names)):
@@ -454,7 +454,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
             bounds_hit=f.bounds_hit[j], used_in_curves=usable, notes=tuple(notes)))
 
     by_id = {s.id: s for s in specimens}
-    usable = [f for f in spec_fits if f.used_in_curves]
+    used_fits = [f for f in spec_fits if f.used_in_curves]
     if tau_curve.note:
         diagnostics.append(Diagnostic("fallback", "tau_rp(r50)", f"ln tau_rp(r50): {tau_curve.note}"))
     lo, hi = tau_curve.x_range
@@ -484,7 +484,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
     rms = float(np.sqrt(np.mean(np.concatenate([f.model_pct[j] - 100 * s.phi for s, f, j in fits]) ** 2)))
     summary = {"n_specimens": len(spec_fits), "n_mixes": len({s.mix_id for s in specimens}),
                "domain": domain_of(main),
-               "n_pooled": len(main), "n_used_in_curves": len(usable), "fit_range": "N = 1..Ndes",
+               "n_pooled": len(main), "n_used_in_curves": len(used_fits), "fit_range": "N = 1..Ndes",
                "rmse_pct_gmm": rms, "objective_evaluations": fit.cost_evaluations,
                "converged": fit.success}
     names = fit.global_names
@@ -574,7 +574,7 @@ def _terminal_calibration(specimens, options, settings, *, skipped=(), other_inp
                          note="terminal reading: one pooled tau_rp")
     index = [float(s.inputs.packing_index) for s in used]
     c0, c0_se = fit.values["phi0_c"], fit.stderr["phi0_c"]
-    measured = {}
+    measured: dict[str, list[float]] = {}  # mix -> ln(phi0 / packing index) of its N = 0 readings
     for s in used:
         if s.phi0_measured is not None:
             measured.setdefault(s.mix_id, []).append(math.log(s.phi0_measured / s.inputs.packing_index))

@@ -178,8 +178,9 @@ def cross_validate(specimens: list[SpecimenData], options, settings, progress=No
         return {"mixes": [], "overall": {"rmse_hybrid": None, "rmse_loglinear": None,
                                          "rmse_mean_curve": None, "rmse_mean_shape": None},
                 "band": None, "notes": ["held-out skill needs at least 2 mixes"]}
+    err: dict[str, list[np.ndarray]]  # method -> held-out errors per specimen [%Gmm]
     rows, err = [], {"hybrid": [], "loglinear": [], "mean_curve": [], "mean_shape": []}
-    band_err: dict[int, list] = {}
+    band_err: dict[int, dict[str, list[float]]] = {}  # gyration -> mix -> errors [%Gmm]
     for k, fold in enumerate(folds(mixes)):
         train = [s for s in specimens if s.mix_id not in fold]
         test = [s for s in specimens if s.mix_id in fold]
@@ -193,8 +194,8 @@ def cross_validate(specimens: list[SpecimenData], options, settings, progress=No
         notes = sorted({d.message for d in cal.diagnostics if d.kind in ("fallback", "nonphysical")})
         for mix_id in fold:
             mine = [s for s in test if s.mix_id == mix_id]
-            e = {key: [] for key in err}
-            at = {"nini": [], "ndes": []}
+            e: dict[str, list[np.ndarray]] = {key: [] for key in err}
+            at: dict[str, list[float]] = {"nini": [], "ndes": []}
             for s in mine:
                 pred, phi0, _ = hybrid_pct_gmm(cal, s, options)
                 meas = 100.0 * s.phi

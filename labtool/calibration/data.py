@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labtool.errors import LabtoolError
-from labtool.model import ModelInputError, ModelOptions, mix_inputs, model_terms
+from labtool.model import MixInputs, ModelInputError, ModelOptions, mix_inputs, model_terms
 from labtool.model.rearrangement import eq7_time
 from labtool.records import Mix, SpecimenCurve
 from labtool.store.queries import load_curve, load_mix, load_mix_as_used, mix_ids as all_mix_ids, specimen_rows
@@ -40,7 +40,7 @@ class SpecimenData:
 
     curve: SpecimenCurve
     mix: Mix
-    inputs: object  # labtool.model.MixInputs
+    inputs: MixInputs
     n: np.ndarray  # fitted gyrations (1..Ndes, as recorded)
     phi: np.ndarray  # measured phi_mix at n
     g_vp: np.ndarray
@@ -86,7 +86,7 @@ def plateau_reason(n: np.ndarray, pct: np.ndarray) -> str | None:
     return None
 
 
-def specimen_data(curve: SpecimenCurve, mix: Mix, inputs, options: ModelOptions,
+def specimen_data(curve: SpecimenCurve, mix: Mix, inputs: MixInputs, options: ModelOptions,
                   import_sha256: str, content_sha256: str) -> SpecimenData | str:
     """Prepare one specimen; returns a reason string when it cannot be used."""
     levels = load_criteria(None).levels(mix.traffic_mesal, mix.ndes,
@@ -123,7 +123,7 @@ def summary_id(mix_id: str) -> str:
     return f"{mix_id} (design summary)"
 
 
-def design_summary_data(mix: Mix, inputs, options: ModelOptions) -> SpecimenData | None:
+def design_summary_data(mix: Mix, inputs: MixInputs, options: ModelOptions) -> SpecimenData | None:
     """A mix's design summary (its design specimens' %Gmm at Nini, Ndes, Nmax, from the mix
     design; docs/import-formats.md) as a sparse curve to fit, or None when it has fewer than
     two points. It has no N = 0 reading: phi0 comes from the calibration's phi0 relation."""
@@ -170,6 +170,7 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
     rows = sorted(rows, key=lambda r: r["id"])
     shas = dict(conn.execute("SELECT id, sha256 FROM imports").fetchall())
     excluded = exclusions(conn)
+    inputs_of: dict[tuple, MixInputs | str]  # (mix, pressure, angle) -> the model's inputs, or why not
     mixes, inputs_of, skipped, out = {}, {}, [], []
     for r in rows:
         mix_id = r["mix_id"]
@@ -184,8 +185,9 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
                 inputs_of[key] = mix_inputs(mixes[mix_id], mine)
             except (ModelInputError, ValueError) as exc:
                 inputs_of[key] = str(exc)
-        if isinstance(inputs_of[key], str):
-            skipped.append((r["id"], f"model cannot use mix {mix_id}: {inputs_of[key]}"))
+        inputs = inputs_of[key]
+        if isinstance(inputs, str):
+            skipped.append((r["id"], f"model cannot use mix {mix_id}: {inputs}"))
             continue
         curve = load_curve(conn, r["id"])
         # The same specimens a mix's means leave out: excluded by the user, a height log
@@ -195,7 +197,7 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
             skipped.append((r["id"], left_out["reason"]))
             continue
         try:
-            prepared = specimen_data(curve, mixes[mix_id], inputs_of[key],
+            prepared = specimen_data(curve, mixes[mix_id], inputs,
                                      options, shas.get(r["import_id"], ""), r["content_sha256"])
         except ModelInputError as exc:  # the model refuses this mix's inputs: leave it out, say why
             prepared = f"model cannot use mix {mix_id}: {exc}"
@@ -217,9 +219,9 @@ def load_specimens(conn: sqlite3.Connection, options: ModelOptions, mix_ids=None
         except (ModelInputError, ValueError) as exc:
             skipped.append((summary_id(mix_id), f"model cannot use mix {mix_id}: {exc}"))
             continue
-        prepared = design_summary_data(mix, inputs, options)
-        if prepared is not None:
-            out.append(prepared)
+        summary = design_summary_data(mix, inputs, options)
+        if summary is not None:
+            out.append(summary)
     out.sort(key=lambda s: s.id)
     if not out:
         what = f"mixes {', '.join(sorted(set(mix_ids)))}" if mix_ids else "the store"

@@ -119,6 +119,7 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
     gvals.update(fixed_globals or {})
     gnames = [k for k in GLOBAL_PARAMS if k in pooled]
     ng = len(gnames)
+    phi0_fixed: list[float | None]  # the N = 0 reading a specimen's phi0 is held at, None when fitted
     local_names, phi0_fixed, phi0_source = [], [], []
     for s in specimens:
         names = ["tau_rp"]
@@ -141,15 +142,15 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
         # Eq. 4 saturates within a gyration when eta_t is far too small, leaving no gradient:
         # start the pooled eta_scale from the best of a grid.
         gvals["eta_scale"] = _eta_scale_start(specimens, phi0_starts, options)
-    x0 = [_to_fit(k, gvals[k], GLOBAL_PARAMS) for k in gnames]
+    starts = [_to_fit(k, gvals[k], GLOBAL_PARAMS) for k in gnames]
     for s, names, phi0_start in zip(specimens, local_names, phi0_starts):
         gvp = g_vp_scaled(s, gvals["eta_scale"], options)
         trial = voids_bound(phi0_start * gvp + xi(s.n, TAU_RP_GRID[:, None]) * s.dphi_rp, options)
         best = TAU_RP_GRID[int(np.argmin(((trial - s.phi) ** 2).sum(axis=1)))]
         start = {"tau_rp": best, "phi0": min(max(phi0_start, 0.51), 0.98),
                  "eta_scale": gvals["eta_scale"]}
-        x0 += [_to_fit(k, start[k], LOCAL_PARAMS) for k in names]
-    x0 = np.array(x0, dtype=float)
+        starts += [_to_fit(k, start[k], LOCAL_PARAMS) for k in names]
+    x0 = np.array(starts, dtype=float)
     lo, hi = _bounds(gnames, GLOBAL_PARAMS)
     for names in local_names:
         llo, lhi = _bounds(names, LOCAL_PARAMS)
@@ -226,18 +227,18 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
         return out
 
     # Each specimen's residuals depend on the pooled parameters and on its own only.
-    r_idx, c_idx = [], []
+    r_parts, c_parts = [], []
     for j in range(len(specimens)):
         cols = np.r_[np.arange(ng), np.arange(offsets[j], offsets[j + 1])]
         rr = np.arange(rows[j], rows[j + 1])
-        r_idx.append(np.repeat(rr, cols.size))
-        c_idx.append(np.tile(cols, rr.size))
+        r_parts.append(np.repeat(rr, cols.size))
+        c_parts.append(np.tile(cols, rr.size))
     n_rows = rows[-1]
     if tau_prior is not None:  # one prior row per specimen, on its own tau_rp only
-        r_idx.append(rows[-1] + np.arange(len(specimens)))
-        c_idx.append(col["tau_rp"])
+        r_parts.append(rows[-1] + np.arange(len(specimens)))
+        c_parts.append(col["tau_rp"])
         n_rows += len(specimens)
-    r_idx, c_idx = np.concatenate(r_idx), np.concatenate(c_idx)
+    r_idx, c_idx = np.concatenate(r_parts), np.concatenate(c_parts)
     sparsity = coo_matrix((np.ones(r_idx.size, dtype=np.int8), (r_idx, c_idx)),
                           shape=(n_rows, x0.size)).tocsr()
     # The sparse (lsmr) trust-region step needs at least two unknowns: scipy's 2-D subspace
@@ -249,7 +250,8 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
     x = res.x
     # Pooled columns from the solver's Jacobian (dense, few); each specimen's own block
     # analytically (tau_rp, phi0) or by a central difference (eta_scale).
-    jac = res.jac.toarray() if sparse else np.asarray(res.jac)
+    # With jac_sparsity the solver returns its Jacobian as a sparse matrix, else as an array.
+    jac = res.jac.toarray() if sparse else np.asarray(res.jac)  # type: ignore[union-attr]
     jac_g = jac[:rows[-1], :ng] if ng else np.zeros((rows[-1], 0))
     dphi_final = dphi_all(unpack(res.x))
     # trf keeps iterates strictly inside the bounds, so "at a bound" also means within a
@@ -276,8 +278,8 @@ def fit_joint(specimens: list[SpecimenData], options: ModelOptions, *, free: set
             params[name] = _parameter(name, x[k], cov, i, at_bound[k], LOCAL_PARAMS)
             if at_bound[k]:
                 hit.append(name)
-        if phi0_fixed[j] is not None:
-            params["phi0"] = Parameter("phi0", phi0_fixed[j], unit="-", status="fixed")
+        if (held := phi0_fixed[j]) is not None:
+            params["phi0"] = Parameter("phi0", held, unit="-", status="fixed")
         params = {k: params[k] for k in ("tau_rp", "phi0", "eta_scale") if k in params}
         locals_.append(params)
         local_corr.append(corr)

@@ -50,7 +50,7 @@ class MixPrediction:
     band_low_pct_gmm: np.ndarray | None = None
     band_high_pct_gmm: np.ndarray | None = None
     band_note: str | None = None
-    outside: tuple = ()
+    outside: tuple[str, ...] = ()
     """What of this mix lies outside the calibration's range (``r50``, ``packing index``)."""
     skill: dict | None = None
     """The calibration's held-out skill: ``overall`` RMSEs (model, log-linear, mean curve,
@@ -103,7 +103,7 @@ class MixPrediction:
         out["extrapolation"] = self.extrapolation
         out["outside_calibration"] = list(self.outside)
         out["skill"] = self.skill
-        out["band"] = None if self.band_low_pct_gmm is None else {
+        out["band"] = None if self.band_low_pct_gmm is None or self.band_high_pct_gmm is None else {
             "level": 0.95, "what": self.band_note,
             "low_pct_gmm": self.band_low_pct_gmm.tolist(),
             "high_pct_gmm": self.band_high_pct_gmm.tolist()}
@@ -115,7 +115,7 @@ class MixPrediction:
         rows = self.prediction.csv_rows()
         rows[0] = rows[0] + ["band_low_pct_gmm", "band_high_pct_gmm"]
         for k, row in enumerate(rows[1:]):
-            if self.band_low_pct_gmm is None:
+            if self.band_low_pct_gmm is None or self.band_high_pct_gmm is None:
                 row += ["", ""]
             else:
                 row += [float(self.band_low_pct_gmm[k]), float(self.band_high_pct_gmm[k])]
@@ -205,7 +205,7 @@ def predict_mix(conn: sqlite3.Connection, mix_id: str, gyrations=DEFAULT_GYRATIO
     warnings = list(pred.warnings)
     tau_se = None
     low = high = note = interval = None
-    outside = ()
+    outside: tuple[str, ...] = ()
     if cal is not None:
         fixed_tau = options.tau_rp is not None or \
             tuple(options.tau_rp_poly) != tuple(cal.tau_rp_curve.coefficients)

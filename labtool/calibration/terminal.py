@@ -125,7 +125,8 @@ def fit_terminal(specimens: list[SpecimenData], options) -> TerminalFit:
     stderr: dict = {n: None for n in NAMES}
     corr = None
     try:
-        cov_x = s2 * np.linalg.inv(res.jac.T @ res.jac)
+        jac = np.asarray(res.jac)  # dense: no jac_sparsity was given
+        cov_x = s2 * np.linalg.inv(jac.T @ jac)
         sd_x = np.sqrt(np.clip(np.diag(cov_x), 0.0, None))
         corr = cov_x / np.outer(sd_x, sd_x)
         for i, n in enumerate(NAMES):

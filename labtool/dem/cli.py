@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -199,7 +200,7 @@ def list_cmd(obj, as_json):
     from .run import load_state, unfinished_folders, work_root
     from .store import load_run, run_ids
 
-    runs = []
+    runs: list[dict[str, Any]] = []  # JSON rows of stored, invalid and unfinished runs
     for run_id in run_ids(obj.conn):
         try:
             rec = load_run(obj.conn, run_id)

@@ -57,6 +57,7 @@ def fit_log(ts: np.ndarray, dphi: np.ndarray) -> dict:
                           xtol=1e-14, ftol=1e-14, gtol=1e-14)
         if best is None or r.cost < best.cost:
             best = r
+    assert best is not None  # three starts were tried
     c, log_tau = best.x
     at_bound = bool(np.any(np.isclose(log_tau, LOG_TAU_BOUNDS, atol=1e-6)))
     return {"form": "dphi = c*ln(1 + t*/tau)", "c": float(c), "tau": math.exp(log_tau),
@@ -78,6 +79,7 @@ def fit_knight(ts: np.ndarray, dphi: np.ndarray, a: float = PAPER_A) -> dict:
                               xtol=1e-14, ftol=1e-14, gtol=1e-14)
             if best is None or r.cost < best.cost:
                 best = r
+    assert best is not None  # nine starts were tried
     log_b, log_tau = best.x
     at_bound = bool(np.any(np.isclose(best.x, bounds[0], atol=1e-6) | np.isclose(best.x, bounds[1], atol=1e-6)))
     notes = []
@@ -92,7 +94,7 @@ def fit_run(gyration, phi, phi_core, r_ref_m: float, a: float = PAPER_A) -> dict
     """Both fits on the global and (when measured) the core phi of a run."""
     n = np.asarray(gyration, dtype=float)
     ts = t_star(n, r_ref_m)
-    out = {"t_star_per_gyration": float(t_star(1, r_ref_m)), "r_ref_mm": r_ref_m * 1e3}
+    out: dict[str, object] = {"t_star_per_gyration": float(t_star(1, r_ref_m)), "r_ref_mm": r_ref_m * 1e3}
     for key, series in (("global", phi), ("core", phi_core)):
         if series is None or any(v is None for v in series) or len(series) < 3:
             out[key] = None

@@ -252,6 +252,7 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
                             cwd=folder, env=engine.environment(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, bufsize=1, preexec_fn=_die_with_parent)
     tail: list[str] = []
+    assert proc.stdout is not None and state.rows is not None  # a pipe; a started run has its rows list
     try:
         for line in proc.stdout:
             tail = (tail + [line.rstrip()])[-15:]
@@ -263,6 +264,7 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
                 state.centre_z_m = float(value)
             elif kind == "GYRATION":
                 k, plate_z = int(value), float(extra)
+                assert state.centre_z_m is not None  # the scene prints CENTRE before its first gyration
                 alpha = math.radians(settings.angle_deg) if k > 0 else 0.0
                 snap = snapshot(read_dump(folder / f"grains_{k}.dump"), plate_z, geo.r_in_m, geo.d_ref_m, alpha,
                                 state.centre_z_m, geo.wall_d_m)
