@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import sqlite3
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -69,15 +70,18 @@ def trial_gmm(mix: Mix, trials: list[Mix]) -> tuple[float | None, str]:
         return mix.gmm, "Rice test of this trial"
     if mix.gb is None:
         return None, "no Rice test and no Gb to carry Gse from another trial"
+    pb = mix.pb_pct
+    assert pb is not None  # trial_mixes refuses a trial without Pb
     if mix.gse is not None:
-        return f.gmm_at_binder_content(mix.pb_pct, mix.gse, mix.gb), f"from this trial's Gse {mix.gse:.3f}"
-    tested = [t for t in trials if t.gmm is not None and t.gb is not None]
+        return f.gmm_at_binder_content(pb, mix.gse, mix.gb), f"from this trial's Gse {mix.gse:.3f}"
+    tested = [(t.pb_pct, t.gmm, t.gb, t.id) for t in trials
+              if t.gmm is not None and t.gb is not None and t.pb_pct is not None]
     if not tested:
         return None, "no trial of the series has a Rice test"
-    ref = min(tested, key=lambda t: (abs(t.pb_pct - mix.pb_pct), t.pb_pct))
-    gse = f.effective_gravity(ref.gmm, ref.pb_pct, ref.gb)
-    return (f.gmm_at_binder_content(mix.pb_pct, gse, mix.gb),
-            f"Gse {gse:.3f} of trial {ref.id} (Rice at Pb {ref.pb_pct:g} %) carried to Pb {mix.pb_pct:g} %")
+    ref_pb, ref_gmm, ref_gb, ref_id = min(tested, key=lambda t: (abs(t[0] - pb), t[0]))
+    gse = f.effective_gravity(ref_gmm, ref_pb, ref_gb)
+    return (f.gmm_at_binder_content(pb, gse, mix.gb),
+            f"Gse {gse:.3f} of trial {ref_id} (Rice at Pb {ref_pb:g} %) carried to Pb {pb:g} %")
 
 
 def _fit_kind(x: np.ndarray, y: np.ndarray) -> tuple[str, np.ndarray | None]:
@@ -174,7 +178,7 @@ def _trial(conn, mix: Mix, trials: list[Mix], crit, include_flagged: bool) -> di
     curves = load_curves(conn, mix.id, gmm if mix.gmm is None else None)
     used, left_out = split_specimens(conn, mix.id, curves, include_flagged=include_flagged)
     vol = mix_volumetrics(own, used, crit)
-    row = {"mix": mix.id, "pb_pct": mix.pb_pct, "gmm": gmm, "gmm_source": gmm_source,
+    row: dict[str, Any] = {"mix": mix.id, "pb_pct": mix.pb_pct, "gmm": gmm, "gmm_source": gmm_source,
            "n_specimens": len(used), "specimens": [c.id for c in used], "left_out": left_out}
     for key in PROPERTIES:
         row[key] = vol.get("gmb_ndes" if key == "gmb" else key)
@@ -215,8 +219,10 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
                            "expected at least two trials at different Pb with compacted specimens")
     pb = [t["pb_pct"] for t in usable]
     fits = {k: smooth_fit(pb, [t[k] for t in usable]) for k in FITTED}
-    optimum, extrapolated = solve_optimum(fits["va"], target_va, extrapolate)
-    at = {"pb_pct": optimum}
+    va_fit = fits["va"]
+    assert va_fit is not None  # at least two trials at different Pb have a Va
+    optimum, extrapolated = solve_optimum(va_fit, target_va, extrapolate)
+    at: dict[str, Any] = {"pb_pct": optimum}
     for k in FITTED:
         at[k] = evaluate(fits[k], optimum)
     at["vfa"] = f.vfa_pct(at["vma"], at["va"]) if at["vma"] is not None and at["va"] is not None else None

@@ -41,18 +41,19 @@ TREND_LENGTH = 6
 def control_limits(values: list[float]) -> dict:
     """Centre line, sigma estimate and control limits of the X and mR charts of ``values``
     (None where fewer than two points make them unknown)."""
-    out = {"n": len(values), "centre": None, "sd": None, "mr_centre": None, "sigma": None,
+    out: dict[str, float | None] = {"n": len(values), "centre": None, "sd": None, "mr_centre": None, "sigma": None,
            "lcl": None, "ucl": None, "mr_ucl": None, "min": None, "max": None}
     if not values:
         return out
-    out.update(centre=statistics.fmean(values), min=min(values), max=max(values))
+    centre = statistics.fmean(values)
+    out.update(centre=centre, min=min(values), max=max(values))
     if len(values) < 2:
         return out
-    mr = moving_ranges(values)[1:]
+    mr = [r for r in moving_ranges(values)[1:] if r is not None]  # only the first range is None
     mr_bar = statistics.fmean(mr)
     sigma = mr_bar / D2
     out.update(sd=statistics.stdev(values), mr_centre=mr_bar, sigma=sigma,
-               lcl=out["centre"] - SIGMA_LIMITS * sigma, ucl=out["centre"] + SIGMA_LIMITS * sigma,
+               lcl=centre - SIGMA_LIMITS * sigma, ucl=centre + SIGMA_LIMITS * sigma,
                mr_ucl=D4 * mr_bar)
     return out
 
@@ -93,8 +94,8 @@ def run_rules(ids: list[str], values: list[float], limits: dict, low: float | No
     if lcl is not None and limits["sigma"] > 0:
         for i, x in enumerate(values):
             if x < lcl or x > ucl:
-                side = "below the lower" if x < lcl else "above the upper"
-                flag("beyond control limits", i, i, f"{x:.4g} {side} control limit {lcl if x < lcl else ucl:.4g}")
+                which = "below the lower" if x < lcl else "above the upper"
+                flag("beyond control limits", i, i, f"{x:.4g} {which} control limit {lcl if x < lcl else ucl:.4g}")
         mr = moving_ranges(values)
         for i in range(1, len(values)):
             if mr[i] > limits["mr_ucl"]:

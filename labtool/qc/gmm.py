@@ -187,7 +187,8 @@ def rice_points(tests: list[RiceTest], per: str = "test", date_from: str | None 
         return [{"specimen": t.sample, "date": t.date, "gmm": t.gmm, "tests": [t.sample]} for t in dated]
     by_day: dict[str, list[RiceTest]] = {}
     for t in dated:
-        by_day.setdefault(t.date, []).append(t)
+        if t.date is not None:  # always: undated tests were left out above
+            by_day.setdefault(t.date, []).append(t)
     return [{"specimen": day, "date": day, "gmm": _mean(ts), "tests": [t.sample for t in ts]}
             for day, ts in sorted(by_day.items())]
 

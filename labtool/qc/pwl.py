@@ -68,18 +68,19 @@ def quality_level(values: list[float], low: float | None, high: float | None) ->
     """Q_L, Q_U, PWL_L, PWL_U and PWL, % of ``values`` (one per sublot) against the limits
     (either may be None); PWL None when fewer than 3 values, no limit, or s = 0."""
     n = len(values)
-    out = {"n": n, "mean": statistics.fmean(values) if values else None,
-           "sd": statistics.stdev(values) if n > 1 else None, "lsl": low, "usl": high,
-           "q_lower": None, "q_upper": None, "pwl_lower": None, "pwl_upper": None, "pwl": None}
-    s = out["sd"]
-    if n < 3 or not s or (low is None and high is None):
+    mean = statistics.fmean(values) if values else None
+    s = statistics.stdev(values) if n > 1 else None
+    out: dict[str, float | None] = {
+        "n": n, "mean": mean, "sd": s, "lsl": low, "usl": high,
+        "q_lower": None, "q_upper": None, "pwl_lower": None, "pwl_upper": None, "pwl": None}
+    if n < 3 or mean is None or not s or (low is None and high is None):
         return out
     if low is not None:
-        out["q_lower"] = (out["mean"] - low) / s
-        out["pwl_lower"] = pwl_one_side(out["q_lower"], n)
+        out["q_lower"] = q_lower = (mean - low) / s
+        out["pwl_lower"] = pwl_one_side(q_lower, n)
     if high is not None:
-        out["q_upper"] = (high - out["mean"]) / s
-        out["pwl_upper"] = pwl_one_side(out["q_upper"], n)
+        out["q_upper"] = q_upper = (high - mean) / s
+        out["pwl_upper"] = pwl_one_side(q_upper, n)
     out["pwl"] = (out["pwl_lower"] if out["pwl_lower"] is not None else 100.0) \
         + (out["pwl_upper"] if out["pwl_upper"] is not None else 100.0) - 100.0
     return out

@@ -22,7 +22,7 @@ from labtool.qc.pwl import lot_of, lot_results, pay_table
 from labtool.qc.tolerances import QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
 from labtool.store.status import absorption_by_specimen, exclusions, status_of
-from labtool.volumetrics import CriteriaError, load_criteria, mix_properties
+from labtool.volumetrics import CriteriaError, Levels, load_criteria, mix_properties
 from labtool.volumetrics.analysis import level_volumetrics
 
 
@@ -154,7 +154,7 @@ def quantity_charts(points: list[dict], limits: dict, rice: list[dict]) -> list[
     return out
 
 
-def mix_limits(conn, mix, crit, ndes: int | None = None) -> tuple[dict, object]:
+def mix_limits(conn, mix, crit, ndes: int | None = None) -> tuple[dict, Levels | None]:
     """(limits per quantity, levels) of a mix under ``crit``."""
     levels = crit.levels(mix.traffic_mesal, mix.ndes, ndes)
     values, _, _ = mix_properties(mix)
