@@ -12,12 +12,16 @@ import os
 import sys
 import traceback
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from labtool import __version__
 from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
 from labtool.output import echo_csv, echo_json
+
+if TYPE_CHECKING:
+    from labtool.api import Store
 
 
 CREATING_COMMANDS = {"import", "dem run", "dem resume", "dem import"}
@@ -33,7 +37,7 @@ class Context:
     def __init__(self, db: str | None, command: str | None = None):
         self.db = db
         self.command = command
-        self._store = None
+        self._store: Store | None = None
         self.all_problems = False
 
     def store_exists(self) -> bool:

@@ -17,6 +17,8 @@ from pathlib import Path
 
 _CONN = None
 """This worker's own connection to the store (opened on its first sheet)."""
+_CONN_DB: str | None = None
+"""The store file ``_CONN`` is open on."""
 
 
 def _warm() -> None:
@@ -31,7 +33,7 @@ def _warm() -> None:
 
 def one_sheet(task: tuple) -> dict:
     """Compute, draw and write one mix sheet; ``{"pages"}`` or ``{"errors": [lines]}``."""
-    global _CONN
+    global _CONN, _CONN_DB
     from labtool.errors import LabtoolError
     from labtool.report.render import _pdf_from_html, render_html
     from labtool.report.sheet import mix_sheet
@@ -39,9 +41,9 @@ def one_sheet(task: tuple) -> dict:
 
     db, ident, path, fmt, options, render = task
     try:
-        if _CONN is None or db != getattr(one_sheet, "_db", None):
+        if _CONN is None or db != _CONN_DB:
             _CONN = connect(db)
-            one_sheet._db = db
+            _CONN_DB = db
         sheet = mix_sheet(_CONN, ident, **options)
         html = render_html(sheet, **render)
         if fmt == "html":

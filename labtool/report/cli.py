@@ -14,7 +14,7 @@ from pathlib import Path
 
 import click
 
-from labtool.errors import LabtoolError
+from labtool.errors import LabtoolError, Problem
 from labtool.files import KIND_NAMES, OutputFile, removed_on_terminate, write_error
 from labtool.output import echo_json
 
@@ -216,13 +216,13 @@ def _all_sheets(obj, pool, output, fmt, options: dict, render: dict, force: bool
         raise LabtoolError("the store holds no mixes; expected at least one (import a mix design first)")
     folder.mkdir(parents=True, exist_ok=True)
     paths = [path_inside(folder, safe_name(ident) + "." + fmt) for ident in ids]
-    failed: list[str] = []
+    failed: list[Problem] = []  # one per line, named by its mix
     outs: dict[str, OutputFile] = {}
     for ident, path in zip(ids, paths):
         try:
             outs[ident] = OutputFile(path, fmt, force=force, store=db_file(conn))
         except LabtoolError as exc:  # an existing sheet without --force: that mix only
-            failed.extend(f"mix {ident}: {line}" for line in exc.lines())
+            failed.extend(Problem(f"mix {ident}", line) for line in exc.lines())
     # the workers write each sheet to its temporary name; it gets its own name here
     tasks = [(db_file(conn), ident, str(outs[ident].tmp), fmt, options, render) for ident in ids if ident in outs]
     done = []
@@ -233,7 +233,7 @@ def _all_sheets(obj, pool, output, fmt, options: dict, render: dict, force: bool
                                item_show_func=lambda r: r[0] if r else "") if show else _plain(results) as items:
             for ident, path, result in items:
                 if "errors" in result:
-                    failed.extend(f"mix {ident}: {line}" for line in result["errors"])
+                    failed.extend(Problem(f"mix {ident}", line) for line in result["errors"])
                 else:
                     outs[ident].commit()
                     done.append({"kind": "mix", "id": ident, "path": str(path), "format": fmt, "pages": result["pages"]})

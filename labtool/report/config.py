@@ -125,10 +125,10 @@ def _read_limited(path: Path, limit: int, what: str) -> bytes:
             raise LabtoolError([Problem(str(path), f"the {what} is {info.st_size // 1000} kB; expected at most "
                                                    f"{limit // 1000} kB")])
         with os.fdopen(fd, "rb") as fh:
-            fd = None
+            fd = -1  # the file object closes it
             data = fh.read(limit + 1)
     finally:
-        if fd is not None:
+        if fd >= 0:
             os.close(fd)
     if len(data) > limit:  # grew after the check
         raise LabtoolError([Problem(str(path), f"the {what} is over {limit // 1000} kB; expected at most {limit // 1000} kB")])

@@ -95,9 +95,11 @@ def _gravities_at(pb_pct, work: list[dict]) -> list[dict]:
     mix = work[0]["mix"]
     gses = [w["volumetrics"].get("gse") for w in work if w["volumetrics"].get("gse") is not None]
     gse = float(np.mean(gses)) if gses else None
-    have = gse is not None and pb_pct is not None and mix.gb is not None
-    values = {"gse": gse, "gmm": f.gmm_at_binder_content(pb_pct, gse, mix.gb) if have else None}
-    pba = f.absorbed_binder_pct(gse, mix.gsb, mix.gb) if have and mix.gsb is not None else None
+    gmm = pba = None
+    if gse is not None and pb_pct is not None and mix.gb is not None:
+        gmm = f.gmm_at_binder_content(pb_pct, gse, mix.gb)
+        pba = f.absorbed_binder_pct(gse, mix.gsb, mix.gb) if mix.gsb is not None else None
+    values = {"gse": gse, "gmm": gmm}
     values.update(pba=pba, pbe=f.effective_binder_pct(pb_pct, pba) if pba is not None else None)
     return [{"key": k, "label": label, "unit": unit, "digits": digits, "value": values[k], "check": None}
             for k, label, unit, digits in GRAVITY_ROWS]

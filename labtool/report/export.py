@@ -8,6 +8,7 @@ the sheet's precision. Text a user typed is always written as text (an id starti
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ def _put(ws, row: int, col: int, value, number_format: str | None = None):
     return cell
 
 
-def _table(ws, header: list[str], rows: list[list], formats: list[str | None] | None = None, start: int = 1):
+def _table(ws, header: list[str], rows: list[list], formats: Sequence[str | None] | None = None, start: int = 1):
     from openpyxl.styles import Font
 
     for j, h in enumerate(header, 1):
@@ -65,6 +66,7 @@ def write_workbook(sheet: Sheet, path: Path) -> None:
     wb.properties.creator = "labtool"
     wb.properties.keywords = "labtool export"  # how a later --force knows the file is labtool's
     ws = wb.active
+    assert ws is not None  # a new workbook has its first sheet
     ws.title = "Sheet"
     crit = h["criteria"]
     _table(ws, ["item", "value"], [
@@ -233,6 +235,7 @@ def write_design_workbook(sheet: Sheet, path: Path) -> None:
     design = d["design"]
     wb = Workbook()
     ws = wb.active
+    assert ws is not None  # a new workbook has its first sheet
     ws.title = "Optimum"
     rows = [["design", d["header"]["id"], None, None, None], ["target Va (%)", design["target_va"], None, None, None],
             ["optimum Pb (%)", design["optimum_pb"], None, None, None],

@@ -13,10 +13,14 @@ from __future__ import annotations
 
 import io
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from labtool.records import SpecimenCurve
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
 
 POWER = 0.45
 """Exponent of the gradation chart's x axis and of the maximum density line."""
@@ -33,7 +37,7 @@ MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 MPL_FAMILY = "DejaVu Sans"
 """The family matplotlib measures text with (its bundled files, see the font test)."""
 
-RC = {
+RC: dict[RcKeyType, Any] = {
     "svg.fonttype": "none",
     "svg.hashsalt": "labtool-report",
     "font.family": MPL_FAMILY,
@@ -163,7 +167,7 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
         fig = _figure(width_in, height_in, left_in=0.55, right_in=0.3, top_in=0.2)
         ax = fig.add_subplot()
         ys = []
-        n_hi = 1
+        n_hi = 1.0
         if band is not None:
             n = band["gyration"]
             keep = n >= (0 if linear else 1)
@@ -274,7 +278,8 @@ def control_chart(q: dict, *, width_in=7.1, height_in=1.35, font_family: str | N
         if len(pts):
             ax.plot(x, y, color=CHART_COLOURS["point"], lw=0.35 if dense else 0.7, marker=None if dense else "o",
                     ms=ms, mew=0, zorder=3)
-        tolerance, other = set(), set()
+        tolerance: set[int] = set()  # indices of the points each kind of flag marks
+        other: set[int] = set()
         for fl in q["flags"]:
             (tolerance if fl["rule"] == "beyond tolerance" else other).update(range(fl["first"], fl["last"] + 1))
         other -= tolerance

@@ -17,6 +17,7 @@ import math
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 from labtool.report.sheet import Sheet
 
@@ -188,7 +189,7 @@ def _plots(sheet: Sheet, linear: bool, units: str = "si") -> dict:
     from labtool.report import plots
 
     d = sheet.data
-    out = {"gradation": None, "compaction": None}
+    out: dict[str, Any] = {"gradation": None, "compaction": None}  # SVG text per chart
     grad = d["gradation"]
     if grad["rows"]:
         rows = [r for r in grad["rows"] if r["pct_passing"] is not None]
@@ -217,6 +218,7 @@ def _design_plots(sheet: Sheet) -> dict:
     from labtool.report.design_sheet import PLOTTED
 
     extra = sheet.predicted
+    assert extra is not None  # a design sheet keeps its series and model curves here
     result = extra["series"]
     predicted = sheet.data["predicted"]
     return {"properties": design_plots.property_plots(result, predicted, PLOTTED, font_family=FONT_FAMILY),

@@ -8,7 +8,9 @@ a value that cannot be computed is ``None`` with a sentence saying what is missi
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -119,7 +121,7 @@ class Selection:
         raise ValueError(f"{text!r}; expected all, latest:N (N >= 1) or from:YYYY-MM-DD")
 
     def label(self, total: int) -> str:
-        if self.kind == "all" or (self.kind == "latest" and self.n >= total):
+        if self.kind == "all" or (self.kind == "latest" and self.n is not None and self.n >= total):
             return "all specimens"
         if self.kind == "latest":
             return f"the latest {self.n} of {total} specimens"
@@ -131,9 +133,9 @@ class Selection:
         """Ids chosen among ``ordered`` (id, ISO date or None), oldest first."""
         if self.kind == "all":
             return {i for i, _ in ordered}
-        if self.kind == "latest":
+        if self.kind == "latest" and self.n is not None:
             return {i for i, _ in ordered[-self.n:]}
-        if self.kind == "from":
+        if self.kind == "from" and self.date is not None:
             return {i for i, d in ordered if d is not None and d >= self.date}
         return set(self.ids)
 
@@ -357,7 +359,7 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
         # the band is sized from the errors on mixes like those calibrated: it says nothing
         # about a mix outside them, so an extrapolation is drawn without one
         lo = hi = None
-    arrays = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
+    arrays: dict[str, Any] = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
               "band_low": lo, "band_high": hi, "extrapolation": mp.extrapolation is not None}
     band_at = {}
     if lo is not None and hi is not None:
@@ -423,7 +425,8 @@ def _calibration_diagnostics(conn, version, mix_id: str, specimen_ids: list[str]
     from labtool.calibration import load_calibration
 
     subjects = {mix_id, *specimen_ids}
-    out, more = [], {}
+    out: list[tuple[str, str]] = []
+    more: dict[str, int] = {}  # kind -> diagnostics not listed
     for d in load_calibration(conn, version).diagnostics:
         if d.subject not in subjects:
             continue
@@ -438,7 +441,7 @@ def _calibration_diagnostics(conn, version, mix_id: str, specimen_ids: list[str]
 
 
 def _warnings(mix: Mix, vol: dict, by_flag: dict[str, list[str]], model: dict, residuals: list[dict],
-              replicate: list[str], diagnostics: list[tuple[str, str]], left_out: list[dict] = ()) -> list[dict]:
+              replicate: list[str], diagnostics: list[tuple[str, str]], left_out: Sequence[dict] = ()) -> list[dict]:
     """Every warning the sheet prints, each with its kind. ``by_flag``: specimen flag -> the
     ids of every specimen of the mix that has it; ``residuals``: every specimen's."""
     out = []
@@ -595,13 +598,14 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     n_logs = [r["n_final"] for r in rows.values() if r["n_final"] is not None]
     n_max = max(n_levels + n_logs + [mix.ndes or 0, 1])
     mp, reason = _predict(conn, mix, n_max) if model else (None, "left off this sheet (--no-model)")
-    model, predicted = _prediction_block(mp, reason, levels)
+    model_section, predicted = _prediction_block(mp, reason, levels)
 
     band = _Band(n_max, levels) if summary else None
     curves, kept_vols, all_vols, residuals = [], [], [], []
     by_flag: dict[str, list[str]] = {}
     excluded = exclusions(conn, mix_id)
-    left_out, listed = [], []
+    left_out: list[dict] = []
+    listed: list[tuple[SpecimenCurve, dict | None]] = []  # each listed specimen, with why it is left out
     for curve in iter_curves(conn, mix_id, list(rows)):
         status = status_of(curve, excluded, rows[curve.id]["absorption_pct"], include_flagged)
         if status is not None:
@@ -625,7 +629,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     vol["specimens"] = kept_vols
     del all_vols
     if mp is not None:
-        model["rung"] = model_rung(conn, mp)
+        model_section["rung"] = model_rung(conn, mp)
     if mp is not None:
         calibration_version = mp.calibration_version
     else:
@@ -662,14 +666,14 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
         "volumetric_rows": quantity_rows(vol, VOLUMETRIC_ROWS, crit),
         "index_rows": quantity_rows(vol, INDEX_ROWS, crit),
         "specimen_volumetrics": vol["specimens"],
-        "model": model,
+        "model": model_section,
         "design_summary": ((mix.extra or {}).get("design_summary") or {}).get("points") or None,
         "residuals": [r for r in residuals if r["specimen_id"] in chosen],
         "residual_summary": _residual_summary(residuals),
         "qc": qc,
     }
     data["replicates"] = replicate_warnings(conn, [mix.id], limits.GMM_D2S, limits.GMB_D2S)
-    data["warnings"] = _warnings(mix, vol, by_flag, model, residuals, data["replicates"],
+    data["warnings"] = _warnings(mix, vol, by_flag, model_section, residuals, data["replicates"],
                                  _calibration_diagnostics(conn, calibration_version, mix.id, list(rows)), left_out)
     return Sheet(data=data, curves=curves, predicted=predicted, band=band.result() if band else None,
                  drawn=tuple(latest) if latest is not None else None)
