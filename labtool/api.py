@@ -20,21 +20,36 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Literal, overload
 
 from labtool.errors import LabtoolError
+
+if TYPE_CHECKING:  # names for the annotations only (importing them at run time costs start-up)
+    import sqlite3
+
+    import pandas as pd
+
+    from labtool.calibration.calibrate import CalibrationRun
+    from labtool.calibration.predict import MixPrediction
+    from labtool.calibration.result import Calibration
+    from labtool.records import Mix, SpecimenCurve
+    from labtool.store.imports import FileOutcome
+    from labtool.store.maintenance import CheckReport
+
+PathLike = str | os.PathLike
+"""A file or folder name, as text or a path object."""
 
 CURVE_COLUMNS = ("specimen", "mix", "gyration", "height_mm", "gmb_est", "pct_gmm", "phi_mix")
 """Columns of :meth:`Store.curves` (long form: one row per specimen and gyration)."""
 
 
-def _pd():
+def _pd() -> Any:
     import pandas
 
     return pandas
 
 
-def frame(rows: list[dict], columns: Iterable[str], integer_columns: Iterable[str] = ()):
+def frame(rows: list[dict], columns: Iterable[str], integer_columns: Iterable[str] = ()) -> pd.DataFrame:
     """A DataFrame of ``rows`` with the given column order; ``integer_columns`` become the
     nullable ``Int64`` dtype, so a missing whole number stays a whole number (not 75.0)."""
     pd = _pd()
@@ -44,19 +59,19 @@ def frame(rows: list[dict], columns: Iterable[str], integer_columns: Iterable[st
     return df
 
 
-def summary_text(mix) -> str | None:
+def summary_text(mix: Mix) -> str | None:
     """A mix's design summary as "N: %Gmm; ..." (``N 7: 86.5 %Gmm; ...``), or None."""
     points = ((mix.extra or {}).get("design_summary") or {}).get("points") or []
     return "; ".join(f"N {int(n)}: {p:g} %Gmm" for n, p in points) or None
 
 
-def records(df) -> list[dict]:
+def records(df: pd.DataFrame) -> list[dict]:
     """A DataFrame's rows as plain Python dicts for JSON: NaN and NA become None, numpy
     scalars Python numbers."""
     pd = _pd()
     out = []
     for row in df.to_dict(orient="records"):
-        clean = {}
+        clean: dict[str, Any] = {}
         for key, value in row.items():
             if isinstance(value, (list, tuple, dict)):
                 clean[key] = value
@@ -78,11 +93,11 @@ class ImportResult:
     """What :meth:`Store.import_files` did: one outcome per file, and replicate warnings
     (Gmm or Gmb ranges beyond their d2s limits) of the mixes it touched."""
 
-    files: list
+    files: list[FileOutcome]
     warnings: list[str] = field(default_factory=list)
     """Replicate ranges beyond their d2s limit that this import caused."""
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """One row per file: file, kind, status, added and replaced record counts, mixes."""
         rows = [{"file": o.file, "kind": o.kind, "status": o.status, "added": sum(o.added.values()),
                  "replaced": sum(o.replaced.values()), "mixes": ", ".join(o.mixes)} for o in self.files]
@@ -97,9 +112,9 @@ class Curve:
     """One specimen's densification curve (``record``: a :class:`labtool.records.SpecimenCurve`
     recomputed from the stored heights and gravities)."""
 
-    record: object
+    record: SpecimenCurve
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """Long form, columns :data:`CURVE_COLUMNS`: height_mm [mm], gmb_est [-] (Gmb from
         mass, mould diameter and height), pct_gmm [% of Gmm] corrected with the specimen's
         C, phi_mix = pct_gmm/100 [-]. Curve-only specimens have no height or gmb_est (NaN)."""
@@ -140,10 +155,10 @@ class Volumetrics:
     target: str
     result: dict
 
-    def __getitem__(self, key: str):
+    def __getitem__(self, key: str) -> Any:
         return self.result[key]
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """One row per quantity: quantity (result key), label, value, unit, and why a value
         is missing (``note``)."""
         missing = self.result.get("not_available", {})
@@ -151,7 +166,7 @@ class Volumetrics:
                  "note": missing.get(key)} for key, label, unit in VOLUMETRIC_QUANTITIES]
         return frame(rows, ("quantity", "label", "value", "unit", "note"))
 
-    def checks(self):
+    def checks(self) -> pd.DataFrame:
         """The criteria checks: name, value, limit, pass (True, False, or None when it
         cannot be made) and the reason for None."""
         rows = [{"name": c["name"], "value": c.get("value"), "limit": c.get("limit"), "pass": c.get("pass"),
@@ -169,13 +184,13 @@ class PredictionResult:
     source it used)."""
 
     mix: str
-    prediction: object
+    prediction: MixPrediction
 
     @property
     def warnings(self) -> list[str]:
         return list(self.prediction.warnings)
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """One row per gyration: gyration, phi_vp, dphi_rp, xi, phi [-] (Eqs. 4-10 of the
         paper), pct_gmm [% of Gmm] = 100·phi, the 95 % band of the mean curve
         band_low_pct_gmm / band_high_pct_gmm (NaN without a calibration), and progress [-],
@@ -201,10 +216,10 @@ class CalibrationResult:
     """What :meth:`Store.calibrate` did (``run``: a :class:`labtool.calibration.CalibrationRun`):
     the calibration, whether it was stored, and which version it equals when unchanged."""
 
-    run: object
+    run: CalibrationRun
 
     @property
-    def calibration(self):
+    def calibration(self) -> Calibration:
         return self.run.calibration
 
     @property
@@ -224,7 +239,7 @@ class CalibrationResult:
         """Why the new version was not made active (the activation guards' reasons)."""
         return tuple(self.run.not_activated)
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         return calibration_frame(self.run.calibration)
 
     def report(self) -> str:
@@ -234,7 +249,7 @@ class CalibrationResult:
         return self.run.to_json_dict()
 
 
-def calibration_frame(calibration):
+def calibration_frame(calibration: Calibration) -> pd.DataFrame:
     """One row per fitted specimen of a calibration: specimen, mix, r50_mm [mm], tau_rp
     [gyrations] with its standard error, phi0 [-], rmse_pct_gmm [% of Gmm], r2, the fitted
     range n_first..n_last [gyrations], and notes (bounds hit, not used in the curves)."""
@@ -305,12 +320,19 @@ class Store:
     (``labtool.store.queries`` and the like).
     """
 
-    def __init__(self, conn, path: Path):
+    def __init__(self, conn: sqlite3.Connection, path: PathLike) -> None:
         self.conn = conn
         self.path = Path(path)
 
     def __repr__(self) -> str:
         return f"labtool.Store({str(self.path)!r})"
+
+    @overload
+    def _id(self, text: str, *kinds: str) -> str: ...
+    @overload
+    def _id(self, text: None, *kinds: str) -> None: ...
+    @overload
+    def _id(self, text: str | None, *kinds: str) -> str | None: ...
 
     def _id(self, text: str | None, *kinds: str) -> str | None:
         """The stored id a user typed (``labtool.store.ids.resolve_id``)."""
@@ -324,13 +346,13 @@ class Store:
     def __enter__(self) -> "Store":
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
     # ---- import -----------------------------------------------------------------------
 
-    def import_files(self, paths, replace: bool = False, dry_run: bool = False, *,
+    def import_files(self, paths: PathLike | Iterable[PathLike], replace: bool = False, dry_run: bool = False, *,
                      gmm_d2s: float | None = None, gmb_d2s: float | None = None,
                      date_format: str | None = None) -> ImportResult:
         """Import SGC height logs, gravities, mix designs or run workbooks, all in one
@@ -378,7 +400,7 @@ class Store:
 
     # ---- reading ----------------------------------------------------------------------
 
-    def mixes(self):
+    def mixes(self) -> pd.DataFrame:
         """The mixes in the store, one row each: id, nmas_mm [mm], pb_pct [% by mix mass],
         gsb, gb, gmm [-] (mean of the stored Rice results), binder_grade,
         binder_viscosity_pa_s [Pa·s] (and whether it was defaulted to 0.28), ndes
@@ -401,7 +423,7 @@ class Store:
                             "binder_viscosity_defaulted", "ndes", "traffic_mesal", "r50_override_mm", "sieves",
                             "specimens", "design_summary"), ("ndes", "sieves", "specimens"))
 
-    def specimens(self, mix: str | None = None):
+    def specimens(self, mix: str | None = None) -> pd.DataFrame:
         """Specimens (of ``mix``, or all) with %Gmm at Nini, Ndes and the final gyration.
 
         Columns: id, mix, curve_kind, mass_g [g], diameter_mm [mm], gmb, gmm [-],
@@ -422,7 +444,7 @@ class Store:
         from labtool.volumetrics import load_criteria
         from labtool.volumetrics.indices import pct_gmm_at
 
-        def at(curve, n):
+        def at(curve: SpecimenCurve, n: int | None) -> float | None:
             if n is None or not len(curve.gyration):
                 return None
             value = pct_gmm_at(curve.gyration, curve.pct_gmm, n)
@@ -466,7 +488,7 @@ class Store:
 
         return Curve(load_curve(self.conn, specimen))
 
-    def curves(self, mix: str | None = None, *, specimen: str | None = None):
+    def curves(self, mix: str | None = None, *, specimen: str | None = None) -> pd.DataFrame:
         """Densification curves in long form, columns :data:`CURVE_COLUMNS`.
 
         Parameters
@@ -496,7 +518,7 @@ class Store:
             return frame([], CURVE_COLUMNS)
         return _pd().concat(parts, ignore_index=True)
 
-    def history(self, target: str | None = None):
+    def history(self, target: str | None = None) -> list[dict]:
         """The audit trail (of one specimen or mix, or of the store), oldest first: one
         entry per import, replace, calibration, activation, deletion and migration."""
         if target is not None and self.conn.execute("SELECT 1 FROM audit_log WHERE entity_id = ? LIMIT 1", (target,)).fetchone() is None:
@@ -584,7 +606,7 @@ class Store:
 
         return qc_charts(self.conn, mix, criteria, date_from, date_to, ndes)
 
-    def predict(self, mix: str | None = None, gyrations=300, phi0: float | None = None, *,
+    def predict(self, mix: str | None = None, gyrations: int | Iterable[int] = 300, phi0: float | None = None, *,
                 specimen: str | None = None, options: Iterable[str] = (),
                 calibration: int | None = None) -> PredictionResult:
         """The model's compaction curve of a mix from its design (hybrid model, Eq. 10 of
@@ -632,7 +654,7 @@ class Store:
     def calibrate(self, mixes: Iterable[str] = (), *, free: str | Iterable[str] = (), curve: str = "parabola",
                   pool: str | Iterable[str] | None = None, phi0_basis: str | None = None, options: Iterable[str] = (),
                   include_plateau: bool = False, dry_run: bool = False, activate_anyway: bool = False,
-                  progress=None, eq7_source: dict | None = None) -> CalibrationResult:
+                  progress: Callable[..., object] | None = None, eq7_source: dict | None = None) -> CalibrationResult:
         """Calibrate the model on the measured specimens and store a new version, made active
         unless the activation guards object (docs/calibration.md). A rerun on unchanged data
         stores nothing new.
@@ -666,7 +688,7 @@ class Store:
         from labtool.calibration.calibrate import (DEFAULT_PHI0_BASIS, DEFAULT_POOL, FREE_CHOICES, POOL_CHOICES,
                                                    calibrate, parse_list)
 
-        def names(value):
+        def names(value: str | Iterable[str] | None) -> str | None:
             return value if value is None or isinstance(value, str) else ",".join(value) or "none"
 
         free_list = parse_list(names(free) if free else None, FREE_CHOICES, "--free parameter")
@@ -677,7 +699,7 @@ class Store:
                         progress=progress, eq7_source=eq7_source)
         return CalibrationResult(run)
 
-    def calibrations(self):
+    def calibrations(self) -> pd.DataFrame:
         """The stored calibration versions, oldest first: version, active, created_at (UTC),
         n_specimens, n_mixes, rmse_pct_gmm [% of Gmm], n_diagnostics."""
         from labtool.calibration.store import list_calibrations
@@ -689,7 +711,7 @@ class Store:
         return frame(rows, ("version", "active", "created_at", "n_specimens", "n_mixes", "rmse_pct_gmm",
                             "n_diagnostics"), ("version", "n_specimens", "n_mixes", "n_diagnostics"))
 
-    def calibration(self, version: int | None = None):
+    def calibration(self, version: int | None = None) -> Calibration | None:
         """A stored :class:`labtool.calibration.Calibration` (default the active one; None
         when there is none). ``calibration_frame(cal)`` tabulates its specimens."""
         from labtool.calibration.predict import resolve_calibration
@@ -780,8 +802,9 @@ class Store:
                 date = dt.date.fromisoformat(date).isoformat()
             except ValueError:
                 raise LabtoolError(f"report: date {date!r} is not a date; expected YYYY-MM-DD") from None
-        common = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
+        common: dict[str, Any] = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
         kind, ident = ("specimen", specimen) if specimen is not None else ("mix", mix)
+        assert ident is not None  # a mix or a specimen, checked above
         if specimen is not None:
             sheet = specimen_sheet(self.conn, specimen, **common)
         else:
@@ -790,7 +813,7 @@ class Store:
                 chosen = Selection.parse(specimens)
             except ValueError as exc:
                 raise LabtoolError(f"report: specimens {exc}") from None
-            sheet = mix_sheet(self.conn, mix, specimens=chosen, model=model, **common)
+            sheet = mix_sheet(self.conn, ident, specimens=chosen, model=model, **common)
             if not force and (empty := nothing_to_show(sheet)):
                 raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
         target = Path(path) if path is not None else Path(".")
@@ -816,7 +839,7 @@ class Store:
 
     # ---- maintenance --------------------------------------------------------------------
 
-    def check(self):
+    def check(self) -> CheckReport:
         """Check the store (integrity, foreign keys, derived values, the SQL views against
         the Python computation, orphans, audit trail); a ``CheckReport`` with ``.ok`` and
         ``.problems``."""
