@@ -1,4 +1,5 @@
-# make demo: set up and run the main job on the sample data; make test: set up and run the tests.
+# make demo: set up and run the main job on the sample data; make test: set up, then the lint gate,
+# the type gate (mypy, configured in pyproject.toml) and the tests.
 .PHONY: setup demo test bench
 
 setup:
@@ -9,6 +10,7 @@ demo: setup
 
 test: setup
 	.venv/bin/ruff check labtool bench tests scripts
+	.venv/bin/mypy
 	.venv/bin/python -m pytest -q
 
 bench: setup
