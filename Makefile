@@ -1,5 +1,5 @@
-# make demo: set up and run the main job on the sample data; make test: set up, run the lint and
-# layers gates (ruff, lint-imports: pyproject.toml) and the tests.
+# make demo: set up and run the main job on the sample data; make test: set up, run the lint,
+# layers and type gates (ruff, lint-imports, mypy: pyproject.toml) and the tests.
 .PHONY: setup demo test bench
 
 setup:
@@ -11,6 +11,7 @@ demo: setup
 test: setup
 	.venv/bin/ruff check labtool bench tests scripts
 	.venv/bin/lint-imports
+	.venv/bin/mypy
 	.venv/bin/python -m pytest -q
 
 bench: setup

@@ -25,24 +25,37 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Literal, Mapping, overload
 
 from labtool.dates import iso_date, today
 from labtool.errors import InvalidInput, LabtoolError, NotFound
 from labtool.frames import frame, pandas, records
 
-if TYPE_CHECKING:
-    import pandas as pd
-
 __all__ = ["CURVE_COLUMNS", "CalibrationResult", "CrossValidationResult", "Curve", "DesignResult", "ImportResult",
            "PredictionResult", "QCResult", "Store", "Volumetrics", "WrittenSheet", "calibration_frame", "frame",
            "open_store", "records", "restore_backup", "summary_text"]
+
+if TYPE_CHECKING:  # names for the annotations only (importing them at run time costs start-up)
+    import sqlite3
+
+    import pandas as pd
+
+    from labtool.calibration.calibrate import CalibrationRun
+    from labtool.calibration.predict import MixPrediction
+    from labtool.calibration.result import Calibration
+    from labtool.dem.engine import Engine
+    from labtool.records import Mix, SpecimenCurve
+    from labtool.store.imports import FileOutcome
+    from labtool.store.maintenance import CheckReport
+
+PathLike = str | os.PathLike
+"""A file or folder name, as text or a path object."""
 
 CURVE_COLUMNS = ("specimen", "mix", "gyration", "height_mm", "gmb_est", "pct_gmm", "phi_mix")
 """Columns of :meth:`Store.curves` (long form: one row per specimen and gyration)."""
 
 
-def summary_text(mix) -> str | None:
+def summary_text(mix: Mix) -> str | None:
     """A mix's design summary as "N: %Gmm; ..." (``N 7: 86.5 %Gmm; ...``), or None."""
     points = ((mix.extra or {}).get("design_summary") or {}).get("points") or []
     return "; ".join(f"N {int(n)}: {p:g} %Gmm" for n, p in points) or None
@@ -61,11 +74,11 @@ class ImportResult:
     """What :meth:`Store.import_files` did: one outcome per file, and replicate warnings
     (Gmm or Gmb ranges beyond their d2s limits) of the mixes it touched."""
 
-    files: list
+    files: list[FileOutcome]
     warnings: list[str] = field(default_factory=list)
     """Replicate ranges beyond their d2s limit that this import caused."""
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """One row per file: file, kind, status, added and replaced record counts, mixes."""
         rows = [{"file": o.file, "kind": o.kind, "status": o.status, "added": sum(o.added.values()),
                  "replaced": sum(o.replaced.values()), "mixes": ", ".join(o.mixes)} for o in self.files]
@@ -80,9 +93,9 @@ class Curve:
     """One specimen's densification curve (``record``: a :class:`labtool.records.SpecimenCurve`
     recomputed from the stored heights and gravities)."""
 
-    record: object
+    record: SpecimenCurve
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """Long form, columns :data:`CURVE_COLUMNS`: height_mm [mm], gmb_est [-] (Gmb from
         mass, mould diameter and height), pct_gmm [% of Gmm] corrected with the specimen's
         C, phi_mix = pct_gmm/100 [-]. Curve-only specimens have no height or gmb_est (NaN)."""
@@ -123,10 +136,10 @@ class Volumetrics:
     target: str
     result: dict
 
-    def __getitem__(self, key: str):
+    def __getitem__(self, key: str) -> Any:
         return self.result[key]
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """One row per quantity: quantity (result key), label, value, unit, and why a value
         is missing (``note``)."""
         missing = self.result.get("not_available", {})
@@ -134,7 +147,7 @@ class Volumetrics:
                  "note": missing.get(key)} for key, label, unit in VOLUMETRIC_QUANTITIES]
         return frame(rows, ("quantity", "label", "value", "unit", "note"))
 
-    def checks(self):
+    def checks(self) -> pd.DataFrame:
         """The criteria checks: name, value, limit, pass (True, False, or None when it
         cannot be made) and the reason for None."""
         rows = [{"name": c["name"], "value": c.get("value"), "limit": c.get("limit"), "pass": c.get("pass"),
@@ -152,7 +165,7 @@ class PredictionResult:
     source it used)."""
 
     mix: str
-    prediction: object
+    prediction: MixPrediction
     eq7_source: dict | None = None
     """Where Eq. 7's A, B, tau came from when taken from a DEM run (``eq7_from_dem``), else None."""
 
@@ -164,7 +177,7 @@ class PredictionResult:
         """One line: where Eq. 7's A, B, tau came from (``labtool.dem.eq7.eq7_label``)."""
         return _eq7_label(self.eq7_source)
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         """One row per gyration: gyration, phi_vp, dphi_rp, xi, phi [-] (Eqs. 4-10 of the
         paper), pct_gmm [% of Gmm] = 100·phi, the 95 % band of the mean curve
         band_low_pct_gmm / band_high_pct_gmm (NaN without a calibration), and progress [-],
@@ -189,12 +202,12 @@ class CalibrationResult:
     """What :meth:`Store.calibrate` did (``run``: a :class:`labtool.calibration.CalibrationRun`):
     the calibration, whether it was stored, and which version it equals when unchanged."""
 
-    run: object
+    run: CalibrationRun
     eq7_source: dict | None = None
     """Where Eq. 7's A, B, tau came from when taken from a DEM run (``eq7_from_dem``), else None."""
 
     @property
-    def calibration(self):
+    def calibration(self) -> Calibration:
         return self.run.calibration
 
     def eq7_label(self) -> str:
@@ -218,7 +231,7 @@ class CalibrationResult:
         """Why the new version was not made active (the activation guards' reasons)."""
         return tuple(self.run.not_activated)
 
-    def to_frame(self):
+    def to_frame(self) -> pd.DataFrame:
         return calibration_frame(self.run.calibration)
 
     def report(self) -> str:
@@ -228,7 +241,7 @@ class CalibrationResult:
         return {**self.run.to_json_dict(), "eq7_source": self.eq7_source}
 
 
-def calibration_frame(calibration):
+def calibration_frame(calibration: Calibration) -> pd.DataFrame:
     """One row per fitted specimen of a calibration: specimen, mix, r50_mm [mm], tau_rp
     [gyrations] with its standard error, phi0 [-], rmse_pct_gmm [% of Gmm], r2, the fitted
     range n_first..n_last [gyrations], and notes (bounds hit, not used in the curves)."""
@@ -443,12 +456,19 @@ class Store:
     (``labtool.store.queries`` and the like).
     """
 
-    def __init__(self, conn, path: Path):
+    def __init__(self, conn: sqlite3.Connection, path: PathLike) -> None:
         self.conn = conn
         self.path = Path(path)
 
     def __repr__(self) -> str:
         return f"labtool.Store({str(self.path)!r})"
+
+    @overload
+    def _id(self, text: str, *kinds: str) -> str: ...
+    @overload
+    def _id(self, text: None, *kinds: str) -> None: ...
+    @overload
+    def _id(self, text: str | None, *kinds: str) -> str | None: ...
 
     def _id(self, text: str | None, *kinds: str) -> str | None:
         """The stored id a user typed (``labtool.store.ids.resolve_id``)."""
@@ -462,13 +482,13 @@ class Store:
     def __enter__(self) -> "Store":
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
     # ---- import -----------------------------------------------------------------------
 
-    def import_files(self, paths, replace: bool = False, dry_run: bool = False, *,
+    def import_files(self, paths: PathLike | Iterable[PathLike], replace: bool = False, dry_run: bool = False, *,
                      gmm_d2s: float | None = None, gmb_d2s: float | None = None,
                      date_format: str | None = None) -> ImportResult:
         """Import SGC height logs, gravities, mix designs or run workbooks, all in one
@@ -510,7 +530,7 @@ class Store:
 
     # ---- reading ----------------------------------------------------------------------
 
-    def mixes(self):
+    def mixes(self) -> pd.DataFrame:
         """The mixes in the store, one row each: id, nmas_mm [mm], pb_pct [% by mix mass],
         gsb, gb, gmm [-] (mean of the stored Rice results), binder_grade,
         binder_viscosity_pa_s [Pa·s] (and whether it was defaulted to 0.28), ndes
@@ -533,7 +553,7 @@ class Store:
                             "binder_viscosity_defaulted", "ndes", "traffic_mesal", "r50_override_mm", "sieves",
                             "specimens", "design_summary"), ("ndes", "sieves", "specimens"))
 
-    def specimens(self, mix: str | None = None):
+    def specimens(self, mix: str | None = None) -> pd.DataFrame:
         """Specimens (of ``mix``, or all) with %Gmm at Nini, Ndes and the final gyration.
 
         Columns: id, mix, curve_kind, mass_g [g], diameter_mm [mm], gmb, gmm [-],
@@ -554,7 +574,7 @@ class Store:
         from labtool.volumetrics import load_criteria
         from labtool.volumetrics.indices import pct_gmm_at
 
-        def at(curve, n):
+        def at(curve: SpecimenCurve, n: int | None) -> float | None:
             if n is None or not len(curve.gyration):
                 return None
             value = pct_gmm_at(curve.gyration, curve.pct_gmm, n)
@@ -598,7 +618,7 @@ class Store:
 
         return Curve(load_curve(self.conn, specimen))
 
-    def curves(self, mix: str | None = None, *, specimen: str | None = None):
+    def curves(self, mix: str | None = None, *, specimen: str | None = None) -> pd.DataFrame:
         """Densification curves in long form, columns :data:`CURVE_COLUMNS`.
 
         Parameters
@@ -635,7 +655,7 @@ class Store:
             return frame([], CURVE_COLUMNS)
         return pandas().concat(parts, ignore_index=True)
 
-    def history(self, target: str | None = None):
+    def history(self, target: str | None = None) -> list[dict]:
         """The audit trail (of one specimen or mix, or of the store), oldest first: one
         entry per import, replace, calibration, activation, deletion and migration."""
         if target is not None and self.conn.execute("SELECT 1 FROM audit_log WHERE entity_id = ? LIMIT 1", (target,)).fetchone() is None:
@@ -802,10 +822,11 @@ class Store:
             raise InvalidInput("calibrate: free and pool take a list of parameter names, e.g. free=['phi0']")
         free_list = check_names(free, FREE_CHOICES, "--free parameter")
         merged, eq7_source = self._eq7_options(eq7_from_dem, options)
+        default: tuple[str, ...] = DEFAULT_POOL
         if pool is None and eq7_source is not None:
-            from labtool.dem.eq7 import POOL_WITH_DEM as default
-        else:
-            default = DEFAULT_POOL
+            from labtool.dem.eq7 import POOL_WITH_DEM
+
+            default = POOL_WITH_DEM
         pooled = default if pool is None else check_names(pool, POOL_CHOICES, "--pool parameter")
         return free_list, pooled, option_assignments(merged), eq7_source
 
@@ -899,7 +920,7 @@ class Store:
                             "n_diagnostics", "inputs_sha256", "settings", "summary"),
                      ("version", "n_specimens", "n_mixes", "n_diagnostics"))
 
-    def calibration(self, version: int | None = None):
+    def calibration(self, version: int | None = None) -> Calibration | None:
         """A stored :class:`labtool.calibration.Calibration` (default the active one; None
         when there is none); ``.report()`` is its text, ``calibration_frame(cal)`` tabulates
         its specimens. Raises NotFound for a version that is not stored."""
@@ -977,7 +998,10 @@ class Store:
 
         if (record is None) == (superseded is None):
             raise InvalidInput("restore: give a mix or specimen id, or superseded=N (one of them)")
-        return restore(self.conn, latest_superseded(self.conn, record) if superseded is None else superseded)
+        if superseded is None:
+            assert record is not None  # one of the two, checked above
+            superseded = latest_superseded(self.conn, record)
+        return restore(self.conn, superseded)
 
     def approve(self, mix: str, by: str, role: str = "approved") -> dict:
         """Record that ``by`` reviewed (``role="reviewed"``) or approved the sheet of ``mix``
@@ -1040,8 +1064,9 @@ class Store:
                 date = dt.date.fromisoformat(date).isoformat()
             except ValueError:
                 raise LabtoolError(f"report: date {date!r} is not a date; expected YYYY-MM-DD") from None
-        common = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
+        common: dict[str, Any] = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
         kind, ident = ("specimen", specimen) if specimen is not None else ("mix", mix)
+        assert ident is not None  # a mix or a specimen, checked above
         if specimen is not None:
             sheet = specimen_sheet(self.conn, specimen, **common)
         else:
@@ -1050,7 +1075,7 @@ class Store:
                 chosen = Selection.parse(specimens)
             except ValueError as exc:
                 raise LabtoolError(f"report: specimens {exc}") from None
-            sheet = mix_sheet(self.conn, mix, specimens=chosen, model=model, **common)
+            sheet = mix_sheet(self.conn, ident, specimens=chosen, model=model, **common)
             if not force and (empty := nothing_to_show(sheet)):
                 raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
         target = Path(path) if path is not None else Path(".")
@@ -1118,11 +1143,13 @@ class Store:
         if path is None or Path(path).suffix.lower() != ".xlsx":
             raise InvalidInput(f"export: {path}: expected a .xlsx file name")
         target, date = Path(path), iso_date(date, "export: date") or today()
+        ident: str
         if design is not None:
             ident, kind = self._id(design, "design"), "design"
             sheet = design_sheet(self.conn, ident, criteria=criteria, lab=lab, date=date, target_va=target_va)
             write = write_design_workbook
         else:
+            assert mix is not None  # one of the two, checked above
             ident, kind = self._id(mix, "mix"), "mix"
             sheet = mix_sheet(self.conn, ident, criteria=criteria, lab=lab, date=date, ndes=ndes, specimens="all")
             write = write_workbook
@@ -1133,7 +1160,7 @@ class Store:
 
     # ---- maintenance --------------------------------------------------------------------
 
-    def check(self):
+    def check(self) -> CheckReport:
         """Check the store (integrity, foreign keys, derived values, the SQL views against
         the Python computation, orphans, audit trail); a ``CheckReport`` with ``.ok`` and
         ``.problems``."""
@@ -1270,7 +1297,7 @@ class Store:
             raise NotFound(f"{folder}: no unfinished DEM run '{run}'; expected one of: {', '.join(pending) or 'none'}")
         return self._advance_dem(folder, find_engine(), progress)
 
-    def _advance_dem(self, folder: Path, engine, progress: Callable[[str], None] | None) -> dict:
+    def _advance_dem(self, folder: Path, engine: Engine, progress: Callable[[str], None] | None) -> dict:
         from labtool.dem.run import Interrupted, advance, finish_run
 
         try:

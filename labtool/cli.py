@@ -15,6 +15,7 @@ import sys
 import threading
 import traceback
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -24,6 +25,9 @@ from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
 from labtool.frames import records
 from labtool.output import echo_csv, echo_json
 from labtool.store.db import resolve_db_path
+
+if TYPE_CHECKING:
+    from labtool.api import Store
 
 
 CREATING_COMMANDS = {"import", "dem run", "dem resume", "dem import"}
@@ -39,7 +43,7 @@ class Context:
     def __init__(self, db: str | None, command: str | None = None):
         self.db = db
         self.command = command
-        self._store = None
+        self._store: Store | None = None
         self.all_problems = False
 
     def store_exists(self) -> bool:

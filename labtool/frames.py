@@ -9,7 +9,7 @@ bench/import_cost.py measures it).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING, Any, Iterable
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -37,7 +37,7 @@ def records(df: pd.DataFrame) -> list[dict]:
     na = pandas().NA
     out = []
     for row in df.to_dict(orient="records"):
-        clean = {}
+        clean: dict[str, Any] = {}
         for key, value in row.items():
             if isinstance(value, (list, tuple, dict)):
                 clean[key] = value

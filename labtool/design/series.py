@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import sqlite3
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -134,7 +135,7 @@ def _trial(conn, mix: Mix, trials: list[Mix], crit, include_flagged: bool) -> di
     curves = load_curves(conn, mix.id, gmm if mix.gmm is None else None)
     used, left_out = split_specimens(conn, mix.id, curves, include_flagged=include_flagged)
     vol = mix_volumetrics(own, used, crit)
-    row = {"mix": mix.id, "pb_pct": mix.pb_pct, "gmm": gmm, "gmm_source": gmm_source,
+    row: dict[str, Any] = {"mix": mix.id, "pb_pct": mix.pb_pct, "gmm": gmm, "gmm_source": gmm_source,
            "n_specimens": len(used), "specimens": [c.id for c in used], "left_out": left_out}
     for key in PROPERTIES:
         row[key] = vol.get("gmb_ndes" if key == "gmb" else key)
@@ -175,8 +176,10 @@ def design_series(conn: sqlite3.Connection, design_id: str, *, target_va: float 
                            "expected at least two trials at different Pb with compacted specimens")
     pb = [t["pb_pct"] for t in usable]
     fits = {k: smooth_fit(pb, [t[k] for t in usable]) for k in FITTED}
-    optimum, extrapolated = solve_optimum(fits["va"], target_va, extrapolate)
-    at = {"pb_pct": optimum}
+    va_fit = fits["va"]
+    assert va_fit is not None  # at least two trials at different Pb have a Va
+    optimum, extrapolated = solve_optimum(va_fit, target_va, extrapolate)
+    at: dict[str, Any] = {"pb_pct": optimum}
     for k in FITTED:
         at[k] = evaluate(fits[k], optimum)
     at["vfa"] = f.vfa_pct(at["vma"], at["va"]) if at["vma"] is not None and at["va"] is not None else None

@@ -150,7 +150,7 @@ def _check_duplicates(parsed: ParsedFile) -> None:
         ("Gmm sample", parsed.gmm, lambda g: f"{g.mix_id} / {g.sample}"),
         ("production sample", parsed.samples, lambda p: f"{p.mix_id} / {p.sample}"),
     ):
-        seen = {}
+        seen: dict[str, str] = {}
         for rec in records:
             k = key(rec)
             if k in seen:

@@ -203,11 +203,12 @@ def _row(row: list, rown: int, cols: dict, by_size: list, where: Where, problems
         elif corrected is not None and measured is None:
             problems.append(where.problem("corrected binder content without the measured value and the calibration "
                                           "factor; expected both (the raw values are kept)", *at("corrected")))
-        elif corrected is not None and abs(measured - factor - corrected) > CORRECTED_ROUNDING_PCT + 1e-9:
+        elif (corrected is not None and measured is not None and factor is not None
+              and abs(measured - factor - corrected) > CORRECTED_ROUNDING_PCT + 1e-9):
             problems.append(where.problem(
                 f"corrected binder content {corrected:g} % is not measured {measured:g} − calibration factor "
                 f"{factor:g} = {measured - factor:.2f} %; expected the two to agree (AASHTO T 308)", *at("corrected")))
-        elif measured is not None and not limits.BINDER_CONTENT_RANGE_PCT[0] <= measured - factor:
+        elif measured is not None and factor is not None and not limits.BINDER_CONTENT_RANGE_PCT[0] <= measured - factor:
             problems.append(where.problem(f"measured {measured:g} − calibration factor {factor:g} leaves "
                                           f"{measured - factor:.2f} % binder; expected a factor below the measured "
                                           "content", *at("factor")))
@@ -218,6 +219,7 @@ def _row(row: list, rown: int, cols: dict, by_size: list, where: Where, problems
         problems.append(where.problem("sample row has neither a binder content nor % passing; expected the ignition "
                                       "oven result, the gradation or both", rown))
         return None
+    assert mix is not None and sample is not None  # each missing one is a problem above
     return ParsedSample(mix, sample, Where(where.file, where.sheet, rown, column_letter(cols["sample"])), date,
                         clean_text(cell("lot")), clean_text(cell("sublot")), measured, factor, sieves)
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections.abc import Sequence
 
 from labtool.importers.vocabulary import lot_of
 
@@ -59,18 +60,19 @@ def quality_level(values: list[float], low: float | None, high: float | None) ->
     """Q_L, Q_U, PWL_L, PWL_U and PWL, % of ``values`` (one per sublot) against the limits
     (either may be None); PWL None when fewer than 3 values, no limit, or s = 0."""
     n = len(values)
-    out = {"n": n, "mean": statistics.fmean(values) if values else None,
-           "sd": statistics.stdev(values) if n > 1 else None, "lsl": low, "usl": high,
-           "q_lower": None, "q_upper": None, "pwl_lower": None, "pwl_upper": None, "pwl": None}
-    s = out["sd"]
-    if n < 3 or not s or (low is None and high is None):
+    mean = statistics.fmean(values) if values else None
+    s = statistics.stdev(values) if n > 1 else None
+    out: dict[str, float | None] = {
+        "n": n, "mean": mean, "sd": s, "lsl": low, "usl": high,
+        "q_lower": None, "q_upper": None, "pwl_lower": None, "pwl_upper": None, "pwl": None}
+    if n < 3 or mean is None or not s or (low is None and high is None):
         return out
     if low is not None:
-        out["q_lower"] = (out["mean"] - low) / s
-        out["pwl_lower"] = pwl_one_side(out["q_lower"], n)
+        out["q_lower"] = q_lower = (mean - low) / s
+        out["pwl_lower"] = pwl_one_side(q_lower, n)
     if high is not None:
-        out["q_upper"] = (high - out["mean"]) / s
-        out["pwl_upper"] = pwl_one_side(out["q_upper"], n)
+        out["q_upper"] = q_upper = (high - mean) / s
+        out["pwl_upper"] = pwl_one_side(q_upper, n)
     out["pwl"] = (out["pwl_lower"] if out["pwl_lower"] is not None else 100.0) \
         + (out["pwl_upper"] if out["pwl_upper"] is not None else 100.0) - 100.0
     return out
@@ -102,7 +104,7 @@ def pay_factor(pwl: float | None, table: list[tuple[float, float]]) -> float | N
     return next((factor for pwl_min, factor in table if pwl >= pwl_min - 1e-9), None)
 
 
-def lot_results(points: list[dict], limits: dict, table: list[tuple[float, float]], samples: list[dict] = (),
+def lot_results(points: list[dict], limits: dict, table: list[tuple[float, float]], samples: Sequence[dict] = (),
                 sample_keys: tuple[str, ...] = ()) -> list[dict]:
     """Per lot (points or production samples carrying ``lot``, in order of first
     appearance): its sublots, and per quantity of PWL_QUANTITIES (the specimens') and

@@ -25,7 +25,7 @@ from labtool.qc.samples import sample_keys, sample_points
 from labtool.qc.tolerances import QC_KEYS, QC_QUANTITIES, ToleranceError, quantity_limits
 from labtool.store.queries import compaction_date, dated_specimens, iter_curves, load_mix
 from labtool.store.status import absorption_by_specimen, exclusions, status_of
-from labtool.volumetrics import CriteriaError, load_criteria, mix_properties
+from labtool.volumetrics import CriteriaError, Levels, load_criteria, mix_properties
 from labtool.volumetrics.analysis import level_volumetrics
 
 
@@ -178,7 +178,7 @@ def quantity_charts(points: list[dict], limits: dict, rice: list[dict], samples:
     return out
 
 
-def mix_limits(conn, mix, crit, ndes: int | None = None, samples: dict | None = None) -> tuple[dict, object]:
+def mix_limits(conn, mix, crit, ndes: int | None = None, samples: dict | None = None) -> tuple[dict, Levels | None]:
     """(limits per quantity, levels) of a mix under ``crit``; ``samples`` (``sample_series``)
     adds the limits of the production-sample quantities."""
     levels = crit.levels(mix.traffic_mesal, mix.ndes, ndes)

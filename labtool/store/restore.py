@@ -20,7 +20,7 @@ from labtool.store import audit
 from labtool.store.db import transaction
 from labtool.store.imports import _snapshot
 
-TABLES = {
+TABLES: dict[str, tuple[str, tuple[str, ...], str | None, tuple[str, ...] | None, str | None]] = {
     # entity: (table, key columns, child table, child key column, snapshot key of the children)
     "mix": ("mixes", ("id",), "gradations", ("mix_id",), "gradations"),
     "specimen": ("specimens", ("id",), "gyrations", ("specimen_id",), "gyrations"),
@@ -90,13 +90,14 @@ def restore(conn: sqlite3.Connection, superseded_id: int, *, command: str | None
             "VALUES (?,?,?,?,?,?,?,?)",
             (f"superseded #{superseded_id}", digest, "restore", audit.utc_now(), __version__, audit.os_user(), command,
              json.dumps({entity: 1}))).lastrowid
+        assert entry is not None  # the INSERT gave the row its id
         replaced = None
         if current is not None:
             kept = conn.execute("INSERT INTO superseded (entity, entity_id, replaced_by, snapshot) VALUES (?,?,?,?)",
                                 (entity, key, entry, json.dumps(_snapshot(conn, entity, current), default=str))).lastrowid
             replaced = {"superseded_id": kept, "import_id": current["import_id"],
                         "content_sha256": current["content_sha256"] if "content_sha256" in current.keys() else None}
-            if child:
+            if child and child_key is not None:
                 conn.execute(f"DELETE FROM {child} WHERE " + " AND ".join(f"{k} = ?" for k in child_key),
                              key_values[:len(child_key)])
             columns = [c for c in row if c not in keys]

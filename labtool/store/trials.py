@@ -41,12 +41,15 @@ def trial_gmm(mix: Mix, trials: list[Mix]) -> tuple[float | None, str]:
         return mix.gmm, "Rice test of this trial"
     if mix.gb is None:
         return None, "no Rice test and no Gb to carry Gse from another trial"
+    pb = mix.pb_pct
+    assert pb is not None  # trial_mixes refuses a trial without Pb
     if mix.gse is not None:
-        return f.gmm_at_binder_content(mix.pb_pct, mix.gse, mix.gb), f"from this trial's Gse {mix.gse:.3f}"
-    tested = [t for t in trials if t.gmm is not None and t.gb is not None]
+        return f.gmm_at_binder_content(pb, mix.gse, mix.gb), f"from this trial's Gse {mix.gse:.3f}"
+    tested = [(t.pb_pct, t.gmm, t.gb, t.id) for t in trials
+              if t.gmm is not None and t.gb is not None and t.pb_pct is not None]
     if not tested:
         return None, "no trial of the series has a Rice test"
-    ref = min(tested, key=lambda t: (abs(t.pb_pct - mix.pb_pct), t.pb_pct))
-    gse = f.effective_gravity(ref.gmm, ref.pb_pct, ref.gb)
-    return (f.gmm_at_binder_content(mix.pb_pct, gse, mix.gb),
-            f"Gse {gse:.3f} of trial {ref.id} (Rice at Pb {ref.pb_pct:g} %) carried to Pb {mix.pb_pct:g} %")
+    ref_pb, ref_gmm, ref_gb, ref_id = min(tested, key=lambda t: (abs(t[0] - pb), t[0]))
+    gse = f.effective_gravity(ref_gmm, ref_pb, ref_gb)
+    return (f.gmm_at_binder_content(pb, gse, mix.gb),
+            f"Gse {gse:.3f} of trial {ref_id} (Rice at Pb {ref_pb:g} %) carried to Pb {pb:g} %")
