@@ -21,18 +21,11 @@ from pathlib import Path
 import pytest
 
 import labtool
-from conftest import ROOT, SAMPLE, dump_store
+from conftest import SAMPLE, TEMPLATE, dump_store
 from labtool.errors import LabtoolError
 
-TEMPLATE = ROOT / "templates" / "import" / "run_template.xlsx"
 LABTOOL = [sys.executable, "-m", "labtool.cli"]
 ENDLESS = "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c) SELECT count(*) FROM c"
-
-
-@pytest.fixture
-def seeded(run, db_path):
-    run("import", TEMPLATE)
-    return db_path
 
 
 def cli(db: Path, *args, timeout: float = 120) -> subprocess.CompletedProcess:

@@ -23,12 +23,6 @@ def shim(tmp_path_factory):
     return faultfs.build(tmp_path_factory.mktemp("shim"))
 
 
-@pytest.fixture
-def filled(run, db_path):
-    run("import", PAPER_RUN)
-    return db_path
-
-
 def _one_line(result, target: Path, text: str) -> None:
     assert result.returncode == 1, result.stderr
     lines = result.stderr.strip().splitlines()

@@ -5,6 +5,7 @@ may take more than 1 GB of memory (imports run in a child process under RLIMIT_A
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import subprocess
@@ -15,12 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, dump_store
+from conftest import ROOT, TEMPLATE, dump_store
 from labtool.importers import read_file
 from labtool.importers.extent import MAX_CELL_AREA
 from labtool.importers.guards import MAX_ID_CHARS, skeleton
 
-TEMPLATE = ROOT / "templates" / "import" / "run_template.xlsx"
 LOG_TEMPLATE = ROOT / "templates" / "import" / "sgc_log_template.csv"
 MEMORY_LIMIT = 1 << 30
 """Peak address space allowed to one import of a hostile file (1 GiB)."""
@@ -106,12 +106,6 @@ def limited_import(db: Path, *files: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, "-m", "labtool.cli", "--db", str(db), "import", *map(str, files)],
                           capture_output=True, text=True, env=env, preexec_fn=cap, timeout=300)
-
-
-@pytest.fixture
-def seeded(run, db_path):
-    run("import", TEMPLATE)
-    return db_path
 
 
 def refused(db: Path, path: Path, *expected: str) -> str:
@@ -247,7 +241,10 @@ def test_absurd_mix_design_numbers_are_refused(seeded, tmp_path, field, value, t
 
 
 def test_plausible_mix_design_imports(run, seeded, tmp_path):
+    """The same file with ordinary numbers (the control of the refusals above) is stored as written."""
     run("import", mix_csv(tmp_path / "mix.csv"))
+    (mix,) = [m for m in json.loads(run("mixes", "--json").stdout) if m["id"] == "HM-1"]
+    assert (mix["nmas_mm"], mix["pb_pct"], mix["ndes"]) == (12.5, 5.0, 100)
 
 
 # ---------------------------------------------------------------------- memory

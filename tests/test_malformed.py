@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from openpyxl import Workbook
 
-from conftest import ROOT, dump_store
+from conftest import dump_store
 
 GOOD_LOG = [
     "Specimen ID,BAD-1",         # 1
@@ -99,13 +99,12 @@ CASES = [
 
 
 @pytest.fixture
-def seeded(run, db_path):
-    run("import", ROOT / "templates" / "import" / "run_template.xlsx")
-    return dump_store(db_path)
+def before(seeded):
+    return dump_store(seeded)
 
 
 @pytest.mark.parametrize("case_id,name,content,expected,location", CASES, ids=[c[0] for c in CASES])
-def test_malformed_file_is_refused_cleanly(run, db_path, seeded, tmp_path, case_id, name, content, expected, location):
+def test_malformed_file_is_refused_cleanly(run, db_path, before, tmp_path, case_id, name, content, expected, location):
     if callable(content):
         content = content(tmp_path)
     path = tmp_path / name
@@ -116,26 +115,26 @@ def test_malformed_file_is_refused_cleanly(run, db_path, seeded, tmp_path, case_
     assert match, f"expected '{expected}' in:\n{result.stderr}"
     assert str(path) in match[0] and location in match[0], match[0]
     assert "Traceback" not in result.stderr
-    assert dump_store(db_path) == seeded
+    assert dump_store(db_path) == before
 
 
 def test_corpus_is_large_enough():
     assert len(CASES) >= 20
 
 
-def test_all_problems_of_a_file_reported_at_once(run, db_path, seeded, tmp_path):
+def test_all_problems_of_a_file_reported_at_once(run, db_path, before, tmp_path):
     bad = log_with(4, "Diameter (mm),120").replace("2,122.0", "2,abc").replace("3,120.5", "3,500")
     path = tmp_path / "many.csv"
     path.write_text(bad)
     err = run("import", path, expect=1).stderr
     assert "not a mould size" in err and "'abc' is not a number" in err and "500 mm is outside" in err
-    assert dump_store(db_path) == seeded
+    assert dump_store(db_path) == before
 
 
-def test_one_bad_file_blocks_the_whole_command(run, db_path, seeded, tmp_path):
+def test_one_bad_file_blocks_the_whole_command(run, db_path, before, tmp_path):
     good = tmp_path / "good.csv"
     good.write_text(log_with(1, "Specimen ID,GOOD-1"))
     bad = tmp_path / "bad.csv"
     bad.write_text(log_with(11, "2,125.5"))
     run("import", good, bad, expect=1)
-    assert dump_store(db_path) == seeded
+    assert dump_store(db_path) == before

@@ -29,8 +29,7 @@ def sha(path: Path) -> str:
 
 
 @pytest.fixture
-def filled(run, db_path):
-    run("import", PAPER_RUN)
+def paper(filled, run):
     return run
 
 
@@ -40,13 +39,13 @@ def _store_state(db_path: Path):
 
 @pytest.mark.parametrize("command", [["report", "3N30"], ["report", "3N30", "--format", "html"]])
 @pytest.mark.parametrize("suffix", ["", "-wal", "-shm"])
-def test_report_and_export_never_write_over_the_store(filled, db_path, command, suffix):
+def test_report_and_export_never_write_over_the_store(paper, db_path, command, suffix):
     target = Path(str(db_path) + suffix)
     rows = dump_store(db_path)
     existed = target.exists() and suffix != ""  # (the store file itself changes by checkpoints: its rows are compared)
     before = target.read_bytes() if existed else None
     for force in ([], ["--force"]):
-        result = filled(*command, "-o", target, "--date", DATE, *force, expect=1)
+        result = paper(*command, "-o", target, "--date", DATE, *force, expect=1)
         assert "the store" in result.stderr and "never written over" in result.stderr, result.stderr
         assert "internal error" not in result.stderr
     assert (target.read_bytes() if existed else None) == before
@@ -68,59 +67,59 @@ def test_export_never_writes_over_a_store_named_xlsx(tmp_path):
     assert dump_store(db) == rows
 
 
-def test_export_never_replaces_the_input_workbook(filled, tmp_path):
+def test_export_never_replaces_the_input_workbook(paper, tmp_path):
     """``export MIX -o run.xlsx`` used to replace the lab's workbook with the export."""
     workbook = tmp_path / "run.xlsx"
     shutil.copy(PAPER_RUN, workbook)
     before = sha(workbook)
-    err = filled("export", "3N30", "-o", workbook, expect=1).stderr
+    err = paper("export", "3N30", "-o", workbook, expect=1).stderr
     assert "already exists" in err and "--force" in err
-    err = filled("export", "3N30", "-o", workbook, "--force", expect=1).stderr
+    err = paper("export", "3N30", "-o", workbook, "--force", expect=1).stderr
     assert "is not an exported workbook written by labtool" in err, err
     assert sha(workbook) == before
 
 
-def test_existing_output_needs_force_and_only_labtool_output_is_replaced(filled, tmp_path):
+def test_existing_output_needs_force_and_only_labtool_output_is_replaced(paper, tmp_path):
     for fmt, suffix in (("pdf", ".pdf"), ("html", ".html")):
         target = tmp_path / f"sheet{suffix}"
-        filled("report", "3N30", "-o", target, "--format", fmt, "--date", DATE)
+        paper("report", "3N30", "-o", target, "--format", fmt, "--date", DATE)
         assert is_labtool_output(target, fmt)
         first = sha(target)
-        err = filled("report", "3N30", "-o", target, "--format", fmt, "--date", DATE, expect=1).stderr
+        err = paper("report", "3N30", "-o", target, "--format", fmt, "--date", DATE, expect=1).stderr
         assert f"{target}: already exists" in err
         assert sha(target) == first
-        filled("report", "3N50", "-o", target, "--format", fmt, "--date", DATE, "--force")
+        paper("report", "3N50", "-o", target, "--format", fmt, "--date", DATE, "--force")
         assert sha(target) != first and is_labtool_output(target, fmt)
         # a file of the user's under that name is never replaced, --force or not
         target.write_text("my notes\n")
-        err = filled("report", "3N30", "-o", target, "--format", fmt, "--force", expect=1).stderr
+        err = paper("report", "3N30", "-o", target, "--format", fmt, "--force", expect=1).stderr
         assert "not a" in err and "written by labtool" in err
         assert target.read_text() == "my notes\n"
     # an exported workbook may be replaced by a new export with --force
     book = tmp_path / "3N30.xlsx"
-    filled("export", "3N30", "-o", book, "--date", DATE)
+    paper("export", "3N30", "-o", book, "--date", DATE)
     assert is_labtool_output(book, "xlsx") and not is_labtool_output(PAPER_RUN, "xlsx")
-    filled("export", "3N30", "-o", book, "--date", DATE, expect=1)
-    filled("export", "3N30", "-o", book, "--date", DATE, "--force")
+    paper("export", "3N30", "-o", book, "--date", DATE, expect=1)
+    paper("export", "3N30", "-o", book, "--date", DATE, "--force")
     # a PDF sheet is not an HTML sheet
     pdf = tmp_path / "sheet.pdf"
-    filled("report", "3N30", "-o", pdf, "--date", DATE, "--force", expect=1)  # holds "my notes"
+    paper("report", "3N30", "-o", pdf, "--date", DATE, "--force", expect=1)  # holds "my notes"
     assert not list(tmp_path.glob(".*partial*"))
 
 
-def test_report_all_refuses_existing_sheets_per_mix(filled, tmp_path):
+def test_report_all_refuses_existing_sheets_per_mix(paper, tmp_path):
     out = tmp_path / "sheets"
-    filled("report", "--all", "-o", out, "--format", "html", "--date", DATE)
+    paper("report", "--all", "-o", out, "--format", "html", "--date", DATE)
     names = sorted(p.name for p in out.iterdir())
     assert names == ["3N100.html", "3N30.html", "3N50.html"]
-    err = filled("report", "--all", "-o", out, "--format", "html", "--date", DATE, expect=1).stderr
+    err = paper("report", "--all", "-o", out, "--format", "html", "--date", DATE, expect=1).stderr
     assert err.count("already exists") == 3 and "mix 3N30:" in err
-    filled("report", "--all", "-o", out, "--format", "html", "--date", DATE, "--force")
+    paper("report", "--all", "-o", out, "--format", "html", "--date", DATE, "--force")
     assert sorted(p.name for p in out.iterdir()) == names  # no temporary file left
 
 
 @pytest.mark.parametrize("suffix", ["", "-wal", "-shm"])
-def test_backup_never_targets_the_store_or_its_wal_or_shm(filled, db_path, suffix):
+def test_backup_never_targets_the_store_or_its_wal_or_shm(paper, db_path, suffix):
     """``backup s.db-wal --force`` used to write over the live WAL and corrupt the store."""
     from labtool.store.db import connect
 
@@ -129,21 +128,21 @@ def test_backup_never_targets_the_store_or_its_wal_or_shm(filled, db_path, suffi
     rows = dump_store(db_path)
     target = Path(str(db_path) + suffix)
     for force in ([], ["--force"]):
-        err = filled("backup", target, *force, expect=1).stderr
+        err = paper("backup", target, *force, expect=1).stderr
         assert "never written over" in err, err
     # through a symlink as well
     link = db_path.parent / f"link{suffix}.db"
     link.symlink_to(target)
-    assert "never written over" in filled("backup", link, "--force", expect=1).stderr
+    assert "never written over" in paper("backup", link, "--force", expect=1).stderr
     conn.close()
     assert dump_store(db_path) == rows
     assert sqlite3.connect(db_path).execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
 
-def test_backup_force_replaces_only_an_sqlite_file(filled, tmp_path):
+def test_backup_force_replaces_only_an_sqlite_file(paper, tmp_path):
     notes = tmp_path / "notes.db"
     notes.write_text("not a store\n")
-    err = filled("backup", notes, "--force", expect=1).stderr
+    err = paper("backup", notes, "--force", expect=1).stderr
     assert "not a backup written by labtool" in err
     assert notes.read_text() == "not a store\n"
 
@@ -170,7 +169,7 @@ cli(["--db", sys.argv[1], "backup", sys.argv[3]], prog_name="labtool")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_killed_backup_leaves_nothing_behind(filled, db_path, tmp_path, sig):
+def test_killed_backup_leaves_nothing_behind(paper, db_path, tmp_path, sig):
     """A backup killed before it takes its name leaves no file under that name. SIGTERM
     removes its temporary file itself; after kill -9 the next backup into the folder does."""
     folder = tmp_path / "backups"
@@ -194,7 +193,7 @@ def test_killed_backup_leaves_nothing_behind(filled, db_path, tmp_path, sig):
         assert left == []
     else:
         assert left == partials  # a killed process cannot clean up ...
-        filled("backup", target)  # ... the next backup into the folder does
+        paper("backup", target)  # ... the next backup into the folder does
         assert list(folder.iterdir()) == [target]
         assert sqlite3.connect(target).execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
@@ -213,7 +212,7 @@ def test_sweep_keeps_the_temporary_files_of_running_processes(tmp_path):
 
 
 @pytest.mark.parametrize("worker", ["1", "0"])
-def test_pdf_report_leaves_no_temporary_font_folder(filled, db_path, tmp_path, worker):
+def test_pdf_report_leaves_no_temporary_font_folder(paper, db_path, tmp_path, worker):
     """Every PDF used to leave a 2.7 MB /tmp/weasyprint-* folder (the forked helper never
     removed the fonts WeasyPrint copies there)."""
     tmp = tmp_path / "tmpdir"

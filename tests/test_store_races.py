@@ -11,13 +11,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 from conftest import ROOT
 from labtool.store.db import connect
 from labtool.store.maintenance import check
 
-TEMPLATE = ROOT / "templates" / "import" / "run_template.xlsx"
 LOG = ROOT / "templates" / "import" / "sgc_log_template.csv"
 PROCESSES = 9
 
@@ -41,12 +39,6 @@ def race(db: Path, files: list[Path], *extra: str) -> list[subprocess.CompletedP
         out, err = c.communicate(timeout=600)
         results.append(subprocess.CompletedProcess(c.args, c.returncode, out, err))
     return results
-
-
-@pytest.fixture
-def seeded(run, db_path):
-    run("import", TEMPLATE)
-    return db_path
 
 
 def test_same_id_without_replace_one_wins(seeded, tmp_path):

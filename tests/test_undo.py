@@ -8,13 +8,11 @@ import json
 import sqlite3
 from pathlib import Path
 
-import pytest
 
 from conftest import ROOT, dump_store
 from labtool.store.maintenance import check
 from labtool.store.db import connect
 
-TEMPLATE = ROOT / "templates" / "import" / "run_template.xlsx"
 LOG = ROOT / "templates" / "import" / "sgc_log_template.csv"
 
 
@@ -31,12 +29,6 @@ def specimen(db: Path, ident: str = "EXAMPLE-1") -> sqlite3.Row:
     conn = sqlite3.connect(db)
     conn.row_factory = sqlite3.Row
     return conn.execute("SELECT * FROM specimens WHERE id = ?", (ident,)).fetchone()
-
-
-@pytest.fixture
-def seeded(run, db_path):
-    run("import", TEMPLATE)
-    return db_path
 
 
 def _store_ok(db: Path) -> None:
