@@ -6,6 +6,7 @@ import json
 import sqlite3
 
 import numpy as np
+import openpyxl
 import pytest
 from numpy.testing import assert_allclose
 
@@ -90,7 +91,7 @@ def test_phi0_free_without_n0_is_recovered():
     for f in cal.specimens:
         p = f.parameters["phi0"]
         assert p.status == "fitted" and "no N = 0" in f.phi0_source
-        assert _covered(p, truth[f.specimen_id]["phi0"]) or abs(p.value - truth[f.specimen_id]["phi0"]) < 4 * p.stderr
+        assert abs(p.value - truth[f.specimen_id]["phi0"]) < 4 * p.stderr
         assert p.stderr < 0.005
 
 
@@ -109,8 +110,9 @@ def test_unidentifiable_pooled_parameters_are_reported():
     specimens, _ = synthetic(n_mixes=2, replicates=2)
     cal = fit_calibration(specimens, ModelOptions(compaction="additive"), Settings(pooled=("rp_a", "rp_b", "rp_tau")))
     kinds = {(d.kind, d.subject) for d in cal.diagnostics}
-    assert ("correlated", "pooled fit") in kinds or ("unidentifiable", "pooled fit") in kinds \
-        or ("at_bound", "pooled fit") in kinds
+    # two mixes of two replicates cannot separate rp_a, rp_b and rp_tau: the pooled fit says
+    # both that they move together and that some are not determined
+    assert {("correlated", "pooled fit"), ("unidentifiable", "pooled fit")} <= kinds
 
 
 def test_parabola_falls_back_with_two_r50_values():
@@ -209,10 +211,14 @@ def test_fhwa_calibration_runs_and_is_stored(store):
     assert plateau == {"40RAP-P-R1", "40RAP-P-R2", "40RAP-P-R3"}
     assert all(not f.used_in_curves for f in cal.specimens if f.mix_id == "40RAP-P")
     assert cal.summary["n_pooled"] == 6
-    # FHWA has N = 0: phi0 is the measured value
+    # FHWA has N = 0: phi0 is the measured value, the workbook's %Gmm at N = 0 over 100
     f = next(f for f in cal.specimens if f.specimen_id == "20RAP-R1")
     assert f.parameters["phi0"].status == "fixed"
-    assert f.parameters["phi0"].value == pytest.approx(0.7829, abs=1e-4)
+    sheet = openpyxl.load_workbook(FHWA, read_only=True, data_only=True)["Compaction Curves"]
+    mixes, reps, at_zero = sheet.iter_rows(min_row=1, max_row=3, values_only=True)
+    column = mixes.index("20RAP (Control)")
+    assert reps[column] == "Rep 1" and at_zero[0] == 0
+    assert f.parameters["phi0"].value == pytest.approx(at_zero[column] / 100, rel=1e-12)
     json.dumps(cal.to_json_dict(), allow_nan=False)
     # held out by mix, the additive model beats the log-linear and mean-curve baselines on the
     # real curves; with the JMF's Gsb (not a 2.65 default) the mean shape started at its phi0
@@ -272,9 +278,11 @@ def test_guards_keep_a_worse_than_baseline_calibration_inactive(store):
     assert run.stored and not run.activated and active_calibration(store) is None
     overall = run.calibration.summary["skill"]["overall"]
     reasons = " ".join(run.not_activated)
-    assert "nonphysical" in {d.kind for d in run.calibration.diagnostics} or \
-        overall["rmse_hybrid"] > overall["rmse_mean_curve"]
-    assert "mean-curve baseline" in reasons or "tau_rp(r50) leaves" in reasons
+    # two guards object, each for its own reason: the fitted tau_rp(r50) leaves the range of
+    # gyrations, and held out the model does worse than the other mixes' mean curve
+    assert "nonphysical" in {d.kind for d in run.calibration.diagnostics}
+    assert overall["rmse_hybrid"] > overall["rmse_mean_curve"]
+    assert "is worse than the mean-curve baseline" in reasons and "tau_rp(r50) leaves" in reasons
     forced = calibrate(store, overrides=ADDITIVE, activate_anyway=True)
     assert forced.activated and not forced.not_activated
     assert active_calibration(store).version == run.calibration.version

@@ -15,6 +15,7 @@ import pytest
 from click.testing import CliRunner
 from pypdf import PdfReader
 
+import labtool
 from labtool.cli import cli
 from labtool.report.cli import export_cmd, report_cmd
 from labtool.report.render import FONT_FAMILY, path_inside, render_html, render_pdf, safe_name
@@ -150,7 +151,12 @@ def test_3n50_sheet_lists_model_inputs_and_warnings(sample_db):
     assert "override" in text  # r50 source for the paper mixes
     # uncalibrated, the curve is shown as an extrapolation and says why
     assert "no calibration in the store" in " ".join(text.split())
-    assert "exceeds d2s" not in text or "Gmb of specimens" in text
+    # 3N50-1..3, compacted to Ndes (3N50-4 to Nmax), span less than the Gmb d2s of 0.020:
+    # the sheet raises no replicate warning
+    with labtool.open(sample_db) as store:
+        gmb = store.specimens(mix="3N50").set_index("id")["gmb"][["3N50-1", "3N50-2", "3N50-3"]]
+    assert gmb.max() - gmb.min() < 0.020
+    assert "exceeds d2s" not in text
 
 
 def test_20rap_sheet_names_calibration_band_and_missing_inputs(calibrated_db, sheet_20rap):
