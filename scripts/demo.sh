@@ -7,8 +7,8 @@ export LABTOOL_DB=out/demo.db
 rm -f out/demo.db out/demo.db-wal out/demo.db-shm
 L=.venv/bin/labtool
 
-echo "== import the sample data (paper 3N mixes and a trial series, synthetic logs; FHWA PITC real curves)"
-$L import sample_data/paper-3N sample_data/design-3N50/trials.xlsx sample_data/fhwa-pitc/Data.xlsx
+echo "== import the sample data (paper 3N mixes, a trial series and a plant's production, synthetic logs; FHWA PITC real curves)"
+$L import sample_data/paper-3N sample_data/design-3N50/trials.xlsx sample_data/fhwa-pitc/Data.xlsx sample_data/production-9.5
 echo
 echo "== %Gmm at Nini, Ndes and the final gyration"
 $L specimens

@@ -11,6 +11,11 @@ gives, and heights rounded to 0.1 mm. ``shift_pct`` adds a %Gmm offset to chosen
 log (the plant's daily Gmm).
 
     .venv/bin/python scripts/make_production_logs.py OUT_DIR --specimens 2000
+
+sample_data/production-9.5/ is the small sample the demo imports (tests/test_docs.py checks it
+is what this writes):
+
+    .venv/bin/python scripts/make_production_logs.py sample_data/production-9.5 --specimens 24 --per-day 3 --start 2026-05-01 --gmm-in-log
 """
 
 from __future__ import annotations
@@ -90,8 +95,12 @@ def main() -> None:
     ap.add_argument("folder", type=Path)
     ap.add_argument("--specimens", type=int, default=500)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--per-day", type=int, default=8, help="specimens compacted a day")
+    ap.add_argument("--start", default="2026-04-01", help="the first compaction date, YYYY-MM-DD")
+    ap.add_argument("--gmm-in-log", action="store_true", help="a Rice result in each log")
     args = ap.parse_args()
-    write_production_logs(args.folder, args.specimens, seed=args.seed)
+    write_production_logs(args.folder, args.specimens, seed=args.seed, per_day=args.per_day, start=args.start,
+                          gmm_in_log=args.gmm_in_log)
 
 
 if __name__ == "__main__":

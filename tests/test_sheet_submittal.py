@@ -13,9 +13,7 @@ import sys
 import pytest
 from pypdf import PdfReader
 
-from conftest import FHWA, ROOT, SAMPLE
 from labtool.store.db import connect
-from labtool.store.imports import import_files
 
 DATE = "2024-05-01"
 
@@ -36,30 +34,15 @@ def _ours(text: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def demo_db(tmp_path_factory):
-    """The demo's store: the paper mixes, the trial series and FHWA, calibrated on the real
-    curves as scripts/demo.sh does; and a plant's production mix."""
-    from labtool.calibration.calibrate import calibrate
-
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from make_production_logs import write_production_logs
-
-    folder = tmp_path_factory.mktemp("demo")
-    logs = write_production_logs(folder / "plant", 16, seed=3, per_day=4, scatter=0.4)
-    db = folder / "demo.db"
-    conn = connect(db)
-    import_files(conn, sorted((SAMPLE / "paper-3N").iterdir()) + [SAMPLE / "design-3N50" / "trials.xlsx", FHWA])
-    import_files(conn, [folder / "plant" / "mix.csv", folder / "plant" / "rice.csv", *logs])
-    assert calibrate(conn, mix_ids=("20RAP", "40RAP-B", "40RAP-P")).activated
-    conn.close()
-    return db
+def demo_db(demo_store):
+    """The demo's store (conftest: the paper mixes, the trial series, FHWA and the plant's
+    production mix, calibrated on the real curves as scripts/demo.sh does); read only."""
+    return demo_store
 
 
 def _sheets(db, model_details: bool) -> dict[str, tuple[str, object]]:
     """(PDF text, sheet) of a mix sheet (real and synthetic), a design, a single-specimen and a
     production sheet."""
-    from make_production_logs import MIX_ID
-
     from labtool.report.design_sheet import design_sheet
     from labtool.report.render import render_pdf
     from labtool.report.sheet import mix_sheet, specimen_sheet
@@ -69,7 +52,7 @@ def _sheets(db, model_details: bool) -> dict[str, tuple[str, object]]:
         sheets = {"20RAP": mix_sheet(conn, "20RAP", date=DATE), "3N50": mix_sheet(conn, "3N50", date=DATE),
                   "design 3N50D": design_sheet(conn, "3N50D", date=DATE),
                   "specimen 3N50-2": specimen_sheet(conn, "3N50-2", date=DATE),
-                  "production": mix_sheet(conn, MIX_ID, criteria="dot-production", date=DATE)}
+                  "production": mix_sheet(conn, "PLANT-9.5", criteria="dot-production", date=DATE)}
     finally:
         conn.close()
     return {name: (_text(render_pdf(s, model_details=model_details)[0]), s) for name, s in sheets.items()}

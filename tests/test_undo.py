@@ -136,7 +136,7 @@ def test_restore_backup_refuses_what_is_not_a_good_backup(run, seeded, tmp_path)
     data[4096 * 2: 4096 * 2 + 64] = b"\xff" * 64
     damaged.write_bytes(bytes(data))
     err = run("restore-backup", damaged, expect=1).stderr
-    assert "damaged" in err or "malformed" in err
+    assert str(damaged) in err and "damaged" in err and "expected an intact" in err, err
     assert "is the store itself" in run("restore-backup", seeded, expect=1).stderr
     assert dump_store(seeded) == before
     assert not list(tmp_path.glob("store.db.replaced-*"))
