@@ -21,17 +21,21 @@ from labtool.store.maintenance import check
 TEMPLATE_RUN = ROOT / "templates" / "import" / "run_template.xlsx"
 GYRATIONS = 40
 
-def one_command(db: str, logs: str) -> None:
-    """``labtool import LOGS``: the 30 files in one command (one transaction)."""
+def one_command(db: str, logs: str, ticks) -> None:
+    """``labtool import LOGS``: the 30 files in one command (one transaction); one tick as it
+    starts."""
     from labtool.cli import cli
+    ticks.release()
     cli(["--db", db, "import", logs], prog_name="labtool")
 
 
-def file_by_file(db: str, logs: str) -> None:
-    """``labtool import FILE`` for each file in turn (one transaction each)."""
+def file_by_file(db: str, logs: str, ticks) -> None:
+    """``labtool import FILE`` for each file in turn (one transaction each); a tick after
+    each file's import returned (committed)."""
     conn = connect(db)
     for p in sorted(Path(logs).iterdir()):
         import_files(conn, [p], command="labtool import " + p.name)
+        ticks.release()
 
 
 def write_logs(folder: Path, n: int, prefix: str = "CR", gyrations: int = GYRATIONS) -> list[Path]:
@@ -101,7 +105,10 @@ def rerun_completes(db: Path, logs: Path, full_check: bool = True) -> None:
 
 def kill_at_random(seeded, tmp_path, seeds: range, max_delay_s: float = 0.15) -> dict:
     """One child process per seed (forked, so that the time goes into importing rather than
-    starting Python), sent SIGKILL after a random delay; then the checks and the rerun."""
+    starting Python), sent SIGKILL at a random moment: a random delay after it started (one
+    command) or after a random number of its files were committed (file by file), counted by
+    the child's ticks, so that a slow or busy machine moves the moment but not the case; then
+    the checks and the rerun. A file whose import returned is still there after the kill."""
     db_seed, logs = seeded
     fork = multiprocessing.get_context("fork")
     stats = {"killed": 0, "finished": 0, "present": []}
@@ -110,9 +117,13 @@ def kill_at_random(seeded, tmp_path, seeds: range, max_delay_s: float = 0.15) ->
         db = tmp_path / f"s{seed}.db"
         shutil.copy(db_seed, db)
         target = one_command if seed % 2 == 0 else file_by_file
-        proc = fork.Process(target=target, args=(str(db), str(logs)))
+        ticks = fork.Semaphore(0)
+        proc = fork.Process(target=target, args=(str(db), str(logs), ticks))
         proc.start()
-        proc.join(rng.uniform(0.0, max_delay_s * (0.7 if seed % 2 == 0 else 1.0)))
+        committed = 0 if seed % 2 == 0 else rng.randint(1, 20)
+        for _ in range(max(committed, 1)):
+            assert ticks.acquire(timeout=120), "the import did not progress"
+        proc.join(rng.uniform(0.0, max_delay_s * (0.7 if seed % 2 == 0 else 0.2)))  # into the next file(s)
         if proc.is_alive():
             os.kill(proc.pid, signal.SIGKILL)
             stats["killed"] += 1
@@ -121,6 +132,7 @@ def kill_at_random(seeded, tmp_path, seeds: range, max_delay_s: float = 0.15) ->
         proc.join(30)
         assert proc.exitcode in (0, -signal.SIGKILL), proc.exitcode
         stats["present"].append(verify(db, logs, all_or_nothing=seed % 2 == 0))
+        assert stats["present"][-1] >= committed, (seed, committed, stats["present"][-1])
         rerun_completes(db, logs, full_check=seed % 4 == 0)
     return stats
 
