@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Iterable
 
 from labtool.errors import LabtoolError
+from labtool.report.write import WrittenSheet  # what Store.report returns
 
 CURVE_COLUMNS = ("specimen", "mix", "gyration", "height_mm", "gmb_est", "pct_gmm", "phi_mix")
 """Columns of :meth:`Store.curves` (long form: one row per specimen and gyration)."""
@@ -249,21 +250,6 @@ def calibration_frame(calibration):
                      "used_in_curves": s.used_in_curves, "notes": "; ".join(s.notes)})
     return frame(rows, ("specimen", "mix", "r50_mm", "tau_rp", "tau_rp_stderr", "phi0", "phi0_source",
                         "rmse_pct_gmm", "r2", "n_first", "n_last", "used_in_curves", "notes"), ("n_first", "n_last"))
-
-
-@dataclass(frozen=True)
-class WrittenSheet:
-    """A sheet :meth:`Store.report` wrote: kind (mix or specimen), id, path, format, pages
-    (None for HTML)."""
-
-    kind: str
-    id: str
-    path: Path
-    format: str
-    pages: int | None
-
-    def to_json_dict(self) -> dict:
-        return {"kind": self.kind, "id": self.id, "path": str(self.path), "format": self.format, "pages": self.pages}
 
 
 # -------------------------------------------------------------------------------- store
@@ -728,27 +714,49 @@ class Store:
     # ---- report -----------------------------------------------------------------------
 
     def report(self, mix: str | None = None, path: str | os.PathLike | None = None, *, specimen: str | None = None,
+               design: str | None = None, all_mixes: bool = False, format: str | None = None,
                criteria: str | None = None, ndes: int | None = None, lab: str | None = None,
-               date: str | None = None, linear: bool = False, page_size: str = "letter",
-               specimens: str | None = None, force: bool = False, model: bool = True,
-               model_details: bool = False) -> WrittenSheet:
-        """Write the mix-design sheet of ``mix`` (or a one-specimen sheet) as PDF, or HTML
-        when ``path`` ends in .html (docs/report.md). Never over the store; an existing file
-        only with ``force``, and only a sheet labtool wrote (docs/store.md).
+               config: str | os.PathLike | None = None, units: str = "si", target_va: float = 4.0,
+               include_flagged: bool = False, date: str | None = None, linear: bool = False,
+               page_size: str = "letter", specimens: str | None = None, force: bool = False,
+               model: str | bool = "calibrated", model_details: bool = False
+               ) -> WrittenSheet | list[WrittenSheet]:
+        """Write the sheet of ``mix``, of a ``specimen`` or of a ``design`` (a trial series),
+        or with ``all_mixes`` one sheet per mix: what ``labtool report`` does, with the same
+        options and the same output rule (docs/report.md). Never over the store; an existing
+        file only with ``force``, and only a sheet labtool wrote (docs/store.md).
 
         Parameters
         ----------
-        mix : str, optional
-            The mix (or give ``specimen``).
+        mix, specimen, design : str, optional
+            What the sheet is of (exactly one of them, or ``all_mixes``).
         path : path, optional
-            The file to write (.pdf or .html); default ``./<id>.pdf``; a folder (an existing
-            one, or a name without .pdf/.html) gets ``<id>.pdf``.
+            A path ending in .pdf or .html is the file (its suffix is the format); any other
+            path is a folder (made if missing) receiving ``<id>.pdf`` (``<id>.html`` with
+            ``format="html"``). Default: the current folder; with ``all_mixes`` ``./reports``.
+        all_mixes : bool
+            One sheet per mix into the folder ``path``.
+        format : {"pdf", "html"}, optional
+            The format of sheets written into a folder (default pdf).
         criteria : str, optional
             Criteria set name or TOML path (default AASHTO M 323).
         ndes : int, optional
             Design gyrations instead of the mix's.
-        lab, date : str, optional
-            Header: laboratory name, and the date (YYYY-MM-DD, default today).
+        lab : str, optional
+            Laboratory name in the header; replaces the name in ``labtool.toml``.
+        config : path, optional
+            The ``labtool.toml`` with the laboratory's details and submittal defaults
+            (default: the one beside the store, if any).
+        units : {"si", "us"}
+            ``us``: sieves in US designations, heights and diameters in inches, temperatures
+            in °F, pressures in psi (masses stay in grams).
+        target_va : float
+            With ``design``: air voids at Ndes to design for, %.
+        include_flagged : bool
+            Average specimens flagged for an incomplete log, no measured Gmb or absorption
+            above 2 % too.
+        date : str, optional
+            Date in the header (YYYY-MM-DD, default today).
         linear : bool
             Linear gyration axis on the compaction plot (default logarithmic).
         page_size : {"letter", "a4"}
@@ -758,61 +766,28 @@ class Store:
             statistics, band and control charts).
         force : bool
             Replace an existing sheet that labtool wrote (never any other file).
-        model : bool
-            False leaves the model's curve off a mix sheet (``labtool report --no-model``).
+        model : {"calibrated", "uncalibrated", "none"}
+            ``calibrated``: the model's curve when a calibration is active, none (with the
+            reason) otherwise; ``uncalibrated``: the curve even without a calibration,
+            labelled so; ``none``: no curve (``report --no-model``). True and False stand
+            for ``calibrated`` and ``none``.
         model_details : bool
             Add the appendix page with the model's inputs, readings and technical notes
             (``labtool report --model-details``).
+
+        Returns
+        -------
+        WrittenSheet, or a list of them with ``all_mixes``.
         """
-        mix, specimen = self._id(mix, 'mix'), self._id(specimen)
-        import datetime as dt
+        from labtool.report.write import write_report
 
-        from labtool.report.render import path_inside, render_html, render_pdf, safe_name
-        from labtool.report.sheet import mix_sheet, nothing_to_show, specimen_sheet
-
-        if (mix is None) == (specimen is None):
-            raise LabtoolError("report: give a mix or a specimen (one of them)")
-        if date is None:
-            from labtool.report.cli import today
-            date = today()
-        else:
-            try:
-                date = dt.date.fromisoformat(date).isoformat()
-            except ValueError:
-                raise LabtoolError(f"report: date {date!r} is not a date; expected YYYY-MM-DD") from None
-        common = dict(criteria=criteria, lab=lab, date=date, ndes=ndes)
-        kind, ident = ("specimen", specimen) if specimen is not None else ("mix", mix)
-        if specimen is not None:
-            sheet = specimen_sheet(self.conn, specimen, **common)
-        else:
-            from labtool.report.sheet import Selection
-            try:
-                chosen = Selection.parse(specimens)
-            except ValueError as exc:
-                raise LabtoolError(f"report: specimens {exc}") from None
-            sheet = mix_sheet(self.conn, mix, specimens=chosen, model=model, **common)
-            if not force and (empty := nothing_to_show(sheet)):
-                raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
-        target = Path(path) if path is not None else Path(".")
-        if target.exists() and not target.is_dir() and target.suffix.lower() not in (".pdf", ".html"):
-            raise LabtoolError(f"{target}: an existing file that is not a sheet; expected a folder, "
-                               "or a path ending in .pdf or .html")
-        if path is None or target.is_dir() or target.suffix.lower() not in (".pdf", ".html"):
-            target.mkdir(parents=True, exist_ok=True)
-            target = path_inside(target, safe_name(ident) + ".pdf")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        from labtool.files import OutputFile
-        from labtool.store.db import db_file
-
-        fmt = "html" if target.suffix.lower() == ".html" else "pdf"
-        pages = None
-        with OutputFile(target, fmt, force=force, store=db_file(self.conn)) as tmp:
-            if fmt == "html":
-                tmp.write_text(render_html(sheet, linear=linear, page_size=page_size, model_details=model_details),
-                               encoding="utf-8")
-            else:
-                _, pages = render_pdf(sheet, tmp, linear=linear, page_size=page_size, model_details=model_details)
-        return WrittenSheet(kind, ident, target, fmt, pages)
+        written = write_report(self.conn, self._id(mix, "mix"), path, specimen=self._id(specimen),
+                               design=self._id(design, "design"), all_mixes=all_mixes, fmt=format,
+                               criteria=criteria, ndes=ndes, lab=lab, config=config, units=units,
+                               target_va=target_va, include_flagged=include_flagged, linear=linear, model=model,
+                               model_details=model_details, date=date, page_size=page_size,
+                               specimens=specimens, force=force)
+        return written if all_mixes else written[0]
 
     # ---- maintenance --------------------------------------------------------------------
 

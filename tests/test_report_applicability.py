@@ -43,10 +43,11 @@ def test_outside_the_domain_the_curve_is_an_extrapolation_with_the_reason(run, t
     assert "Synthetic sample data" in text
 
 
-def test_without_a_calibration_the_curve_is_an_extrapolation(run, tmp_path):
+def test_without_a_calibration_the_curve_is_drawn_only_when_asked(run, tmp_path):
     run("import", FHWA)
-    text = _text(_html(run, tmp_path, "20RAP"))
-    assert "no calibration in the store, so the curve has no held-out evidence of its error" in text
+    assert "No predicted curve: no calibration yet" in _text(_html(run, tmp_path, "20RAP"))
+    text = _text(_html(run, tmp_path, "20RAP", "--model", "uncalibrated"))
+    assert "the model's uncalibrated curve for this mix design, drawn because it was asked for" in text
 
 
 def test_no_model_leaves_the_curve_off(run, tmp_path):

@@ -23,7 +23,8 @@ from labtool.errors import LabtoolError
 def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int) -> dict:
     """The model's curve of one stored trial mix with the active calibration:
     ``{"gyration", "pct_gmm", "terms_pct_gmm", "band_low", "band_high", "calibration_version",
-    "warnings"}``; ``terms_pct_gmm`` is Eq. 10's sum before its air-voids bound. The one place
+    "warnings", "extrapolation"}`` (``extrapolation``: why the curve is not a prediction the
+    calibration backs, e.g. the trial lies outside its domain; None when it is); ``terms_pct_gmm`` is Eq. 10's sum before its air-voids bound. The one place
     the design code calls the model. Raises LabtoolError when the model refuses the mix."""
     from labtool.calibration import predict_mix
 
@@ -32,7 +33,8 @@ def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int) -> dict:
     return {"gyration": p.gyration, "pct_gmm": p.pct_gmm,
             "terms_pct_gmm": 100.0 * p.phi_terms,
             "band_low": mp.band_low_pct_gmm, "band_high": mp.band_high_pct_gmm,
-            "calibration_version": mp.calibration_version, "warnings": list(mp.warnings)}
+            "calibration_version": mp.calibration_version, "warnings": list(mp.warnings),
+            "extrapolation": mp.extrapolation}
 
 
 def _at(curve: dict, n: int | None, key: str = "pct_gmm") -> float | None:
@@ -72,7 +74,7 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
                "pct_gmm_nini": _at(curve, levels.get("nini")), "pct_gmm_ndes": pct_ndes,
                "pct_gmm_nmax": _at(curve, levels.get("nmax")),
                "va": None if pct_ndes is None else 100.0 - pct_ndes,
-               "va_measured": w["row"]["va"], "problem": None}
+               "va_measured": w["row"]["va"], "problem": None, "extrapolation": curve["extrapolation"]}
         terms_ndes = _at(curve, levels["ndes"], "terms_pct_gmm")
         if terms_ndes is not None and terms_ndes >= 100.0:
             # no air voids left: the model's terms pass phi = 1 before Ndes, so its Va there is
@@ -96,7 +98,15 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
             optimum = solve_optimum(va_fit, result["target_va"], extrapolate=True)[0]
         except LabtoolError as exc:
             why = exc.problems[0].message
+    outside = [r for r in rows if r["extrapolation"]]
+    extrapolation = None
+    if outside:
+        reasons = list(dict.fromkeys(r["extrapolation"] for r in outside))
+        which = "every trial" if len(outside) == len(rows) else "trial" + "s" * (len(outside) > 1) + " " + \
+            ", ".join(r["mix"] for r in outside)
+        extrapolation = f"{which}: " + "; ".join(reasons)
     return {"available": True, "calibration_version": version, "trials": rows, "va_fit": va_fit,
+            "extrapolation": extrapolation,
             "optimum_pb": optimum, "optimum_reason": why,
             "from_one_trial": _from_one_trial(rows, work, result, smooth_fit, solve_optimum, evaluate),
             "_curves": curves}

@@ -1,5 +1,7 @@
 """``labtool report`` and ``labtool export``: the mix-design sheet as PDF/HTML, and its
-numbers as a workbook. Registered on the main group by labtool/cli.py.
+numbers as a workbook. Registered on the main group by labtool/cli.py. ``report`` parses its
+arguments, calls ``labtool.report.write.write_report`` (what ``Store.report`` calls) and prints
+what was written.
 
 Only click and the standard library are imported at module level: WeasyPrint, matplotlib
 and openpyxl load inside the commands, so ``labtool --help`` stays fast.
@@ -7,259 +9,145 @@ and openpyxl load inside the commands, so ``labtool --help`` stays fast.
 
 from __future__ import annotations
 
-import datetime as dt
-import os
 import sys
 from pathlib import Path
 
 import click
 
 from labtool.errors import LabtoolError
-from labtool.files import KIND_NAMES, OutputFile, removed_on_terminate, write_error
+from labtool.files import OutputFile, removed_on_terminate
 from labtool.output import echo_json
 
 LAB_ENV = "LABTOOL_LAB_NAME"
-DEFAULT_ALL_DIR = "reports"
-
-
-def today() -> str:
-    """The date printed on a sheet: SOURCE_DATE_EPOCH (reproducible builds) if set, else today."""
-    epoch = os.environ.get("SOURCE_DATE_EPOCH")
-    if epoch:
-        return dt.datetime.fromtimestamp(int(epoch), tz=dt.timezone.utc).date().isoformat()
-    return dt.date.today().isoformat()
 
 
 def _date(value: str | None) -> str:
-    if value is None:
-        return today()
-    try:
-        return dt.date.fromisoformat(value).isoformat()
-    except ValueError:
-        raise click.BadParameter(f"{value!r} is not a date; expected YYYY-MM-DD", param_hint="--date") from None
+    from labtool.report.write import sheet_date
+
+    return sheet_date(value)
 
 
-def _target(output: str | None, stem: str, suffix: str) -> Path:
-    """Where one sheet goes: ``-o`` as given, inside ``-o`` if it is a folder, else
-    ``./<safe id><suffix>``. Names derived from ids never leave the chosen folder."""
-    from labtool.report.render import path_inside, safe_name
-
-    name = safe_name(stem) + suffix
-    if output is None:
-        return path_inside(Path("."), name)
-    if output.endswith(("/", os.sep)) or Path(output).is_dir():
-        Path(output).mkdir(parents=True, exist_ok=True)
-        return path_inside(Path(output), name)
-    Path(output).parent.mkdir(parents=True, exist_ok=True)
-    return Path(output)
-
-
-def _write(sheet, out: OutputFile, fmt: str, render: dict):
-    """Write one sheet into ``out``'s temporary file, give it its name and return its page
-    count (None for HTML). One sheet is rendered in this process: a helper process would cost
-    more to start than it saves."""
-    from labtool.report.render import _pdf_from_html, render_html
-
-    html = render_html(sheet, **render)
-    if fmt == "html":
-        with out as tmp:
-            tmp.write_text(html, encoding="utf-8")
-        return None
-    try:
-        pages = _pdf_from_html(html, str(out.tmp))[1]
-    except OSError as exc:
-        out.discard()
-        raise write_error(out.target, exc, out.what) from exc
-    except BaseException:
-        out.discard()
-        raise
-    out.commit()
-    return pages
+def _checked(check, param_hint: str):
+    """A click callback running the library's own check of an option's text (a wrong value
+    is a usage error, exit 2), passing the text on unchanged."""
+    def callback(ctx, param, value):
+        if value is not None:
+            try:
+                check(value)
+            except (LabtoolError, ValueError) as exc:
+                why = exc.problems[0].message.removeprefix("report: ") if isinstance(exc, LabtoolError) else str(exc)
+                raise click.BadParameter(why, param_hint=param_hint) from None
+        return value
+    return callback
 
 
-def _say(done: list[dict], as_json: bool) -> None:
+def _check_selection(text: str) -> None:
+    from labtool.report.sheet import Selection
+
+    Selection.parse(text)
+
+
+def _say(done: list, as_json: bool) -> None:
     if as_json:
-        echo_json(done)
+        echo_json([w.to_json_dict() for w in done])
         return
-    for r in done:
-        what = f"{r['pages']} page{'s' if r['pages'] != 1 else ''}" if r["pages"] is not None else r["format"]
-        click.echo(f"{r['path']}: {r['kind']} sheet {r['id']} ({what})")
+    for w in done:
+        what = f"{w.pages} page{'s' if w.pages != 1 else ''}" if w.pages is not None else w.format
+        click.echo(f"{w.path}: {w.kind} sheet {w.id} ({what})")
 
 
 @click.command("report")
 @click.argument("mix_id", required=False)
 @click.option("-o", "--output", type=click.Path(),
-              help="Output file, or a folder (ending in / or existing); with --all a folder (default ./reports).")
+              help="A file ending in .pdf or .html, or a folder (made if missing) that receives ID.pdf; "
+                   "with --all a folder (default ./reports).")
 @click.option("--specimen", "specimen_id", default=None, help="A one-specimen sheet instead of a mix sheet.")
 @click.option("--design", "design_id", default=None, help="A design sheet of a trial series (its Design ID).")
 @click.option("--all", "all_mixes", is_flag=True, help="One sheet per mix in the store.")
 @click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
 @click.option("--ndes", type=click.IntRange(1, 1000), default=None, help="Design gyrations to use instead of the mix's.")
-@click.option("--format", "fmt", type=click.Choice(["pdf", "html"]), default="pdf", show_default=True)
+@click.option("--format", "fmt", type=click.Choice(["pdf", "html"]), default=None,
+              help="Format of sheets written into a folder (default pdf; a file name's .pdf/.html decides for it).")
 @click.option("--lab", default=None, envvar=LAB_ENV, help=f"Laboratory name for the header (or ${LAB_ENV}); replaces the name in labtool.toml.")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
               help="Laboratory details (name, address, logo) from this TOML file (default: labtool.toml beside the store).")
 @click.option("--units", type=click.Choice(["si", "us"]), default="si", show_default=True,
-              help="Sieves in mm (si) or in US designations (us).")
+              help="si, or us: US sieve names, heights in inches, temperatures in °F, pressures in psi.")
 @click.option("--target-va", type=float, default=4.0, show_default=True, help="With --design: air voids at Ndes to design for, %.")
 @click.option("--include-flagged", is_flag=True, help="Average specimens flagged for an incomplete log, no measured Gmb or absorption > 2 % too.")
 @click.option("--linear", is_flag=True, help="Linear gyration axis on the compaction plot (default log).")
+@click.option("--model", "model", type=click.Choice(["calibrated", "uncalibrated"]), default="calibrated",
+              show_default=True,
+              help="calibrated: the model's curve only with an active calibration; uncalibrated: draw it without one, "
+                   "labelled so.")
 @click.option("--no-model", "no_model", is_flag=True, help="Leave the model's predicted curve off the sheet.")
 @click.option("--model-details", "model_details", is_flag=True,
               help="Add an appendix page with the model's inputs, readings and technical notes.")
-@click.option("--date", "date_text", default=None, help="Date printed on the sheet, YYYY-MM-DD (default today).")
+@click.option("--date", "date_text", default=None, callback=_checked(_date, "--date"),
+              help="Date printed on the sheet, YYYY-MM-DD (default today).")
 @click.option("--page-size", type=click.Choice(["letter", "a4"], case_sensitive=False), default="letter",
               show_default=True)
 @click.option("--specimens", "selection", default=None, metavar="all|latest:N|from:DATE",
+              callback=_checked(_check_selection, "--specimens"),
               help="Specimens listed one by one on a mix sheet (default latest:12; every specimen "
                    "counts in the statistics, band and control charts).")
 @click.option("--force", is_flag=True, help="Replace existing sheets that labtool wrote (never other files).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
 @click.pass_obj
 def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria, ndes, fmt, lab, config, units,
-               target_va, include_flagged, linear, no_model, model_details, date_text, page_size, selection, force,
-               as_json):
+               target_va, include_flagged, linear, model, no_model, model_details, date_text, page_size, selection,
+               force, as_json):
     """Write the mix-design sheet of MIX: design, gradation, specimens, measured and
-    predicted compaction curves, volumetrics with criteria checks, model inputs, warnings.
-    With --design, the sheet of a trial series: the design binder content at the target
-    air voids, the properties against Pb, the checks, the predicted series.
+    predicted compaction curves, volumetrics with criteria checks, warnings. With --design,
+    the sheet of a trial series: the design binder content at the target air voids, the
+    properties against Pb, the checks, the predicted series. Without an active calibration
+    no predicted curve is drawn unless --model uncalibrated asks for it.
 
     \b
     Example:
       labtool report 3N50                      # ./3N50.pdf
-      labtool report --design 3N50D -o sheets/
+      labtool report 3N50 -o sheets/3N50.pdf   # that file
+      labtool report --design 3N50D -o sheets  # sheets/3N50D.pdf
       labtool report 20RAP -o sheets/ --lab "County Lab" --units us
       labtool report --specimen 3N50-1 --format html
       labtool report --all -o reports/
     """
-    from labtool.report.config import config_path, load_lab, load_submittal
-    from labtool.store.db import resolve_db_path
+    from labtool.report.write import PartlyWritten, write_report
 
     if [mix_id is not None, specimen_id is not None, design_id is not None, all_mixes].count(True) != 1:
         raise click.UsageError("give exactly one of MIX, --specimen ID, --design ID or --all")
-    date = _date(date_text)
-    chosen = _selection(selection)
-    toml = config_path(resolve_db_path(obj.db), config)
-    lab_details = load_lab(toml, lab)
-    for line in (lab_details or {}).get("warnings", []):
-        click.echo(f"warning: {line}", err=True)
-    submittal = load_submittal(toml)
-    if submittal:
-        lab_details = dict(lab_details or {"name": None, "address_lines": [], "logo_uri": None}, submittal=submittal)
-    common = dict(criteria=criteria, lab=lab_details, date=date)
-    render = dict(linear=linear, page_size=page_size, units=units, model_details=model_details)
-    if all_mixes:
-        from labtool.report.batch import SheetPool
-
-        # the workers fork before this process opens the store
-        with SheetPool() as pool, removed_on_terminate():
-            done = _all_sheets(obj, pool, output, fmt,
-                               dict(common, ndes=ndes, include_flagged=include_flagged, specimens=chosen,
-                                    model=not no_model), render, force)
-        _say(done, as_json)
-        return
-    with removed_on_terminate():
-        done = _report(obj, mix_id, output, specimen_id, design_id, fmt, render, common, ndes,
-                       dict(target_va=target_va, include_flagged=include_flagged, model=not no_model),
-                       chosen, force)
+    bar = _Progress() if all_mixes and sys.stderr.isatty() else None
+    try:
+        with removed_on_terminate():
+            done = write_report(obj.conn, mix_id, output, specimen=specimen_id, design=design_id,
+                                all_mixes=all_mixes, fmt=fmt, criteria=criteria, ndes=ndes, lab=lab,
+                                config=config, units=units, target_va=target_va, include_flagged=include_flagged,
+                                linear=linear, model="none" if no_model else model, model_details=model_details,
+                                date=date_text, page_size=page_size, specimens=selection, force=force,
+                                warn=lambda line: click.echo(f"warning: {line}", err=True), progress=bar)
+    except PartlyWritten as exc:
+        _say(exc.written, False)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
     _say(done, as_json)
 
 
-def _selection(text: str | None):
-    from labtool.report.sheet import Selection
+class _Progress:
+    """The progress bar of ``report --all`` on a terminal (stderr), made on the first sheet."""
 
-    try:
-        return Selection.parse(text)
-    except ValueError as exc:
-        raise click.BadParameter(str(exc), param_hint="--specimens") from None
+    def __init__(self):
+        self.bar = None
 
+    def __call__(self, ident: str, total: int) -> None:
+        if self.bar is None:
+            self.bar = click.progressbar(length=total, label="sheets", file=sys.stderr, show_pos=True)
+        self.bar.update(1, ident)
 
-def _report(obj, mix_id, output, specimen_id, design_id, fmt, render, common,
-            ndes, design_options, selection, force) -> list[dict]:
-    from labtool.report.sheet import mix_sheet, nothing_to_show, specimen_sheet
-    from labtool.store.db import db_file
-    from labtool.store.ids import resolve_id
-
-    suffix = "." + fmt
-    conn = obj.conn
-    mix_id, specimen_id, design_id = (resolve_id(conn, mix_id, "mix"), resolve_id(conn, specimen_id),
-                                      resolve_id(conn, design_id, "design"))
-    flagged = dict(include_flagged=design_options["include_flagged"], model=design_options.get("model", True))
-    if specimen_id is not None:
-        sheet, kind, ident = specimen_sheet(conn, specimen_id, ndes=ndes, **common), "specimen", specimen_id
-    elif design_id is not None:
-        from labtool.report.design_sheet import design_sheet
-        only = {k: v for k, v in design_options.items() if k != "model"}
-        sheet, kind, ident = design_sheet(conn, design_id, **common, **only), "design", design_id
-    else:
-        sheet, kind, ident = mix_sheet(conn, mix_id, ndes=ndes, specimens=selection, **common, **flagged), "mix", mix_id
-        if not force and (empty := nothing_to_show(sheet)):
-            raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
-    path = _target(output, ident, suffix)
-    out = OutputFile(path, fmt, force=force, store=db_file(conn))
-    pages = _write(sheet, out, fmt, render)
-    return [{"kind": kind, "id": ident, "path": str(path), "format": fmt, "pages": pages}]
-
-
-def _all_sheets(obj, pool, output, fmt, options: dict, render: dict, force: bool = False) -> list[dict]:
-    """One sheet per mix into a folder, made by the pool's workers side by side."""
-    from labtool.report.render import path_inside, safe_name
-    from labtool.store.db import db_file
-    from labtool.store.queries import mix_ids
-
-    folder = Path(output if output is not None else DEFAULT_ALL_DIR)
-    if folder.exists() and not folder.is_dir():
-        raise LabtoolError(f"{folder}: not a folder; --all writes one file per mix into a folder")
-    conn = obj.conn
-    ids = mix_ids(conn)
-    if not ids:
-        raise LabtoolError("the store holds no mixes; expected at least one (import a mix design first)")
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = [path_inside(folder, safe_name(ident) + "." + fmt) for ident in ids]
-    failed: list[str] = []
-    outs: dict[str, OutputFile] = {}
-    for ident, path in zip(ids, paths):
-        try:
-            outs[ident] = OutputFile(path, fmt, force=force, store=db_file(conn))
-        except LabtoolError as exc:  # an existing sheet without --force: that mix only
-            failed.extend(f"mix {ident}: {line}" for line in exc.lines())
-    # the workers write each sheet to its temporary name; it gets its own name here
-    tasks = [(db_file(conn), ident, str(outs[ident].tmp), fmt, options, render) for ident in ids if ident in outs]
-    done = []
-    show = sys.stderr.isatty()
-    results = zip([i for i in ids if i in outs], [p for i, p in zip(ids, paths) if i in outs], pool.map(tasks))
-    try:
-        with click.progressbar(results, length=len(tasks), label="sheets", file=sys.stderr, show_pos=True,
-                               item_show_func=lambda r: r[0] if r else "") if show else _plain(results) as items:
-            for ident, path, result in items:
-                if "errors" in result:
-                    failed.extend(f"mix {ident}: {line}" for line in result["errors"])
-                else:
-                    outs[ident].commit()
-                    done.append({"kind": "mix", "id": ident, "path": str(path), "format": fmt, "pages": result["pages"]})
-    except OSError as exc:  # a full disk or a disk error in a worker
-        target = next((o.target for o in outs.values() if str(o.tmp) == exc.filename), folder)
-        raise write_error(Path(target), exc, KIND_NAMES[fmt]) from exc
-    finally:
-        for out in outs.values():
-            out.discard()  # the sheets not written
-    if failed:
-        _say(done, False)
-        raise LabtoolError(failed)
-    return done
-
-
-class _plain:
-    """The progress bar's stand-in when stderr is not a terminal: no output at all."""
-
-    def __init__(self, items):
-        self.items = items
-
-    def __enter__(self):
-        return iter(self.items)
-
-    def __exit__(self, *exc):
-        return False
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.render_finish()
 
 
 @click.command("export")
@@ -303,7 +191,7 @@ def export_cmd(obj, mix_id, design_id, target_va, output, criteria, ndes, lab, d
     else:
         mix_id = resolve_id(obj.conn, mix_id, "mix")
         sheet, write, what = (mix_sheet(obj.conn, mix_id, criteria=criteria, lab=lab, date=_date(date_text), ndes=ndes,
-                                        specimens="all"), write_workbook, f"mix {mix_id}")
+                                        specimens="all", model="uncalibrated"), write_workbook, f"mix {mix_id}")
     output.parent.mkdir(parents=True, exist_ok=True)
     with removed_on_terminate(), OutputFile(output, "xlsx", force=force, store=db_file(obj.conn)) as tmp:
         write(sheet, tmp)

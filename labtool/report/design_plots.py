@@ -12,6 +12,7 @@ from labtool.report.plots import COLOURS, MARKERS, RC, _figure, _marker_position
 
 LIMIT_COLOUR = "#D55E00"
 MODEL_COLOUR = "#555555"
+EXTRAPOLATION_LABEL = "model extrapolation (not validated for this trial)"
 
 
 def _limits(check: dict | None, key: str) -> list[float]:
@@ -66,8 +67,10 @@ def property_plots(result: dict, predicted: dict, panels, *, width_in=7.3, heigh
                     color=COLOURS[0], label="trial mean")
             if key in ("va", "pct_gmm_nini") and model:
                 mk = [(m["pb_pct"], m[key]) for m in model.values() if m.get(key) is not None]
-                ax.plot([p for p, _ in mk], [v for _, v in mk], ls="--", marker="D", ms=3.5, mfc="none",
-                        color=MODEL_COLOUR, lw=0.8, label="model")
+                extrapolated = bool(predicted.get("extrapolation"))
+                ax.plot([p for p, _ in mk], [v for _, v in mk], ls="--" if extrapolated else "-", marker="D", ms=3.5,
+                        mfc="none", color=MODEL_COLOUR, lw=0.8,
+                        label="model extrapolation" if extrapolated else "model")
             for y in _limits(checks.get(CHECK_OF.get(key, "")), key):
                 ax.axhline(y, color=LIMIT_COLOUR, lw=0.8, ls=":")
             if key == "va":
@@ -95,7 +98,7 @@ def trial_curves_plot(work: list[dict], model_curves: dict | None, levels: dict,
     with matplotlib.rc_context(RC):
         fig = _figure(width_in, height_in, left_in=0.55, right_in=0.3, top_in=0.2)
         ax = fig.add_subplot()
-        ys, n_hi = [], 1.0
+        ys, n_hi, shown = [], 1.0, set()
         for i, w in enumerate(work):
             colour, marker = COLOURS[i % len(COLOURS)], MARKERS[i % len(MARKERS)]
             label = f"Pb {w['row']['pb_pct']:g} % ({w['row']['mix']})"
@@ -110,10 +113,13 @@ def trial_curves_plot(work: list[dict], model_curves: dict | None, levels: dict,
                 ys.append(y)
                 n_hi = max(n_hi, float(n.max()))
             if model_curves and w["row"]["mix"] in model_curves:
+                # a curve the calibration backs is solid; an extrapolation dashed and named so
                 m = model_curves[w["row"]["mix"]]
                 keep = m["gyration"] >= 1
-                ax.plot(m["gyration"][keep], m["pct_gmm"][keep], color=colour, lw=1.0, ls="--",
-                        label="model" if i == 0 else None)
+                extrapolated = m.get("extrapolation") is not None
+                ax.plot(m["gyration"][keep], m["pct_gmm"][keep], color=colour, lw=1.0, ls="--" if extrapolated else "-",
+                        label=(EXTRAPOLATION_LABEL if extrapolated else "model") if extrapolated not in shown else None)
+                shown.add(extrapolated)
         y_all = np.concatenate(ys) if ys else np.array([80.0, 100.0])
         ax.set_ylim(math.floor(float(np.nanmin(y_all)) - 0.5), math.ceil(max(float(np.nanmax(y_all)), 97.0) + 0.5))
         ax.set_xscale("log")

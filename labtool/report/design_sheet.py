@@ -29,17 +29,18 @@ CHECK_OF = {"va": "pct_gmm_ndes", "vma": "vma", "vfa": "vfa", "pct_gmm_nini": "p
 
 
 def design_sheet(conn, design_id: str, *, criteria=None, lab=None, date: str, target_va: float = 4.0,
-                 extrapolate: bool = False, include_flagged: bool = False) -> Sheet:
-    """The content of a design sheet (refuses as ``labtool design`` does)."""
+                 extrapolate: bool = False, include_flagged: bool = False, model: bool = True) -> Sheet:
+    """The content of a design sheet (refuses as ``labtool design`` does); ``model`` False
+    leaves the predicted series off."""
     from labtool.design import design_series, json_ready
     from labtool.store.queries import specimen_rows
 
     r = design_series(conn, design_id, target_va=target_va, criteria=criteria, extrapolate=extrapolate,
-                      include_flagged=include_flagged)
+                      include_flagged=include_flagged, predicted=model)
     from labtool.volumetrics import load_criteria
     crit = load_criteria(criteria)
     work = r["_work"]
-    predicted = r["predicted"] or {"available": False, "reason": "not computed"}
+    predicted = r["predicted"] or {"available": False, "reason": "left off this sheet (--no-model)"}
     version = predicted.get("calibration_version") if predicted.get("available") else None
     checks = {c["name"]: c for c in r["checks"]}
     optimum_rows = []

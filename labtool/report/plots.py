@@ -182,7 +182,11 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
                 # the band never sets the y range: a wide band would flatten the curves
                 ax.fill_between(n[keep], lo[keep], hi[keep], color="#bbbbbb", alpha=0.6, lw=0,
                                 label="95 % prediction interval (held-out error)")
-            if predicted.get("extrapolation"):
+            if predicted.get("uncalibrated"):
+                # drawn only when asked for: no calibration has fitted the model to this lab's specimens
+                ax.plot(n[keep], y[keep], color="#555555", lw=1.3, ls="--",
+                        label="model, uncalibrated (not fitted to this lab's specimens)", zorder=3)
+            elif predicted.get("extrapolation"):
                 # not earned: drawn dashed and named for what it is (the sheet says why)
                 ax.plot(n[keep], y[keep], color="#555555", lw=1.3, ls="--",
                         label="model extrapolation (not validated for this mix)", zorder=3)

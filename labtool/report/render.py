@@ -128,6 +128,35 @@ def sieve(size_mm, units: str = "si") -> str:
     return f"{size_mm:g} mm"
 
 
+MM_PER_IN = 25.4
+KPA_PER_PSI = 6.894757
+US_QUANTITIES = {
+    # kind: (SI unit, US unit, SI -> US, decimals in US units)
+    "length": ("mm", "in", lambda mm: mm / MM_PER_IN, 3),
+    "temperature": ("°C", "°F", lambda c: c * 9.0 / 5.0 + 32.0, 0),
+    "pressure": ("kPa", "psi", lambda kpa: kpa / KPA_PER_PSI, 1),
+}
+"""What ``--units us`` converts on a sheet: heights and other lengths to inches,
+temperatures to °F, pressures to psi. Masses stay in grams (specimens are weighed in grams
+in US laboratories too, AASHTO T 166 and T 312); sieves take their US designations
+(:func:`sieve`)."""
+
+
+def quantity(x, kind: str, units: str = "si", digits: int = 1, dash: str = "—") -> str:
+    """A stored SI value (mm, °C, kPa) as the sheet prints it in ``units``: unchanged with
+    ``digits`` decimals for si, converted with the US decimals of :data:`US_QUANTITIES`."""
+    if units != "us" or x is None or isinstance(x, str):
+        return fmt(x, digits, dash)
+    _, _, convert, us_digits = US_QUANTITIES[kind]
+    return fmt(convert(float(x)), us_digits, dash)
+
+
+def unit(kind: str, units: str = "si") -> str:
+    """The unit a sheet prints a quantity of ``kind`` in (``mm`` or ``in``, ...)."""
+    si, us, _, _ = US_QUANTITIES[kind]
+    return us if units == "us" else si
+
+
 def verdict(passed) -> str:
     """The word the sheet prints for a criteria check.
 
@@ -180,7 +209,8 @@ def _environment():
     env = jinja2.Environment(loader=jinja2.PackageLoader(TEMPLATE_PACKAGE, "report"),
                              autoescape=True, undefined=jinja2.StrictUndefined,
                              trim_blocks=True, lstrip_blocks=True)
-    env.filters.update(fmt=fmt, fmt_g=fmt_g, fmt_sig=fmt_sig, verdict=verdict, sieve=sieve)
+    env.filters.update(fmt=fmt, fmt_g=fmt_g, fmt_sig=fmt_sig, verdict=verdict, sieve=sieve, quantity=quantity)
+    env.globals.update(unit=unit)
     return env
 
 

@@ -73,6 +73,13 @@ INDEX_ROWS = (
 """(key, label, unit, decimals) of the compaction-indices table."""
 
 
+NO_CALIBRATION_REASON = ("no calibration yet: the model has not been fitted to this laboratory's specimens, "
+                         "and uncalibrated its curve can be several %Gmm off. Run labtool calibrate once the "
+                         "store holds compacted specimens of at least two mixes (labtool report --model "
+                         "uncalibrated draws the uncalibrated curve anyway, labelled so)")
+"""Why a mix sheet draws no curve when no calibration is active (and none was asked for)."""
+NO_MODEL_REASON = "left off this sheet (--no-model)"
+
 SUMMARY_ABOVE = 12
 """A mix with more specimens than this (a production mix) gets the summary sheet: the
 compaction curves as a band with the latest specimens drawn, the per-specimen tables of the
@@ -348,6 +355,7 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
     """(prediction section, arrays for the plot and the residuals)."""
     if mp is None:
         return ({"available": False, "reason": reason, "inputs": [], "warnings": [], "phi0_source": None,
+                 "uncalibrated": False,
                  "band": False, "band_at": {}, "predicted_at": {}, "skill": None,
                  "skill_statement": None, "band_note": None}, None)
     p = mp.prediction
@@ -358,7 +366,8 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
         # about a mix outside them, so an extrapolation is drawn without one
         lo = hi = None
     arrays = {"gyration": np.asarray(p.gyration, dtype=float), "pct_gmm": np.asarray(p.pct_gmm, dtype=float),
-              "band_low": lo, "band_high": hi, "extrapolation": mp.extrapolation is not None}
+              "band_low": lo, "band_high": hi, "extrapolation": mp.extrapolation is not None,
+              "uncalibrated": mp.calibration_version is None}
     band_at = {}
     if lo is not None and hi is not None:
         for key, n in levels.items():
@@ -371,7 +380,7 @@ def _prediction_block(mp, reason: str | None, levels: dict) -> tuple[dict, dict 
                "phi0_stderr": mp.phi0_stderr, "tau_rp_stderr": mp.tau_rp_stderr,
                "phi0_source": p.inputs.get("phi0", {}).get("source"), "band": lo is not None and hi is not None,
                "band_at": band_at, "band_note": mp.band_note, "skill": mp.skill,
-               "extrapolation": mp.extrapolation,
+               "extrapolation": mp.extrapolation, "uncalibrated": mp.calibration_version is None,
                "skill_statement": mp.skill_statement,
                "predicted_at": {key: float(np.interp(n, arrays["gyration"], arrays["pct_gmm"]))
                                 for key, n in levels.items() if n and n <= arrays["gyration"][-1]},
@@ -557,7 +566,7 @@ def _trim(vol: dict) -> dict:
 
 def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None, date: str,
               ndes: int | None = None, specimens: Selection | str | None = None,
-              include_flagged: bool = False, model: bool = True) -> Sheet:
+              include_flagged: bool = False, model: str = "calibrated") -> Sheet:
     """All the content of a mix sheet. ``criteria`` is a name, a path or None (the default
     set); ``date`` is printed as given (the CLI passes today's date); ``specimens`` chooses
     the specimens listed one by one (``Selection``; default the latest SUMMARY_ABOVE).
@@ -567,8 +576,9 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     their curve and full rows, so memory stays bounded for a mix of thousands.
 
     Excluded specimens, and unless ``include_flagged`` the flagged ones
-    (``labtool.store.status``), are listed with the reason but count nowhere. ``model=False``
-    leaves the model's curve off the sheet."""
+    (``labtool.store.status``), are listed with the reason but count nowhere. ``model``:
+    ``calibrated`` draws the model's curve only when a calibration is active,
+    ``uncalibrated`` draws it without one too (labelled so), ``none`` leaves it off."""
     from labtool.importers import limits
     from labtool.qc.series import (gmm_points, lots_and_pay, mix_limits, production_points, quantity_charts,
                                    settings, specimen_gmm_rows)
@@ -594,7 +604,15 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     n_levels = [v for k, v in levels.items() if k != "nini" and v]
     n_logs = [r["n_final"] for r in rows.values() if r["n_final"] is not None]
     n_max = max(n_levels + n_logs + [mix.ndes or 0, 1])
-    mp, reason = _predict(conn, mix, n_max) if model else (None, "left off this sheet (--no-model)")
+    from labtool.calibration import active_calibration
+
+    active = active_calibration(conn)
+    if model == "none":
+        mp, reason = None, NO_MODEL_REASON
+    elif active is None and model != "uncalibrated":
+        mp, reason = None, NO_CALIBRATION_REASON
+    else:
+        mp, reason = _predict(conn, mix, n_max)
     model, predicted = _prediction_block(mp, reason, levels)
 
     band = _Band(n_max, levels) if summary else None
@@ -626,12 +644,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     del all_vols
     if mp is not None:
         model["rung"] = model_rung(conn, mp)
-    if mp is not None:
-        calibration_version = mp.calibration_version
-    else:
-        from labtool.calibration import active_calibration
-        active = active_calibration(conn)
-        calibration_version = None if active is None else active.version
+    calibration_version = mp.calibration_version if mp is not None else None if active is None else active.version
     specimen_table = [_specimen_row(c, rows.get(c.id), vol.get("ndes"), status) for c, status in listed]
     qc = None
     if summary:
@@ -714,14 +727,14 @@ def _residual_summary(residuals: list[dict]) -> dict | None:
 
 
 def specimen_sheet(conn, specimen_id: str, *, criteria=None, lab: dict | str | None = None, date: str,
-                   ndes: int | None = None) -> Sheet:
+                   ndes: int | None = None, model: str = "calibrated") -> Sheet:
     """A one-specimen sheet: the specimen's curve against its mix's prediction, and its
     own volumetrics and checks."""
     from labtool.store.queries import load_curve
 
     curve = load_curve(conn, specimen_id)
     full = mix_sheet(conn, curve.mix_id, criteria=criteria, lab=lab, date=date, ndes=ndes,
-                     specimens=Selection("ids", None, ids=(specimen_id,)))
+                     specimens=Selection("ids", None, ids=(specimen_id,)), model=model)
     d = full.data
     vol = next((v for v in d["specimen_volumetrics"] if v["specimen_id"] == specimen_id), None)
     if vol is None:  # left out of the mix's means: its own numbers still belong on its sheet
