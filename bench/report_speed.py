@@ -4,7 +4,10 @@
 Builds a store from sample_data/ in a temporary folder (with a calibration, so the band is
 drawn), then runs the command as a subprocess several times per mix and prints a table.
 The batch rounds alternate with single-sheet runs of every mix, so both see the same load
-on the machine. Exit status 1 when even the fastest run of a mix is over its limit, or the
+on the machine. Beside the sheets it times two baselines on the same load (a bare
+`python -c pass` and a one-page WeasyPrint PDF, each in its own process) and prints each
+sheet as a multiple of them, with the 1-minute load average, so a reader can judge numbers
+taken on a busy machine. Exit status 1 when even the fastest run of a mix is over its limit, or the
 best batch round is over 0.4 of the median single sheet.
 
     .venv/bin/python bench/report_speed.py [--runs 5] [--batch-rounds 3]
@@ -50,13 +53,22 @@ def build_store(folder: Path) -> Path:
     return db
 
 
-def run_once(args: list[str], cwd: Path) -> tuple[float, float]:
+BASELINES = {
+    "python -c pass": "pass",
+    "WeasyPrint one-page PDF": ("import weasyprint\n"
+                                "weasyprint.HTML(string='<p>labtool</p>').write_pdf()\n"),
+}
+"""Processes timed beside the sheets, on the same load: a loaded machine slows them all, so
+the ratio of a sheet to them says more than its seconds alone."""
+
+
+def run_once(args: list[str], cwd: Path, code: str = LAUNCH) -> tuple[float, float]:
     """(wall s, CPU s of the process and its helpers: user + system)."""
     import resource
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", LAUNCH, *args], cwd=cwd, check=True,
+    subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -73,6 +85,7 @@ def main() -> int:
         folder = Path(tmp)
         db = build_store(folder)
         rows = []
+        baselines: dict[str, list[tuple[float, float]]] = {}
         help_s = min(run_once(["--help"], folder)[0] for _ in range(3))
         for mix in MIXES:
             # --force: each run replaces the sheet the previous run wrote (labtool's own)
@@ -83,6 +96,8 @@ def main() -> int:
                 wall, cpu = run_once(args, folder)
                 times.append(wall)
                 cpus.append(cpu)
+                for name, code in BASELINES.items():  # alternated with the sheets: the same load
+                    baselines.setdefault(name, []).append(run_once([], folder, code))
                 loads.append(load_now())
             rows.append((mix, times, max(loads), statistics.median(cpus)))
         batch = batch_rounds(db, folder, args_ns.batch_rounds)
@@ -98,6 +113,17 @@ def main() -> int:
         verdict = "ok" if statistics.median(times) <= LIMIT_S else ("ok (best run)" if best <= LIMIT_S else "OVER")
         print(f"{mix:<8} {best:>7.2f} {statistics.median(times):>9.2f} {max(times):>7.2f} {LIMIT_S:>8.1f} "
               f"{load_max:>8.2f}  {verdict:<13} {cpu:>12.2f}")
+    base = {name: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v))
+            for name, v in baselines.items()}
+    print()
+    print("baselines run alternately with the sheets above (median wall s, median CPU s), and each mix's "
+          "median sheet as a multiple of them")
+    print(f"{'process':<26} {'wall s':>7} {'CPU s':>6}  " + "  ".join(f"{mix + ' ×wall':>11} {'×CPU':>5}"
+                                                                   for mix, *_ in rows))
+    for name, (wall, cpu) in base.items():
+        ratios = "  ".join(f"{statistics.median(times) / wall:>11.1f} {mcpu / cpu:>5.1f}"
+                           for _, times, _, mcpu in rows)
+        print(f"{name:<26} {wall:>7.2f} {cpu:>6.2f}  {ratios}")
     ok = worst <= LIMIT_S
     n_sheets, rounds = batch
     print()

@@ -144,7 +144,8 @@ def test_3n50_sheet_prints_the_volumetrics_numbers(sample_db, sheet_3n50):
 
 
 def test_3n50_sheet_lists_model_inputs_and_warnings(sample_db):
-    text = _render(sample_db, "3N50", model_details=True)[2]  # the appendix of --model-details
+    # the appendix of --model-details; with no calibration the curve is drawn only when asked
+    text = _render(sample_db, "3N50", model_details=True, model="uncalibrated")[2]
     for label in ("d50c", "r50", "δc", "τrp", "φ0"):
         assert label in text
     assert "override" in text  # r50 source for the paper mixes
@@ -240,11 +241,11 @@ def test_user_text_is_escaped_in_html_and_literal_in_pdf(odd_db):
 
 
 def test_a_mix_the_model_refuses_still_gets_a_sheet(odd_db):
-    pdf, pages, text = _render(odd_db, "../../x")
+    pdf, pages, text = _render(odd_db, "../../x", model="uncalibrated")
     assert 1 <= pages <= 4
     assert "no material finer than 2.36 mm" in text
     assert "no specimens" in text
-    details = _render(odd_db, "../../x", model_details=True)[2]
+    details = _render(odd_db, "../../x", model_details=True, model="uncalibrated")[2]
     assert "The model could not run" in details and "no material finer than 2.36 mm" in details
 
 

@@ -76,8 +76,8 @@ def test_one_output_rule_for_files_and_folders(run, db_path, tmp_path):
             store.report("3N50", tmp_path / "c.html", format="pdf")
         (tmp_path / "notes").write_text("mine\n")
         err = run("report", "3N50", "-o", tmp_path / "notes", expect=1).stderr
-        assert "notes: an existing file that is not a folder" in err
-        with pytest.raises(LabtoolError, match="an existing file that is not a folder"):
+        assert "notes: an existing file that is not a sheet; expected a folder" in err
+        with pytest.raises(LabtoolError, match="an existing file that is not a sheet"):
             store.report("3N50", tmp_path / "notes")
         assert (tmp_path / "notes").read_text() == "mine\n"
 
@@ -148,11 +148,15 @@ def test_design_series_outside_the_domain_is_an_extrapolation(run, db_path, tmp_
         p = sheet.data["predicted"]
         assert p["available"]
         assert all("NMAS 9.5 mm (calibrated 12.5 mm)" in t["extrapolation"] for t in p["trials"])
-        assert p["extrapolation"].startswith("every trial: this mix lies outside the mixes the calibration")
+        # one sentence for the series, each quantity once with the trials' values
+        assert p["extrapolation"].startswith("every trial lies outside the mixes the calibration was fitted on: "
+                                             "NMAS 9.5 mm (calibrated 12.5 mm)")
+        assert p["extrapolation"].count("NMAS") == 1
         w = store.report(design="3N50D", path=tmp_path / "d.html", date=DATE)
     html = w.path.read_text(encoding="utf-8")
     text = _text(html)
-    assert "Extrapolation, not a prediction: every trial: this mix lies outside" in text
+    assert "Extrapolation, not a prediction: every trial lies outside the mixes the calibration" in text
+    assert text.count("NMAS 9.5 mm (calibrated 12.5 mm)") == 1  # said once on the sheet
     assert text.count("(extrapolated)") == len(p["trials"])
     assert "dashed where it is an extrapolation, not a prediction" in text
     import base64
@@ -160,3 +164,17 @@ def test_design_series_outside_the_domain_is_an_extrapolation(run, db_path, tmp_
                                                                   html)]
     assert any("model extrapolation (not validated for this trial)" in svg for svg in svgs)
     assert any("model extrapolation" in svg and "Pb, % of mix" in svg for svg in svgs)
+
+
+def test_a_broken_logo_is_found_after_a_sheet_was_drawn_in_this_process(tmp_path):
+    # WeasyPrint, once imported, lets Pillow load truncated images: the logo check must not
+    import weasyprint  # noqa: F401
+    from PIL import ImageFile
+
+    from labtool.report.config import load_lab
+    from test_adversarial_report import _lab, _png
+
+    assert ImageFile.LOAD_TRUNCATED_IMAGES is True
+    lab = load_lab(_lab(tmp_path, "broken.png", _png(10, 10, rows=b"not zlib data"), 'name = "Lab"\n'))
+    assert lab["logo_uri"] is None and "cannot be drawn" in lab["warnings"][0]
+    assert ImageFile.LOAD_TRUNCATED_IMAGES is True  # WeasyPrint's setting left as it was

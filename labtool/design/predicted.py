@@ -13,6 +13,7 @@ turn; the error is the shifted prediction minus the measured mean Va of every ot
 from __future__ import annotations
 
 import math
+import re
 import sqlite3
 
 import numpy as np
@@ -34,7 +35,7 @@ def predict_trial(conn: sqlite3.Connection, mix_id: str, n_max: int) -> dict:
             "terms_pct_gmm": 100.0 * p.phi_terms,
             "band_low": mp.band_low_pct_gmm, "band_high": mp.band_high_pct_gmm,
             "calibration_version": mp.calibration_version, "warnings": list(mp.warnings),
-            "extrapolation": mp.extrapolation}
+            "extrapolation": mp.extrapolation, "outside": list(mp.outside)}
 
 
 def _at(curve: dict, n: int | None, key: str = "pct_gmm") -> float | None:
@@ -74,7 +75,8 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
                "pct_gmm_nini": _at(curve, levels.get("nini")), "pct_gmm_ndes": pct_ndes,
                "pct_gmm_nmax": _at(curve, levels.get("nmax")),
                "va": None if pct_ndes is None else 100.0 - pct_ndes,
-               "va_measured": w["row"]["va"], "problem": None, "extrapolation": curve["extrapolation"]}
+               "va_measured": w["row"]["va"], "problem": None, "extrapolation": curve["extrapolation"],
+               "outside": curve["outside"]}
         terms_ndes = _at(curve, levels["ndes"], "terms_pct_gmm")
         if terms_ndes is not None and terms_ndes >= 100.0:
             # no air voids left: the model's terms pass phi = 1 before Ndes, so its Va there is
@@ -98,18 +100,40 @@ def predicted_series(conn: sqlite3.Connection, work: list[dict], result: dict) -
             optimum = solve_optimum(va_fit, result["target_va"], extrapolate=True)[0]
         except LabtoolError as exc:
             why = exc.problems[0].message
-    outside = [r for r in rows if r["extrapolation"]]
-    extrapolation = None
-    if outside:
-        reasons = list(dict.fromkeys(r["extrapolation"] for r in outside))
-        which = "every trial" if len(outside) == len(rows) else "trial" + "s" * (len(outside) > 1) + " " + \
-            ", ".join(r["mix"] for r in outside)
-        extrapolation = f"{which}: " + "; ".join(reasons)
     return {"available": True, "calibration_version": version, "trials": rows, "va_fit": va_fit,
-            "extrapolation": extrapolation,
+            "extrapolation": series_extrapolation(rows),
             "optimum_pb": optimum, "optimum_reason": why,
             "from_one_trial": _from_one_trial(rows, work, result, smooth_fit, solve_optimum, evaluate),
             "_curves": curves}
+
+
+_OUTSIDE = re.compile(r"^(?P<name>[A-Za-z][A-Za-z ]*?) (?P<value>-?[\d.]+)(?P<unit>[^()]*?) "
+                      r"\(calibrated (?P<span>[^)]*)\)$")
+
+
+def series_extrapolation(rows: list[dict]) -> str | None:
+    """Why the predicted series is an extrapolation, in one sentence for the whole series
+    (None when every trial's curve is a prediction the calibration backs): which trials, and
+    each quantity outside the calibration's domain once, with the trials' values."""
+    out = [r for r in rows if r["extrapolation"]]
+    if not out:
+        return None
+    which = "every trial" if len(out) == len(rows) else ("trial " if len(out) == 1 else "trials ") + \
+        ", ".join(r["mix"] for r in out)
+    if not all(r["outside"] for r in out):  # not the domain: no calibration errors to size a band
+        return f"{which}: " + "; ".join(dict.fromkeys(r["extrapolation"] for r in out))
+    by_name: dict[str, dict] = {}
+    for r in out:
+        for item in r["outside"]:
+            m = _OUTSIDE.match(item)
+            key = m["name"] if m else item
+            entry = by_name.setdefault(key, {"match": m, "values": []})
+            if m and m["value"] not in entry["values"]:
+                entry["values"].append(m["value"])
+    parts = [f"{name} {', '.join(e['values'])}{e['match']['unit']} (calibrated {e['match']['span']})"
+             if e["match"] else name for name, e in by_name.items()]
+    verb = "lie" if which.startswith("trials ") else "lies"
+    return f"{which} {verb} outside the mixes the calibration was fitted on: " + "; ".join(parts)
 
 
 def _from_one_trial(rows, work, result, smooth_fit, solve_optimum, evaluate) -> list[dict]:

@@ -1,7 +1,8 @@
 """``report --all``: one sheet per mix, rendered in parallel by a pool of forked worker
 processes (one per available core). WeasyPrint, matplotlib and the model are imported once,
 before the fork, so the workers share them; each worker opens its own read connection to
-the store. The start-up is paid once for
+the store (``labtool.report.write`` starts the pool; ``labtool report --all`` and
+``Store.report(all_mixes=True)`` both use it). The start-up is paid once for
 the whole batch, and the sheets are computed, drawn and written side by side
 (bench/report_speed.py measures it against one-sheet ``report`` processes).
 
@@ -61,8 +62,10 @@ def workers() -> int:
 
 
 class SheetPool:
-    """The worker pool of a batch. Start it before this process opens the store (the
-    children must not inherit an SQLite connection)."""
+    """The worker pool of a batch. Each worker opens its own connection to the store; one
+    this process holds is inherited by the fork but never used there (SQLite forbids using a
+    connection across a fork, not holding one), and the workers end with ``os._exit``, so it
+    is never closed there either."""
 
     def __init__(self, enabled: bool | None = None):
         if enabled is None:

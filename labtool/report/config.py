@@ -202,13 +202,18 @@ def _undrawable(data: bytes) -> str | None:
     """Why a raster logo (its pixel count already bounded) cannot be decoded, or None."""
     import io
 
-    from PIL import Image
+    from PIL import Image, ImageFile
 
+    # WeasyPrint sets LOAD_TRUNCATED_IMAGES once it has drawn a sheet in this process; a
+    # broken logo must be found all the same (a second sheet from Python, a batch)
+    saved, ImageFile.LOAD_TRUNCATED_IMAGES = ImageFile.LOAD_TRUNCATED_IMAGES, False
     try:
         with Image.open(io.BytesIO(data)) as image:
             image.load()
     except Exception as exc:  # any decoder failure: the logo is left out with a warning
         return f"{type(exc).__name__}: {exc}"[:200]
+    finally:
+        ImageFile.LOAD_TRUNCATED_IMAGES = saved
     return None
 
 

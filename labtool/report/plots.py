@@ -94,6 +94,8 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
 
     import matplotlib
 
+    from labtool.report.render import sieve
+
     with matplotlib.rc_context(RC):
         fig = _figure(width_in, height_in, bottom_in=0.62)
         ax = fig.add_subplot()
@@ -101,7 +103,7 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
         x_top = max_size ** POWER * 1.04
         shown = [s for s in mix_sieves if s ** POWER <= x_top]
         ax.plot([0.0, max_size ** POWER], [0.0, 100.0], color="#777777", lw=0.9, ls="--",
-                label=f"maximum density line (D = {max_size:g} mm)")
+                label=f"maximum density line (D = {sieve(max_size, units)})")
         target = [(r["sieve_mm"], r["target_pct"]) for r in gradation["rows"]
                   if r["target_pct"] is not None and r["sieve_mm"] ** POWER <= x_top]
         if target:

@@ -64,11 +64,16 @@ def sheet_date(value: str | None) -> str:
         raise LabtoolError(f"report: date {value!r} is not a date; expected YYYY-MM-DD") from None
 
 
-def target_path(output: str | os.PathLike | None, ident: str, fmt: str | None) -> tuple[Path, str]:
-    """(file, format) of one sheet by the output rule of this module."""
+def target_path(output: str | os.PathLike | None, ident: str, fmt: str | None,
+                store: str | os.PathLike | None = None) -> tuple[Path, str]:
+    """(file, format) of one sheet by the output rule of this module. The store and the
+    files SQLite keeps beside it are refused as a file and as a folder."""
+    from labtool.files import check_target, store_file_role
     from labtool.report.render import path_inside, safe_name
 
     given = None if output is None else Path(output)
+    if given is not None and store_file_role(given, store) is not None:
+        check_target(given, fmt or "pdf", force=False, store=store)  # refuses, naming the store
     suffix = given.suffix.lower().lstrip(".") if given is not None else ""
     if given is not None and suffix in FORMATS and not given.is_dir():
         if fmt is not None and fmt != suffix:
@@ -84,7 +89,7 @@ def target_path(output: str | os.PathLike | None, ident: str, fmt: str | None) -
 
 def _folder(folder: Path) -> None:
     if folder.exists() and not folder.is_dir():
-        raise LabtoolError(f"{folder}: an existing file that is not a folder; expected a folder, "
+        raise LabtoolError(f"{folder}: an existing file that is not a sheet; expected a folder, "
                            "or a path ending in .pdf or .html")
     folder.mkdir(parents=True, exist_ok=True)
 
@@ -165,7 +170,7 @@ def write_report(conn, mix: str | None = None, output: str | os.PathLike | None 
         sheet, kind, ident = mix_sheet(conn, mix, **mix_options), "mix", mix
         if not force and (empty := nothing_to_show(sheet)):
             raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
-    path, fmt = target_path(output, ident, fmt)
+    path, fmt = target_path(output, ident, fmt, store)
     from labtool.files import OutputFile
 
     pages = _write(sheet, OutputFile(path, fmt, force=force, store=store), fmt, render)
@@ -201,12 +206,14 @@ def _all_sheets(conn, store: Path, output, fmt: str | None, options: dict, rende
     """One sheet per mix into a folder, made side by side by the workers of
     ``labtool.report.batch``. A mix that cannot be written does not stop the others; the
     error names every such mix after the others are written."""
-    from labtool.files import KIND_NAMES, OutputFile, write_error
+    from labtool.files import KIND_NAMES, OutputFile, check_target, store_file_role, write_error
     from labtool.report.batch import SheetPool
     from labtool.report.render import path_inside, safe_name
     from labtool.store.queries import mix_ids
 
     folder = Path(output if output is not None else DEFAULT_ALL_DIR)
+    if store_file_role(folder, store) is not None:
+        check_target(folder, fmt or "pdf", force=False, store=store)  # refuses, naming the store
     if folder.suffix.lower().lstrip(".") in FORMATS and not folder.is_dir():
         raise LabtoolError(f"{folder}: every mix gets its own sheet; expected a folder, not a file name")
     if folder.exists() and not folder.is_dir():
