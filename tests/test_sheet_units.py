@@ -44,7 +44,7 @@ def test_us_units_convert_heights_temperatures_and_pressures(run, tmp_path, db_p
         run("report", "--specimen", "US-1", "-o", tmp_path / f"{units}.pdf", "--units", units, "--date", DATE)
     si, us = _text(tmp_path / "si.pdf"), _text(tmp_path / "us.pdf")
     # by hand: 143 °C = 143 × 9/5 + 32 = 289.4 °F; 600 kPa / 6.894757 = 87.02 psi; mm / 25.4
-    assert f"height at Ndes in" in us and "temperature °F" in us and "pressure psi" in us
+    assert "height at Ndes in" in us and "temperature °F" in us and "pressure psi" in us
     assert "289" in us.split("temperature °F", 1)[1] and "87.0" in us.split("pressure psi", 1)[1]
     assert f"{height_mm / 25.4:.3f}" in us
     assert f"{height_mm:.1f}" in si and "height at Ndes mm" in si and "temperature °C" in si and "143" in si

@@ -94,8 +94,6 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
 
     import matplotlib
 
-    from labtool.report.render import sieve
-
     with matplotlib.rc_context(RC):
         fig = _figure(width_in, height_in, bottom_in=0.62)
         ax = fig.add_subplot()
