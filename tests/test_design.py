@@ -303,8 +303,8 @@ def test_no_config_no_lab_block(run, tmp_path):
     path = tmp_path / "s.xlsx"
     write_series(path, "NOC", [5.0, 5.5], hidden_va)
     run("import", path)
-    run("report", "NOC-5.00", "-o", tmp_path / "n.pdf", "--format", "html")
-    html = (tmp_path / "n.pdf").read_text()
+    run("report", "NOC-5.00", "-o", tmp_path / "n.html")
+    html = (tmp_path / "n.html").read_text()
     assert "lab-block" not in html.split("</style>")[1] and "laboratory not named" not in html
 
 

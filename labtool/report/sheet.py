@@ -614,6 +614,7 @@ def mix_sheet(conn, mix_id: str, *, criteria=None, lab: dict | str | None = None
     else:
         mp, reason = _predict(conn, mix, n_max)
     model, predicted = _prediction_block(mp, reason, levels)
+    model["not_run"] = reason in (NO_MODEL_REASON, NO_CALIBRATION_REASON)  # left off, not refused
 
     band = _Band(n_max, levels) if summary else None
     curves, kept_vols, all_vols, residuals = [], [], [], []

@@ -6,8 +6,11 @@ is the file, and its suffix is the format; any other path is a folder (made if m
 that receives ``<id>.pdf`` (``<id>.html`` with ``fmt="html"``); no path: the current
 folder, or ``./reports`` for every mix. Names made from ids never leave the folder.
 
-Only the standard library is imported at module level: the sheet's modules (numpy, the
-model, Jinja2, matplotlib, WeasyPrint) load when a sheet is made.
+Imports: this module is imported by ``labtool.api`` (and so by every command that opens a
+store), so only light modules are imported at its top. The sheet's own modules — which pull
+numpy, the model, Jinja2, matplotlib and WeasyPrint, about a second of start-up — are
+imported inside :func:`write_report` and :func:`_all_sheets` when a sheet is made: that is
+the report path's one lazy-import place.
 """
 
 from __future__ import annotations
@@ -20,6 +23,10 @@ from pathlib import Path
 from typing import Callable
 
 from labtool.errors import LabtoolError
+from labtool.files import KIND_NAMES, OutputFile, check_target, store_file_role, write_error
+from labtool.report.config import config_path, load_lab, load_submittal
+from labtool.store.db import db_file
+from labtool.store.ids import resolve_id
 
 MODEL_CHOICES = ("calibrated", "uncalibrated", "none")
 """What a mix sheet draws of the model: ``calibrated`` (default) its curve when a calibration
@@ -68,7 +75,6 @@ def target_path(output: str | os.PathLike | None, ident: str, fmt: str | None,
                 store: str | os.PathLike | None = None) -> tuple[Path, str]:
     """(file, format) of one sheet by the output rule of this module. The store and the
     files SQLite keeps beside it are refused as a file and as a folder."""
-    from labtool.files import check_target, store_file_role
     from labtool.report.render import path_inside, safe_name
 
     given = None if output is None else Path(output)
@@ -107,8 +113,6 @@ def lab_details(store_file: Path, lab: str | None, config: str | os.PathLike | N
                 warn: Callable[[str], None]) -> dict | None:
     """The header's laboratory (``labtool.toml`` beside the store, or ``config``; ``lab``
     replaces its name) with the ``[submittal]`` defaults."""
-    from labtool.report.config import config_path, load_lab, load_submittal
-
     toml = config_path(store_file, config)
     details = load_lab(toml, lab)
     for line in (details or {}).get("warnings", []):
@@ -133,8 +137,6 @@ def write_report(conn, mix: str | None = None, output: str | os.PathLike | None 
     receives each warning line (default: :func:`warnings.warn`), ``progress`` is called with
     (mix id, total) after each mix of ``all_mixes``."""
     from labtool.report.sheet import Selection
-    from labtool.store.db import db_file
-    from labtool.store.ids import resolve_id
 
     if [mix is not None, specimen is not None, design is not None, all_mixes].count(True) != 1:
         raise LabtoolError("report: give exactly one of a mix, a specimen, a design or all mixes")
@@ -171,8 +173,6 @@ def write_report(conn, mix: str | None = None, output: str | os.PathLike | None 
         if not force and (empty := nothing_to_show(sheet)):
             raise LabtoolError(f"report: {empty}; the sheet is not written (--force writes it anyway)")
     path, fmt = target_path(output, ident, fmt, store)
-    from labtool.files import OutputFile
-
     pages = _write(sheet, OutputFile(path, fmt, force=force, store=store), fmt, render)
     return [WrittenSheet(kind, ident, path, fmt, pages)]
 
@@ -181,7 +181,6 @@ def _write(sheet, out, fmt: str, render: dict) -> int | None:
     """Write one sheet into ``out``'s temporary file, give it its name and return its page
     count (None for HTML). One sheet is rendered in this process: a helper process would cost
     more to start than it saves."""
-    from labtool.files import write_error
     from labtool.report.render import _pdf_from_html, render_html
 
     html = render_html(sheet, **render)
@@ -206,7 +205,6 @@ def _all_sheets(conn, store: Path, output, fmt: str | None, options: dict, rende
     """One sheet per mix into a folder, made side by side by the workers of
     ``labtool.report.batch``. A mix that cannot be written does not stop the others; the
     error names every such mix after the others are written."""
-    from labtool.files import KIND_NAMES, OutputFile, check_target, store_file_role, write_error
     from labtool.report.batch import SheetPool
     from labtool.report.render import path_inside, safe_name
     from labtool.store.queries import mix_ids
