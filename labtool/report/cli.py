@@ -159,7 +159,8 @@ class _Progress:
 @click.option("--criteria", default=None, help="Criteria set name or TOML file (default aashto-m323).")
 @click.option("--ndes", type=click.IntRange(1, 1000), default=None, help="Design gyrations to use instead of the mix's.")
 @click.option("--lab", default=None, envvar=LAB_ENV, help=f"Laboratory name (or ${LAB_ENV}).")
-@click.option("--date", "date_text", default=None, help="Date recorded in the workbook, YYYY-MM-DD.")
+@click.option("--date", "date_text", default=None, callback=_checked(_date, "--date"),
+              help="Date recorded in the workbook, YYYY-MM-DD.")
 @click.option("--force", is_flag=True, help="Replace an existing workbook that labtool exported (never other files).")
 @click.pass_obj
 def export_cmd(obj, mix_id, design_id, target_va, output, criteria, ndes, lab, date_text, force):
