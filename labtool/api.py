@@ -20,7 +20,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 from labtool.errors import LabtoolError
 from labtool.report.write import WrittenSheet  # what Store.report returns
@@ -719,7 +719,8 @@ class Store:
                config: str | os.PathLike | None = None, units: str = "si", target_va: float = 4.0,
                include_flagged: bool = False, date: str | None = None, linear: bool = False,
                page_size: str = "letter", specimens: str | None = None, force: bool = False,
-               model: str | bool = "calibrated", model_details: bool = False
+               model: str | bool = "calibrated", model_details: bool = False,
+               warn: Callable[[str], None] | None = None, progress: Callable[[str, int], None] | None = None
                ) -> WrittenSheet | list[WrittenSheet]:
         """Write the sheet of ``mix``, of a ``specimen`` or of a ``design`` (a trial series),
         or with ``all_mixes`` one sheet per mix: what ``labtool report`` does, with the same
@@ -774,6 +775,11 @@ class Store:
         model_details : bool
             Add the appendix page with the model's inputs, readings and technical notes
             (``labtool report --model-details``).
+        warn : callable, optional
+            Receives each warning line (an undrawable logo, ...); default
+            :func:`warnings.warn`.
+        progress : callable, optional
+            With ``all_mixes``: called with (mix id, number of sheets) after each mix.
 
         Returns
         -------
@@ -786,7 +792,7 @@ class Store:
                                criteria=criteria, ndes=ndes, lab=lab, config=config, units=units,
                                target_va=target_va, include_flagged=include_flagged, linear=linear, model=model,
                                model_details=model_details, date=date, page_size=page_size,
-                               specimens=specimens, force=force)
+                               specimens=specimens, force=force, warn=warn, progress=progress)
         return written if all_mixes else written[0]
 
     # ---- maintenance --------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """``labtool report`` and ``labtool export``: the mix-design sheet as PDF/HTML, and its
 numbers as a workbook. Registered on the main group by labtool/cli.py. ``report`` parses its
-arguments, calls ``labtool.report.write.write_report`` (what ``Store.report`` calls) and prints
-what was written.
+arguments, calls ``Store.report`` (``labtool.report.write.write_report``) and prints what was
+written.
 
 Only click and the standard library are imported at module level: WeasyPrint, matplotlib
 and openpyxl load inside the commands, so ``labtool --help`` stays fast.
@@ -112,26 +112,27 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
       labtool report --specimen 3N50-1 --format html
       labtool report --all -o reports/
     """
-    from labtool.report.write import PartlyWritten, write_report
+    from labtool.report.write import PartlyWritten
 
     if [mix_id is not None, specimen_id is not None, design_id is not None, all_mixes].count(True) != 1:
         raise click.UsageError("give exactly one of MIX, --specimen ID, --design ID or --all")
     bar = _Progress() if all_mixes and sys.stderr.isatty() else None
     try:
         with removed_on_terminate():
-            done = write_report(obj.conn, mix_id, output, specimen=specimen_id, design=design_id,
-                                all_mixes=all_mixes, fmt=fmt, criteria=criteria, ndes=ndes, lab=lab,
-                                config=config, units=units, target_va=target_va, include_flagged=include_flagged,
-                                linear=linear, model="none" if no_model else model, model_details=model_details,
-                                date=date_text, page_size=page_size, specimens=selection, force=force,
-                                warn=lambda line: click.echo(f"warning: {line}", err=True), progress=bar)
+            done = obj.store.report(mix_id, output, specimen=specimen_id, design=design_id,
+                                    all_mixes=all_mixes, format=fmt, criteria=criteria, ndes=ndes, lab=lab,
+                                    config=config, units=units, target_va=target_va,
+                                    include_flagged=include_flagged, linear=linear,
+                                    model="none" if no_model else model, model_details=model_details,
+                                    date=date_text, page_size=page_size, specimens=selection, force=force,
+                                    warn=lambda line: click.echo(f"warning: {line}", err=True), progress=bar)
     except PartlyWritten as exc:
         _say(exc.written, False)
         raise
     finally:
         if bar is not None:
             bar.close()
-    _say(done, as_json)
+    _say(done if all_mixes else [done], as_json)
 
 
 class _Progress:
