@@ -105,7 +105,7 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
         x_top = max_size ** POWER * 1.04
         shown = [s for s in mix_sieves if s ** POWER <= x_top]
         ax.plot([0.0, max_size ** POWER], [0.0, 100.0], color="#777777", lw=0.9, ls="--",
-                label=f"maximum density line (D = {max_size:g} mm)")
+                label=f"maximum density line (D = {sieve(max_size, units)})")
         target = [(r["sieve_mm"], r["target_pct"]) for r in gradation["rows"]
                   if r["target_pct"] is not None and r["sieve_mm"] ** POWER <= x_top]
         if target:
@@ -186,7 +186,11 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
                 # the band never sets the y range: a wide band would flatten the curves
                 ax.fill_between(n[keep], lo[keep], hi[keep], color="#bbbbbb", alpha=0.6, lw=0,
                                 label="95 % prediction interval (held-out error)")
-            if predicted.get("extrapolation"):
+            if predicted.get("uncalibrated"):
+                # drawn only when asked for: no calibration has fitted the model to this lab's specimens
+                ax.plot(n[keep], y[keep], color="#555555", lw=1.3, ls="--",
+                        label="model, uncalibrated (not fitted to this lab's specimens)", zorder=3)
+            elif predicted.get("extrapolation"):
                 # not earned: drawn dashed and named for what it is (the sheet says why)
                 ax.plot(n[keep], y[keep], color="#555555", lw=1.3, ls="--",
                         label="model extrapolation (not validated for this mix)", zorder=3)
