@@ -150,8 +150,8 @@ def documented_signature(params: str) -> inspect.Signature:
     kinds = ([(a, inspect.Parameter.POSITIONAL_OR_KEYWORD) for a in args.posonlyargs + args.args]
              + [(a, inspect.Parameter.KEYWORD_ONLY) for a in args.kwonlyargs])
     defaults = [inspect.Parameter.empty] * (len(args.posonlyargs + args.args) - len(args.defaults)) + args.defaults
-    defaults += args.kw_defaults
-    return inspect.Signature([inspect.Parameter(a.arg, kind, default=d if d is inspect.Parameter.empty or d is None
+    defaults += [inspect.Parameter.empty if d is None else d for d in args.kw_defaults]  # None: no default
+    return inspect.Signature([inspect.Parameter(a.arg, kind, default=d if d is inspect.Parameter.empty
                                                 else ast.literal_eval(d))
                               for (a, kind), d in zip(kinds, defaults)])
 
@@ -302,6 +302,6 @@ def test_everyday_use_runs_against_the_demo_store(demo_store, tmp_path, monkeypa
         ran.append(words[0])
     # what the lines left: the sheets and the workbook, a restored specimen, the backup
     assert {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.pdf")} == \
-        {"3N50.pdf", "plain/3N50.pdf", "full/3N50.pdf", "3N50D.pdf"}
+        {"3N50.pdf", "sheets/3N50.pdf", "plain/3N50.pdf", "full/3N50.pdf", "3N50D.pdf"}
     assert (tmp_path / "3N50.xlsx").is_file() and (tmp_path / "copy.db").is_file()
     assert len(ran) == len(commands) > 25
