@@ -59,7 +59,7 @@ def _print_run(record: dict, as_json: bool) -> None:
         echo_json(record)
         return
     s = record["settings"]
-    click.echo(f"DEM run {record['run']}: {s['grains']} grains, {s['gyrations']} gyrations at {s['pressure_kpa']:g} kPa, "
+    click.echo(f"DEM run {record['run']}: {s.get('scene', 'mould')} scene, {s['grains']} grains, {s['gyrations']} gyrations at {s['pressure_kpa']:g} kPa, "
                f"{s['angle_deg']:g} deg, seed {s['seed']}, {s['ranks']} rank(s); {record['engine']}; "
                f"wall {record['wall_s']:.1f} s")
     click.echo(f"{'N':>4} {'phi':>8} {'phi_core':>9} {'height mm':>10} {'escaped':>8}")
@@ -103,11 +103,14 @@ def dem_group():
 @click.option("--ranks", type=click.IntRange(min=1, max=64), default=1, show_default=True,
               help="MPI ranks, at most the machine's cores (the same seed and rank count reproduce a run exactly).")
 @click.option("--period-s", type=float, default=0.02, show_default=True, help="Simulated time of one gyration [s], 0.001 to 2.")
+@click.option("--scene", type=click.Choice(["mould", "periodic"]), default="mould", show_default=True,
+              help="mould: the gyrating particle mould; periodic: a laterally periodic cell of the same cross-section "
+                   "between rough plates, sheared by the gyration angle (no side wall).")
 @click.option("--name", default=None, help="Run id (default: from the settings).")
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def run_cmd(obj, grains, gyrations, pressure_kpa, angle_deg, mix_id, d_mm, spread, mould_diameters, friction, seed,
-            ranks, period_s, name, as_json):
+            ranks, period_s, scene, name, as_json):
     """Generate, prepare under load, gyrate and store one DEM run; progress on stderr.
 
     Ctrl-C or kill leaves a resumable run ('labtool dem resume NAME'), never a half-stored one.
@@ -129,12 +132,12 @@ def run_cmd(obj, grains, gyrations, pressure_kpa, angle_deg, mix_id, d_mm, sprea
     settings = SceneSettings(grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa, angle_deg=angle_deg,
                              d_mm=d_mm, spread=0.0 if mix_id else spread, mix=mix_id, mould_diameters=mould_diameters,
                              friction=friction, seed=seed, ranks=ranks, period_s=period_s, gradation_mm=gradation,
-                             reference_d_mm=reference_d)
+                             reference_d_mm=reference_d, scene=scene)
     try:
         settings.check()
     except ValueError as exc:
         raise click.UsageError(str(exc)) from exc
-    name = name or (f"{mix_id or 'mono'}-{grains}g-{pressure_kpa:g}kPa-s{seed}")
+    name = name or (f"{mix_id or 'mono'}-{grains}g-{pressure_kpa:g}kPa-s{seed}" + ("-periodic" if scene == "periodic" else ""))
     from .run import ranks_problem
     from .store import _exists, run_name_problem
 

@@ -10,6 +10,8 @@ Fits, on dphi(N) = phi(N) − phi(0), N = 0..G:
 - log form: dphi ≈ c·ln(1 + t*/tau), the small-B limit of Eq. 7 (c = A·B); c is what
   ≤ 40 gyrations identify.
 - Knight (Eq. 7) with A fixed: dphi = A − A/(1 + B·ln(1 + t*/tau)), B and tau fitted.
+- Knight free: A, B and tau fitted, with 95 % confidence intervals and corr(A, B): A is
+  identified only when the run reaches its asymptote.
 """
 
 from __future__ import annotations
@@ -88,6 +90,65 @@ def fit_knight(ts: np.ndarray, dphi: np.ndarray, a: float = PAPER_A) -> dict:
             **_summary(best.fun, dphi, 2)}
 
 
+IDENTIFIABLE_HALF_WIDTH = 0.30
+"""Knight's A counts as identified when its 95 % confidence half-width is at most this
+fraction of A [-]."""
+
+
+def fit_knight_free(ts: np.ndarray, dphi: np.ndarray) -> dict:
+    """Eq. 7 with A, B and tau all fitted (least squares in A, ln B, ln tau), with 95 %
+    confidence intervals from the linearised covariance s²·(JᵀJ)⁻¹ (Student t on the residual
+    degrees of freedom; B and tau in log space, so their intervals are asymmetric) and the
+    correlation of A and B. The residuals of phi(N) are serially correlated, so these
+    intervals are a lower bound on the true uncertainty (docs/dem.md compares seeds)."""
+    from scipy.special import stdtrit  # Student t quantile (scipy.stats is slow to import)
+
+    ts, dphi = np.asarray(ts, float), np.asarray(dphi, float)
+    lo = [1e-6, math.log(1e-6), LOG_TAU_BOUNDS[0]]
+    hi = [1.0, math.log(1e3), LOG_TAU_BOUNDS[1]]
+
+    def resid(p):
+        return rearrangement_group(ts, p[0], math.exp(p[1]), math.exp(p[2])) - dphi
+
+    def jac(p):
+        a, b, tau = p[0], math.exp(p[1]), math.exp(p[2])
+        x = ts / tau
+        ell = np.log1p(x)
+        q = 1.0 + b * ell
+        return np.column_stack([b * ell / q, a * b * ell / q ** 2, -a * b / q ** 2 * x / (1.0 + x)])
+
+    top = float(max(np.max(dphi), 1e-6))
+    log = fit_log(ts, dphi)  # starts: the log form's slope c = A·B split at a few A
+    c, tau0 = max(log["c"], 1e-6), min(max(log["tau"], 1e-2), 1e6)
+    best = None
+    for guess_a in (1.2 * top, 2 * top, 5 * top):
+        for guess_tau in (tau0, 10 * tau0):
+            x0 = [min(guess_a, 0.99), math.log(min(max(c / guess_a, 1e-5), 1e2)), math.log(guess_tau)]
+            r = least_squares(resid, x0, jac=jac, bounds=(lo, hi), xtol=1e-13, ftol=1e-13, gtol=1e-13)
+            if best is None or r.cost < best.cost:
+                best = r
+    a, log_b, log_tau = best.x
+    at_bound = bool(np.any(np.isclose(best.x, lo, atol=1e-6) | np.isclose(best.x, hi, atol=1e-6)))
+    out = {"form": "dphi = A - A/(1 + B*ln(1 + t*/tau)), A, B, tau fitted", "a": float(a), "b": math.exp(log_b),
+           "tau": math.exp(log_tau), "status": "at_bound" if at_bound else "fitted", **_summary(best.fun, dphi, 3)}
+    dof = len(dphi) - 3
+    jtj = best.jac.T @ best.jac
+    ci = {"a_ci": None, "b_ci": None, "tau_ci": None, "a_half_width_rel": None, "corr_ab": None,
+          "identifiable": False}
+    if dof > 0 and np.linalg.matrix_rank(jtj) == 3:
+        cov = np.linalg.inv(jtj) * (2 * best.cost / dof)
+        se = np.sqrt(np.maximum(np.diag(cov), 0))
+        q = float(stdtrit(dof, 0.975))
+        half = q * se[0]
+        ci = {"a_ci": [float(a - half), float(a + half)],
+              "b_ci": [math.exp(log_b - q * se[1]), math.exp(log_b + q * se[1])],
+              "tau_ci": [math.exp(log_tau - q * se[2]), math.exp(log_tau + q * se[2])],
+              "a_half_width_rel": float(half / a),
+              "corr_ab": float(cov[0, 1] / (se[0] * se[1])) if se[0] > 0 and se[1] > 0 else None,
+              "identifiable": bool(not at_bound and half / a <= IDENTIFIABLE_HALF_WIDTH)}
+    return {**out, **ci}
+
+
 def fit_run(gyration, phi, phi_core, r_ref_m: float, a: float = PAPER_A) -> dict:
     """Both fits on the global and (when measured) the core phi of a run."""
     n = np.asarray(gyration, dtype=float)
@@ -99,5 +160,6 @@ def fit_run(gyration, phi, phi_core, r_ref_m: float, a: float = PAPER_A) -> dict
             continue
         y = np.asarray(series, dtype=float)
         dphi = y - y[0]
-        out[key] = {"dphi_final": float(dphi[-1]), "log": fit_log(ts, dphi), "knight": fit_knight(ts, dphi, a)}
+        out[key] = {"dphi_final": float(dphi[-1]), "log": fit_log(ts, dphi), "knight": fit_knight(ts, dphi, a),
+                    "knight_free": fit_knight_free(ts, dphi) if len(dphi) >= 5 else None}
     return out

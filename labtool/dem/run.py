@@ -194,11 +194,13 @@ class _Terminated(Exception):
     pass
 
 
-def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lambda s: None) -> RunState:
+def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lambda s: None,
+            keep_dumps: bool = False) -> RunState:
     """Run (or resume) the scene in ``folder`` until all gyrations are done. Each finished
     gyration is recorded in state.json before the next one is reported. Raises
     KeyboardInterrupt on Ctrl-C or SIGTERM after LAMMPS has stopped (the folder stays resumable).
-    One process at a time: a second one on the same folder is refused."""
+    One process at a time: a second one on the same folder is refused. ``keep_dumps`` keeps
+    each gyration's grain dump (``grains_k.dump``) for a bench to look at."""
     folder = run_folder(folder.parent, folder.name)
     if not (folder / STATE).is_file():
         raise LabtoolError(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
@@ -214,12 +216,12 @@ def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lamb
         raise LabtoolError(f"{folder}: run '{folder.name}' is being advanced by another labtool process; "
                            "expected it to finish (or that process to be stopped) first") from None
     try:
-        return _advance_locked(folder, engine, progress)
+        return _advance_locked(folder, engine, progress, keep_dumps)
     finally:
         lock.close()
 
 
-def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None]) -> RunState:
+def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None], keep_dumps: bool) -> RunState:
     from .scene import Geometry
 
     state = load_state(folder)
@@ -265,7 +267,7 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
                 k, plate_z = int(value), float(extra)
                 alpha = math.radians(settings.angle_deg) if k > 0 else 0.0
                 snap = snapshot(read_dump(folder / f"grains_{k}.dump"), plate_z, geo.r_in_m, geo.d_ref_m, alpha,
-                                state.centre_z_m, geo.wall_d_m)
+                                state.centre_z_m, geo.wall_d_m, periodic=settings.scene == "periodic")
                 state.wall_s = base_wall + (time.monotonic() - t0)
                 cpu = _cpu_seconds(proc.pid) if settings.ranks == 1 else None  # mpiexec: not its ranks
                 if cpu is not None:
@@ -275,7 +277,8 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
                                    "wall_s": round(state.wall_s, 3),
                                    "cpu_s": None if cpu is None else round(state.cpu_s, 3)})
                 _save_state(folder, state)
-                (folder / f"grains_{k}.dump").unlink(missing_ok=True)
+                if not keep_dumps:
+                    (folder / f"grains_{k}.dump").unlink(missing_ok=True)
                 (folder / f"gyration_{k - 2}.restart").unlink(missing_ok=True)
                 core = "-" if snap.phi_core is None else f"{snap.phi_core:.4f}"
                 progress(f"dem {state.name}: gyration {k}/{settings.gyrations}  phi {snap.phi:.4f}  core {core}  "

@@ -62,10 +62,15 @@ class SceneSettings:
     """A mix's coarse size groups as (diameter mm, mass fraction) pairs, scaled to the scene."""
     reference_d_mm: float | None = None
     """The real grain size the scene stands for (a mix's d50c); None: d_mm. Sets Eq. 7's t*."""
+    scene: str = "mould"
+    """'mould': the particle mould that gyrates; 'periodic': a laterally periodic cell of the
+    same cross-section between two rough plates, sheared by the gyration (no side wall)."""
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["gradation_mm"] = [list(p) for p in self.gradation_mm] if self.gradation_mm else None
+        if d["scene"] == "mould":  # a mould run keeps the form runs had before there was a choice
+            del d["scene"]
         return d
 
     @classmethod
@@ -83,7 +88,7 @@ class SceneSettings:
         field present, then ``check``. Raises ValueError naming the field."""
         if not isinstance(d, dict):
             raise ValueError(f"{_short(d)}: expected an object with the settings of a labtool DEM run")
-        missing = [k for k in cls.__dataclass_fields__ if k not in d]
+        missing = [k for k in cls.__dataclass_fields__ if k not in d and k not in _DEFAULTED]
         if missing:
             raise ValueError(f"{', '.join(missing)} missing; expected every setting of a labtool DEM run")
         s = cls.from_dict(d)
@@ -104,6 +109,8 @@ class SceneSettings:
                 problems.append(f"{option} {_short(v)}: expected {'an integer' if kind is int else 'a number'}, {rule}")
             elif not lo <= v <= hi or (name in _OPEN_LOW and v == lo) or (name in _OPEN_HIGH and v == hi):
                 problems.append(f"{option} {_short(v)}: expected {rule}")
+        if self.scene not in SCENES:
+            problems.append(f"--scene {_short(self.scene)}: expected one of {', '.join(SCENES)}")
         if self.mix is not None:
             from labtool.importers.guards import id_problem
 
@@ -147,6 +154,9 @@ _OPTIONS = {"grains", "gyrations", "pressure_kpa", "angle_deg", "d_mm", "spread"
 _OPEN_LOW = {"pressure_kpa"}
 _OPEN_HIGH = {"spread", "poisson"}
 _OPTIONAL = {"reference_d_mm"}
+_DEFAULTED = {"scene"}
+"""Settings a run stored before they existed may lack: such a run has the default."""
+SCENES = ("mould", "periodic")
 
 
 def _is_number(v) -> bool:
@@ -178,12 +188,12 @@ class Geometry:
 
     d_ref_m: float          # reference grain diameter (volume-weighted mean)
     d_min_m: float
-    r_in_m: float           # mould inner radius
+    r_in_m: float           # mould inner radius (periodic: of the mould of the same cross-section)
     h_insert_m: float       # height of the loose column
     dt_s: float
     steps_per_gyration: int
-    n_mould: int
-    n_plate: int
+    n_mould: int            # mould wall spheres (periodic: spheres of the bottom plate)
+    n_plate: int            # top plate spheres
     wall_d_m: float = WALL_SPHERE_D_M
 
 
@@ -216,9 +226,12 @@ def geometry_problems(s: SceneSettings, g) -> list[str]:
             return [f"{key} {g[key]:g}: expected {v:g} (derived from the settings and grain sizes)"]
     if g["h_insert_m"] > 3000 * g["d_ref_m"]:
         return [f"h_insert_m {g['h_insert_m']:g}: expected a loose column under 3000 grain diameters"]
-    n_ring, rings = _mould_rings(r_in, g["h_insert_m"], dw)
-    plate = plate_spheres(r_in, 0.0, dw, PLATE_CLEARANCE_D * g["d_min_m"])
-    for key, v in (("steps_per_gyration", steps), ("n_mould", n_ring * rings), ("n_plate", len(plate))):
+    if s.scene == "periodic":
+        n_lower = n_upper = len(cell_plate_spheres(cell_side_m(r_in), 0.0, dw))
+    else:
+        n_ring, rings = _mould_rings(r_in, g["h_insert_m"], dw)
+        n_lower, n_upper = n_ring * rings, len(plate_spheres(r_in, 0.0, dw, PLATE_CLEARANCE_D * g["d_min_m"]))
+    for key, v in (("steps_per_gyration", steps), ("n_mould", n_lower), ("n_plate", n_upper)):
         if g[key] != v:
             return [f"{key} {g[key]}: expected {v} (derived from the settings and grain sizes)"]
     return []
@@ -262,35 +275,56 @@ def rayleigh_time_s(radius_m: float, s: SceneSettings) -> float:
     return math.pi * radius_m * math.sqrt(s.density_kg_m3 / shear) / (0.1631 * s.poisson + 0.8766)
 
 
-def insert_grains(d: np.ndarray, r_in: float, rng: np.random.Generator, max_tries: int = 20000) -> tuple[np.ndarray, float]:
+def _column_height(d: np.ndarray, r_in: float, side_m: float | None) -> float:
+    """Height of the loose column [m] that holds the grains at INSERT_PHI over the area their
+    centres reach (the mould less half a mean grain; a periodic cell all of its side²)."""
+    area = side_m ** 2 if side_m is not None else np.pi * (r_in - 0.5 * float(d.mean())) ** 2
+    return float(np.sum(np.pi * d ** 3 / 6)) / (INSERT_PHI * area)
+
+
+def insert_grains(d: np.ndarray, r_in: float, rng: np.random.Generator, max_tries: int = 20000,
+                  side_m: float | None = None) -> tuple[np.ndarray, float]:
     """Random sequential insertion of spheres (diameters d [m], largest first) in a cylinder
-    of radius r_in, at the loose volume fraction INSERT_PHI. Returns (centres [m], height [m])."""
-    volume = float(np.sum(np.pi * d ** 3 / 6))
-    height = volume / (INSERT_PHI * np.pi * (r_in - 0.5 * float(d.mean())) ** 2)
+    of radius r_in, or (``side_m`` given) in a cell periodic in x and y over [0, side_m)², at
+    the loose volume fraction INSERT_PHI. Returns (centres [m], height [m])."""
+    height = _column_height(d, r_in, side_m)
+    periodic = side_m is not None
     cell = float(d.max())
+    n_cells = max(1, int(side_m // cell)) if periodic else 0
+    if periodic:
+        cell = side_m / n_cells
     grid: dict[tuple[int, int, int], list[int]] = {}
     pos = np.empty((len(d), 3))
-    gap = 0.02 * cell
+    gap = 0.02 * float(d.max())
+
+    def key_of(p):
+        if periodic:
+            return (int(p[0] / cell) % n_cells, int(p[1] / cell) % n_cells, int(p[2] / cell))
+        return (int((p[0] + r_in) / cell), int((p[1] + r_in) / cell), int(p[2] / cell))
+
+    def neighbours(key):
+        keys = {((key[0] + dx) % n_cells, (key[1] + dy) % n_cells, key[2] + dz) if periodic
+                else (key[0] + dx, key[1] + dy, key[2] + dz)
+                for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)}
+        return (j for k in keys for j in grid.get(k, ()))
+
     for i, di in enumerate(d):
         ri = 0.5 * di
         for _ in range(max_tries):
-            rho = (r_in - ri - gap) * math.sqrt(rng.uniform())
-            ang = rng.uniform(0, 2 * math.pi)
-            p = np.array([rho * math.cos(ang), rho * math.sin(ang), rng.uniform(ri + gap, height - ri - gap)])
-            key = (int((p[0] + r_in) / cell), int((p[1] + r_in) / cell), int(p[2] / cell))
+            if periodic:
+                p = np.array([rng.uniform(0, side_m), rng.uniform(0, side_m), rng.uniform(ri + gap, height - ri - gap)])
+            else:
+                rho = (r_in - ri - gap) * math.sqrt(rng.uniform())
+                ang = rng.uniform(0, 2 * math.pi)
+                p = np.array([rho * math.cos(ang), rho * math.sin(ang), rng.uniform(ri + gap, height - ri - gap)])
+            key = key_of(p)
             ok = True
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    for dz in (-1, 0, 1):
-                        for j in grid.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
-                            if np.sum((pos[j] - p) ** 2) < (ri + 0.5 * d[j] + gap) ** 2:
-                                ok = False
-                                break
-                        if not ok:
-                            break
-                    if not ok:
-                        break
-                if not ok:
+            for j in neighbours(key):
+                delta = pos[j] - p
+                if periodic:
+                    delta[:2] -= side_m * np.round(delta[:2] / side_m)
+                if np.sum(delta ** 2) < (ri + 0.5 * d[j] + gap) ** 2:
+                    ok = False
                     break
             if ok:
                 pos[i] = p
@@ -340,36 +374,60 @@ def plate_spheres(r_in: float, z: float, dw: float, clearance: float) -> np.ndar
     return np.column_stack([xy, np.full(len(xy), z)])
 
 
+def cell_side_m(r_in: float) -> float:
+    """Side of the periodic cell [m]: the square of the same cross-section as the mould of
+    radius r_in (side = sqrt(pi)·r_in), so both scenes hold the same grains at the same height."""
+    return math.sqrt(math.pi) * r_in
+
+
+def cell_plate_spheres(side: float, z: float, dw: float) -> np.ndarray:
+    """Centres of a rough plate that tiles the periodic cell [m]: a square lattice of spheres
+    of diameter dw, as many per side as make the spacing at most dw (the gaps let no grain
+    through: a square hole passes spheres below 0.41·dw)."""
+    n = int(math.ceil(side / dw - 1e-9))
+    c = (np.arange(n) + 0.5) * side / n
+    gx, gy = np.meshgrid(c, c, indexing="ij")
+    return np.column_stack([gx.ravel(), gy.ravel(), np.full(n * n, z)])
+
+
 def build(s: SceneSettings) -> tuple[Geometry, str]:
     """The scene's geometry and its LAMMPS data file text (atom style sphere)."""
     rng = np.random.default_rng(s.seed)
     d = grain_diameters_m(s, rng)
     d_ref = float(np.sum(d ** 4) / np.sum(d ** 3))
     r_in = 0.5 * s.mould_diameters * d_ref
-    column = float(np.sum(np.pi * d ** 3 / 6)) / (INSERT_PHI * np.pi * (r_in - 0.5 * float(d.mean())) ** 2)
+    periodic = s.scene == "periodic"
+    side = cell_side_m(r_in) if periodic else None
+    column = _column_height(d, r_in, side)
     room = 1.1 * float(d.max())  # the largest grain and the insertion gaps
     if column < room:
         raise LabtoolError(f"--grains {s.grains}: too few grains for a mould of {s.mould_diameters:g} grain diameters "
                            f"(a loose column {column / d_ref:.2f} grain diameters high); expected at least "
                            f"{math.ceil(s.grains * room / column)} grains or a smaller --mould-diameters")
     try:
-        pos, height = insert_grains(d, r_in, rng)
+        pos, height = insert_grains(d, r_in, rng, side_m=side)
     except RuntimeError as exc:
         raise LabtoolError(f"--grains {s.grains}: {exc}; expected more grains or a larger --mould-diameters") from None
     dw = wall_sphere_d_m(float(d.min()))
-    mould = mould_spheres(r_in, height, dw)
     plate_z = height + 0.5 * dw + 0.05 * d_ref
-    plate = plate_spheres(r_in, plate_z, dw, PLATE_CLEARANCE_D * float(d.min()))
+    if periodic:  # the bottom plate's spheres touch z = 0 from below
+        lower = cell_plate_spheres(side, -0.5 * dw, dw)
+        plate = cell_plate_spheres(side, plate_z, dw)
+        xy = (0.0, side)
+    else:
+        lower = mould_spheres(r_in, height, dw)
+        plate = plate_spheres(r_in, plate_z, dw, PLATE_CLEARANCE_D * float(d.min()))
+        half = r_in + 2 * dw + 0.2 * s.mould_diameters * d_ref
+        xy = (-half, half)
     dt, steps = time_step(s, float(d.min()))
-    geo = Geometry(d_ref, float(d.min()), r_in, height, dt, steps, len(mould), len(plate), dw)
-    half = r_in + 2 * dw + 0.2 * s.mould_diameters * d_ref
+    geo = Geometry(d_ref, float(d.min()), r_in, height, dt, steps, len(lower), len(plate), dw)
     lines = ["labtool gyratory scene", "",
-             f"{len(d) + len(mould) + len(plate)} atoms", "3 atom types", "",
-             f"{-half:.9e} {half:.9e} xlo xhi", f"{-half:.9e} {half:.9e} ylo yhi",
+             f"{len(d) + len(lower) + len(plate)} atoms", "3 atom types", "",
+             f"{xy[0]:.9e} {xy[1]:.9e} xlo xhi", f"{xy[0]:.9e} {xy[1]:.9e} ylo yhi",
              f"{-3 * dw:.9e} {plate_z + 0.5 * height + 4 * dw:.9e} zlo zhi", "",
              "Atoms # sphere", ""]
     k = 0
-    for kind, centres, diam in ((ATOM_GRAIN, pos, d), (ATOM_MOULD, mould, None), (ATOM_PLATE, plate, None)):
+    for kind, centres, diam in ((ATOM_GRAIN, pos, d), (ATOM_MOULD, lower, None), (ATOM_PLATE, plate, None)):
         for i, c in enumerate(centres):
             k += 1
             di = diam[i] if diam is not None else dw
@@ -402,14 +460,23 @@ def input_script(s: SceneSettings, geo: Geometry, plugin_path: str, *, start_gyr
     """LAMMPS input: preparation then gyrations 1..G (fresh), or gyrations k+1..G from the
     restart file written at the end of gyration k (resume). Prints one line
     ``LABTOOL_GYRATION k plate_z`` after each gyration k (k = 0 is the prepared sample) and
-    writes ``grains_k.dump`` and ``gyration_k.restart`` before it."""
-    area = math.pi * geo.r_in_m ** 2
+    writes ``grains_k.dump`` and ``gyration_k.restart`` before it.
+
+    The mould scene gyrates the particle mould (plugin fix gyrate). The periodic scene has no
+    side wall: x and y are periodic, and the bottom plate moves on a horizontal circle of
+    radius H0·tan(alpha) (H0 the prepared height) under the top plate, which is free only
+    along z: the sample is sheared by alpha in a direction that turns once per gyration, as
+    the mould's tilt shears it, with the plates horizontal. Both ramp in over 1/4 gyration."""
+    periodic = s.scene == "periodic"
+    area = cell_side_m(geo.r_in_m) ** 2 if periodic else math.pi * geo.r_in_m ** 2
     load_n = s.pressure_kpa * 1e3 * area
     a = [
         "# labtool gyratory compaction scene (written by labtool.dem.scene)",
-        "units si", "atom_style sphere", "atom_modify map array", "boundary f f f", "newton off",
-        "comm_modify vel yes", "processors * * 1", f"plugin load {plugin_path}",
+        "units si", "atom_style sphere", "atom_modify map array", f"boundary {'p p' if periodic else 'f f'} f",
+        "newton off", "comm_modify vel yes", "processors * * 1",
     ]
+    if not periodic:
+        a.append(f"plugin load {plugin_path}")
     if restart_file is None:
         a += ["read_data scene.data", "fix x0 all property/atom d_x0 d_y0 d_z0 ghost no"]
     else:
@@ -423,7 +490,8 @@ def input_script(s: SceneSettings, geo: Geometry, plugin_path: str, *, start_gyr
         f"timestep {geo.dt_s:.9e}",
         "fix integrate grains nve/sphere",
         "fix gravity grains gravity 9.81 vector 0 0 -1",
-        f"fix bottom grains wall/gran granular {_materials(s)} zplane 0.0 NULL",
+        # periodic: a plane one sphere below the rough bottom plate only as a backstop
+        f"fix bottom grains wall/gran granular {_materials(s)} zplane {f'{-geo.wall_d_m:.9e}' if periodic else '0.0'} NULL",
         "fix top plate rigid single force * off off on torque * off off off",
         "variable zp equal xcm(plate,z)", "variable vzp equal vcm(plate,z)",
         "thermo_style custom step time v_zp v_vzp", "thermo 1000000", "thermo_modify lost error norm no",
@@ -457,13 +525,26 @@ def input_script(s: SceneSettings, geo: Geometry, plugin_path: str, *, start_gyr
         a += ["variable zc equal 0.5*(v_zp-0.5*%.9e)" % geo.wall_d_m, "variable zc0 equal ${zc}"]
     else:
         a += [f"variable zc0 equal {zc:.9e}"]
-    a += [
+    alpha, ramp = math.radians(s.angle_deg), s.period_s / 4
+    if periodic:
+        # the shear: the bottom plate's offset r(t)·(cos wt, sin wt), r ramped to 2·zc·tan(alpha)
+        w = 2 * math.pi / s.period_s
+        a += [
+            "variable t equal step*dt",
+            f"variable r equal 2.0*${{zc0}}*{math.tan(alpha):.12e}*ternary(v_t<{ramp:.12e},v_t/{ramp:.12e},1.0)",
+            f"variable rd equal ternary(v_t<{ramp:.12e},2.0*${{zc0}}*{math.tan(alpha):.12e}/{ramp:.12e},0.0)",
+            f"variable dx equal v_r*cos({w:.12e}*v_t)", f"variable dy equal v_r*sin({w:.12e}*v_t)",
+            f"variable vx equal v_rd*cos({w:.12e}*v_t)-v_r*{w:.12e}*sin({w:.12e}*v_t)",
+            f"variable vy equal v_rd*sin({w:.12e}*v_t)+v_r*{w:.12e}*cos({w:.12e}*v_t)",
+            "variable zero equal 0.0",
+            "fix gyrate mould move variable v_dx v_dy v_zero v_vx v_vy v_zero",
+        ]
+    else:
         # true gyration (plugin fix gyrate, labtool/dem/plugin/fix_gyrate.cpp): the mould turns
         # by the tilt alpha(t) about the horizontal axis h(t) = (cos wt, sin wt, 0) through
         # (0, 0, zc); the axis precesses, the mould does not spin; tilt ramped over 1/4 gyration.
-        f"fix gyrate mould gyrate {math.radians(s.angle_deg):.12e} {s.period_s:.12e} {s.period_s / 4:.12e} ${{zc0}}",
-        "print \"LABTOOL_CENTRE ${zc0}\"",
-    ]
+        a.append(f"fix gyrate mould gyrate {alpha:.12e} {s.period_s:.12e} {ramp:.12e} ${{zc0}}")
+    a.append("print \"LABTOOL_CENTRE ${zc0}\"")
     if restart_file is None:
         a += ["write_dump grains custom grains_0.dump id x y z radius modify sort id",
               "write_restart gyration_0.restart",
