@@ -64,8 +64,8 @@ def main() -> None:
             results.append(measure(scene, a.grains, a.gyrations, a.seed, a.mould_diameters, Path(tmp)))
     print(f"{a.grains} grains, seed {a.seed}, mould {a.mould_diameters:g} d (periodic cell of the same area), "
           f"{a.gyrations} gyrations, one rank")
-    print(f"| scene | wall spheres | N | grains within 1 d of a wall | grains in the core | phi wall layer "
-          f"| phi core | phi | CPU s/gyration |")
+    print("| scene | wall spheres | N | grains within 1 d of a wall | grains in the core | phi wall layer "
+          "| phi core | phi | CPU s/gyration |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         for k in (0, a.gyrations):

@@ -115,7 +115,6 @@ def layer_phi(grains: np.ndarray, height: float, r_in_m: float, d_ref_m: float, 
     and ``near_wall``, the fraction of grains whose centre is within one diameter of a wall."""
     pos, rad = grains[:, 1:4], grains[:, 4]
     off = CORE_OFFSET_D * d_ref_m
-    reach = d_ref_m if layers else off
     h = d_ref_m / grid_per_d
     if periodic:
         side = cell_side_m(r_in_m)

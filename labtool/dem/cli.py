@@ -22,21 +22,32 @@ def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], .
     """The coarse (> 2.36 mm) size groups of a stored mix as (dbar mm, mass fraction) and its
     coarse median d50c [mm]: the grains the rearrangement part needs (the finer matrix is the
     model's continuum part)."""
-    from labtool.model.gradation import coarse_median_mm, size_groups
     from labtool.model.params import COARSE_LIMIT_MM
     from labtool.store.queries import load_mix
 
     mix = load_mix(conn, mix_id)
     if mix.gradation is None:
         raise LabtoolError(f"mix '{mix_id}' has no gradation; expected a mix design with a sieve analysis for --mix")
-    groups = size_groups(mix.gradation.sieve_mm, mix.gradation.pct_passing)
-    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
-    if not keep.any():
+    pairs, d50c = coarse_fraction(mix.gradation.sieve_mm, mix.gradation.pct_passing)
+    if not pairs:
         raise LabtoolError(f"mix '{mix_id}' has nothing coarser than {COARSE_LIMIT_MM} mm; expected a coarse fraction "
                            "to simulate (use --d-mm for a monodisperse scene)")
+    return pairs, d50c
+
+
+def coarse_fraction(sieve_mm, pct_passing) -> tuple[tuple[tuple[float, float], ...], float]:
+    """The coarse (> 2.36 mm) size groups of a gradation as (dbar mm, mass fraction), empty
+    when nothing is coarser, and its coarse median d50c [mm]."""
+    from labtool.model.gradation import coarse_median_mm, size_groups
+    from labtool.model.params import COARSE_LIMIT_MM
+
+    groups = size_groups(sieve_mm, pct_passing)
+    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
+    if not keep.any():
+        return (), float("nan")
     psi = groups.psi[keep] / groups.psi[keep].sum()
     pairs = tuple((float(d), float(p)) for d, p in zip(groups.dbar_mm[keep], psi))
-    return pairs, float(coarse_median_mm(mix.gradation.sieve_mm, mix.gradation.pct_passing))
+    return pairs, float(coarse_median_mm(sieve_mm, pct_passing))
 
 
 def _finish(obj, folder: Path, state, as_json: bool) -> None:
@@ -74,6 +85,19 @@ def _print_run(record: dict, as_json: bool) -> None:
         click.echo(f"fit ({key}): dphi {f['dphi_final']:.4f}; log form c {lg['c']:.5f}, tau {lg['tau']:.4g} "
                    f"(rmse {lg['rmse']:.1e}); Eq. 7 A {kn['a']:g} fixed: B {kn['b']:.4g}, tau {kn['tau']:.4g} "
                    f"(rmse {kn['rmse']:.1e}, {kn['status']})")
+        if f.get("knight_free"):
+            click.echo(f"fit ({key}): {knight_free_line(f['knight_free'])}")
+
+
+def knight_free_line(kf: dict) -> str:
+    """One line of the free Knight fit with its 95 % intervals."""
+    if kf["a_ci"] is None:
+        return f"Eq. 7 free: A {kf['a']:.4g}, B {kf['b']:.4g}, tau {kf['tau']:.4g} (no interval: {kf['status']})"
+    return (f"Eq. 7 free: A {kf['a']:.4f} [{kf['a_ci'][0]:.4f}, {kf['a_ci'][1]:.4f}] (±{kf['a_half_width_rel']:.0%}), "
+            f"B {kf['b']:.4g} [{kf['b_ci'][0]:.3g}, {kf['b_ci'][1]:.3g}], tau {kf['tau']:.4g} "
+            f"[{kf['tau_ci'][0]:.3g}, {kf['tau_ci'][1]:.3g}], corr(A, B) {kf['corr_ab']:+.3f}; A "
+            f"{'identified' if kf['identifiable'] else 'not identified'} (95 % half-width <= 30 %: "
+            f"{'yes' if kf['identifiable'] else 'no'}, {kf['status']})")
 
 
 @click.group("dem")

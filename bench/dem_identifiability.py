@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""How long a DEM run must be for Knight's A to be identified (docs/dem.md).
+
+For a run file (as 'labtool dem show RUN --json' writes it), the free Knight fit (A, B and
+tau, labtool.dem.fit.fit_knight_free) on the first N gyrations for growing N: A with its
+95 % interval, the half-width as a share of A, corr(A, B). When the whole run does not
+identify A (half-width > 30 %), the half-width's trend over the last windows (a power law
+in N, fitted on the windows of at least half the run) gives the run length that would.
+
+    .venv/bin/python bench/dem_identifiability.py sample_data/dem/periodic/RUN.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from labtool.dem.fit import IDENTIFIABLE_HALF_WIDTH, fit_knight_free, t_star
+from labtool.dem.store import reference_radius_m
+
+
+def windows(n_max: int) -> list[int]:
+    out = [n for n in (10, 20, 30, 40, 60, 80, 100, 120, 150, 200, 300, 500, 1000) if n < n_max]
+    return out + [n_max]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_file", type=Path)
+    ap.add_argument("--series", choices=["global", "core"], default="global")
+    a = ap.parse_args()
+    rec = json.loads(a.run_file.read_text())
+    rows = rec["rows"]
+    n = np.array([r["gyration"] for r in rows], dtype=float)
+    y = np.array([r["phi" if a.series == "global" else "phi_core"] for r in rows], dtype=float)
+    ts = t_star(n, reference_radius_m(rec["settings"]))
+    print(f"{rec['run']} ({a.series} phi, {len(rows) - 1} gyrations)")
+    print("| first N gyrations | dphi(N) | A | A 95 % CI | half-width / A | B | tau | corr(A, B) |")
+    print("|---:|---:|---:|---|---:|---:|---:|---:|")
+    trend = []
+    for w in windows(int(n[-1])):
+        keep = n <= w
+        f = fit_knight_free(ts[keep], y[keep] - y[0])
+        ci = "-" if f["a_ci"] is None else f"[{f['a_ci'][0]:.4f}, {f['a_ci'][1]:.4f}]"
+        hw = "-" if f["a_half_width_rel"] is None else f"{f['a_half_width_rel']:.0%}"
+        corr = "-" if f["corr_ab"] is None else f"{f['corr_ab']:+.3f}"
+        print(f"| {w} | {y[keep][-1] - y[0]:.4f} | {f['a']:.4f} | {ci} | {hw} | {f['b']:.3g} | {f['tau']:.3g} | "
+              f"{corr} |{'' if f['status'] == 'fitted' else ' ' + f['status']}")
+        if f["a_half_width_rel"] is not None and w >= n[-1] / 2:
+            trend.append((w, f["a_half_width_rel"]))
+    last = trend[-1][1] if trend else None
+    if last is not None and last <= IDENTIFIABLE_HALF_WIDTH:
+        print(f"A identified: half-width {last:.0%} <= {IDENTIFIABLE_HALF_WIDTH:.0%} at N = {int(n[-1])}")
+    elif len(trend) >= 2 and trend[-1][1] < trend[0][1]:
+        (w0, h0), (w1, h1) = trend[0], trend[-1]
+        slope = math.log(h1 / h0) / math.log(w1 / w0)
+        need = w1 * (IDENTIFIABLE_HALF_WIDTH / h1) ** (1 / slope)
+        print(f"A not identified: half-width {h1:.0%} at N = {w1} (×{h1 / IDENTIFIABLE_HALF_WIDTH:.1f} the "
+              f"{IDENTIFIABLE_HALF_WIDTH:.0%} target); trend N^{slope:.2f} from N = {w0}: about {need:.0f} gyrations needed")
+    else:
+        print("A not identified, and its half-width does not shrink with N in this run: no run length can be "
+              "extrapolated from it")
+
+
+if __name__ == "__main__":
+    main()
