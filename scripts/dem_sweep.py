@@ -73,18 +73,43 @@ FACTOR_CASES = [("base", {}), ("angle1.0", {"angle_deg": 1.0}), ("angle2.0", {"a
                 ("mu0.3", {"friction": 0.3}), ("mu0.7", {"friction": 0.7}), ("nmas19", {"nmas": "19"})]
 
 
+def loose_height_d(settings) -> float:
+    """Height of the scene's loose column in reference grain diameters [-]."""
+    import numpy as np
+
+    from labtool.dem.scene import _column_height, cell_side_m, grain_diameters_m
+
+    d = grain_diameters_m(settings, np.random.default_rng(settings.seed))
+    d_ref = float(np.sum(d ** 4) / np.sum(d ** 3))
+    r_in = 0.5 * settings.mould_diameters * d_ref
+    return _column_height(d, r_in, cell_side_m(r_in)) / d_ref
+
+
 def factor_plan(grains: int, gyrations: int, mould_diameters: float) -> list[tuple[str, object]]:
+    """The factor runs. A wider grading puts most of its grains in the finest group, so at the
+    base's grain count its sample would be a layer or two high: its grain count is raised
+    until its loose column is as high (in reference diameters) as the base's."""
+    from dataclasses import replace
+
     from labtool.dem.cli import coarse_fraction
     from labtool.dem.scene import SceneSettings
 
     runs = []
     for seed in (1, 2):
+        target = None
         for label, change in FACTOR_CASES:
             case = {**FACTOR_BASE, **change}
             pairs, d50c = coarse_fraction(*GRADATIONS[case["nmas"]])
             settings = SceneSettings(grains=grains, gyrations=gyrations, angle_deg=case["angle_deg"],
                                      friction=case["friction"], spread=0.0, gradation_mm=pairs, reference_d_mm=d50c,
                                      mould_diameters=mould_diameters, seed=seed, scene="periodic")
+            if target is None:
+                target = loose_height_d(settings)
+            for _ in range(3):
+                h = loose_height_d(settings)
+                if h >= 0.98 * target:
+                    break
+                settings = replace(settings, grains=int(round(settings.grains * target / h)))
             settings.check()
             runs.append((f"factors-{label}-s{seed}", settings))
     return runs
@@ -122,9 +147,9 @@ def one_factor(name: str, settings, root: Path, out: Path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--plan", choices=["pressure", "factors"], default="pressure")
-    ap.add_argument("--gyrations", type=int, default=None, help="per run (pressure: 10, factors: 60)")
-    ap.add_argument("--grains", type=int, default=300, help="factors: grains per run")
-    ap.add_argument("--mould-diameters", type=float, default=6.0,
+    ap.add_argument("--gyrations", type=int, default=None, help="per run (pressure: 10, factors: 20)")
+    ap.add_argument("--grains", type=int, default=300, help="factors: grains of the base case")
+    ap.add_argument("--mould-diameters", type=float, default=4.0,
                     help="factors: the periodic cell has the area of a mould this many grain diameters across")
     ap.add_argument("--workers", type=int, default=2, help="pressure: runs at a time (each on one MPI rank)")
     ap.add_argument("--db", type=Path, default=ROOT / "out" / "dem-sweep.db")
@@ -135,7 +160,7 @@ def main() -> None:
     a.db.parent.mkdir(parents=True, exist_ok=True)
     if a.plan == "factors":  # one LAMMPS process at a time
         root = a.db.parent / "dem-factors.runs"
-        for name, settings in factor_plan(a.grains, a.gyrations or 60, a.mould_diameters):
+        for name, settings in factor_plan(a.grains, a.gyrations or 20, a.mould_diameters):
             print(time.strftime("%H:%M:%S"), one_factor(name, settings, root, out), flush=True)
         return
     with ThreadPoolExecutor(a.workers) as pool:
