@@ -53,7 +53,10 @@ def main() -> None:
         if f["a_half_width_rel"] is not None and w >= n[-1] / 2:
             trend.append((w, f["a_half_width_rel"]))
     last = trend[-1][1] if trend else None
-    if last is not None and last <= IDENTIFIABLE_HALF_WIDTH:
+    if f["status"] != "fitted":
+        print(f"Knight's form runs to a bound ({', '.join(f['at_bound'])}) on the whole run: A is not identified "
+              f"within it; A {f['a']:.4f} is the asymptote of its limit, its interval conditional on the bound")
+    elif last is not None and last <= IDENTIFIABLE_HALF_WIDTH:
         print(f"A identified: half-width {last:.0%} <= {IDENTIFIABLE_HALF_WIDTH:.0%} at N = {int(n[-1])}")
     elif len(trend) >= 2 and trend[-1][1] < trend[0][1]:
         (w0, h0), (w1, h1) = trend[0], trend[-1]

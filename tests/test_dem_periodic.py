@@ -162,3 +162,37 @@ def test_a_tiny_periodic_run_compacts_keeps_every_grain_and_resumes(tiny):
     assert 0.45 < phi[0] < 0.70
     assert rec["escaped"] == 0 and all(r["escaped"] == 0 for r in rec["rows"])
     assert not folder.exists()  # stored whole, folder removed
+
+
+def test_a_curve_that_saturates_faster_than_knights_law_is_held_at_the_bound_and_not_called_identified():
+    # dphi = A·k·t*/(1 + k·t*): Knight's form reaches it only as B -> infinity with B/tau = k
+    n = np.arange(0, 61)
+    ts = t_star(n, 1e-3)
+    y = 0.03 * (ts / 100.0) / (1 + ts / 100.0)
+    f = fit_knight_free(ts, y)
+    assert f["status"] == "at_bound" and f["at_bound"] == ["b"] and f["b_ci"] is None
+    assert f["b"] / f["tau"] == pytest.approx(1 / 100.0, rel=1e-3)
+    assert f["a"] == pytest.approx(0.03, rel=1e-3) and f["a_ci"][0] <= f["a"] <= f["a_ci"][1]
+    assert not f["identifiable"]
+
+
+def test_the_factor_sweep_is_twelve_periodic_runs_one_factor_at_a_time():
+    import importlib.util
+
+    from conftest import ROOT
+
+    spec = importlib.util.spec_from_file_location("dem_sweep", ROOT / "scripts" / "dem_sweep.py")
+    sweep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sweep)
+    plan = sweep.factor_plan(300, 20, 4.0)
+    assert len(plan) == 12 and len({name for name, _ in plan}) == 12
+    base = {s.seed: s for name, s in plan if name.startswith("factors-base-")}
+    assert sorted(base) == [1, 2]
+    for name, s in plan:
+        assert s.scene == "periodic" and s.gyrations == 20 and s.pressure_kpa == 600
+        changed = {k for k in ("angle_deg", "friction", "gradation_mm") if getattr(s, k) != getattr(base[s.seed], k)}
+        expected = {"angle": {"angle_deg"}, "mu": {"friction"}, "nmas19": {"gradation_mm"}, "base": set()}
+        assert changed == next(v for k, v in expected.items() if name.split("-")[1].startswith(k))
+    wide = dict(plan)["factors-nmas19-s1"]
+    assert max(p[0] for p in wide.gradation_mm) > 19 and wide.grains > 300  # raised to the base's height
+    assert sweep.loose_height_d(wide) >= 0.98 * sweep.loose_height_d(base[1])

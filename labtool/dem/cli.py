@@ -91,13 +91,17 @@ def _print_run(record: dict, as_json: bool) -> None:
 
 def knight_free_line(kf: dict) -> str:
     """One line of the free Knight fit with its 95 % intervals."""
-    if kf["a_ci"] is None:
-        return f"Eq. 7 free: A {kf['a']:.4g}, B {kf['b']:.4g}, tau {kf['tau']:.4g} (no interval: {kf['status']})"
-    return (f"Eq. 7 free: A {kf['a']:.4f} [{kf['a_ci'][0]:.4f}, {kf['a_ci'][1]:.4f}] (±{kf['a_half_width_rel']:.0%}), "
-            f"B {kf['b']:.4g} [{kf['b_ci'][0]:.3g}, {kf['b_ci'][1]:.3g}], tau {kf['tau']:.4g} "
-            f"[{kf['tau_ci'][0]:.3g}, {kf['tau_ci'][1]:.3g}], corr(A, B) {kf['corr_ab']:+.3f}; A "
-            f"{'identified' if kf['identifiable'] else 'not identified'} (95 % half-width <= 30 %: "
-            f"{'yes' if kf['identifiable'] else 'no'}, {kf['status']})")
+    def span(key, fmt):
+        ci = kf[f"{key}_ci"]
+        return "at its bound" if key in kf.get("at_bound", []) else "-" if ci is None else \
+            f"[{ci[0]:{fmt}}, {ci[1]:{fmt}}]"
+
+    hw = "" if kf["a_half_width_rel"] is None else f" (±{kf['a_half_width_rel']:.0%})"
+    corr = "-" if kf["corr_ab"] is None else f"{kf['corr_ab']:+.3f}"
+    held = f"; held at a bound: {', '.join(kf['at_bound'])}" if kf.get("at_bound") else ""
+    return (f"Eq. 7 free: A {kf['a']:.4f} {span('a', '.4f')}{hw}, B {kf['b']:.4g} {span('b', '.3g')}, "
+            f"tau {kf['tau']:.4g} {span('tau', '.3g')}, corr(A, B) {corr}; A "
+            f"{'identified' if kf['identifiable'] else 'not identified'} (95 % half-width <= 30 %){held}")
 
 
 @click.group("dem")

@@ -99,7 +99,10 @@ def fit_knight_free(ts: np.ndarray, dphi: np.ndarray) -> dict:
     """Eq. 7 with A, B and tau all fitted (least squares in A, ln B, ln tau), with 95 %
     confidence intervals from the linearised covariance s²·(JᵀJ)⁻¹ (Student t on the residual
     degrees of freedom; B and tau in log space, so their intervals are asymmetric) and the
-    correlation of A and B. The residuals of phi(N) are serially correlated, so these
+    correlation of A and B. A parameter that runs to its bound is held there and reported in
+    ``at_bound``; the other parameters' intervals are then conditional on it (B at its upper
+    bound with tau large is the hyperbolic limit A·k·t*/(1 + k·t*), k = B/tau), and A does
+    not count as identified. The residuals of phi(N) are serially correlated, so these
     intervals are a lower bound on the true uncertainty (docs/dem.md compares seeds)."""
     from scipy.special import stdtrit  # Student t quantile (scipy.stats is slow to import)
 
@@ -128,22 +131,31 @@ def fit_knight_free(ts: np.ndarray, dphi: np.ndarray) -> dict:
             if best is None or r.cost < best.cost:
                 best = r
     a, log_b, log_tau = best.x
-    at_bound = bool(np.any(np.isclose(best.x, lo, atol=1e-6) | np.isclose(best.x, hi, atol=1e-6)))
+    pinned = np.isclose(best.x, lo, atol=1e-6) | np.isclose(best.x, hi, atol=1e-6)
+    at_bound = bool(np.any(pinned))
     out = {"form": "dphi = A - A/(1 + B*ln(1 + t*/tau)), A, B, tau fitted", "a": float(a), "b": math.exp(log_b),
-           "tau": math.exp(log_tau), "status": "at_bound" if at_bound else "fitted", **_summary(best.fun, dphi, 3)}
+           "tau": math.exp(log_tau), "status": "at_bound" if at_bound else "fitted",
+           "at_bound": [name for name, p in zip(("a", "b", "tau"), pinned) if p], **_summary(best.fun, dphi, 3)}
     dof = len(dphi) - 3
-    jtj = best.jac.T @ best.jac
     ci = {"a_ci": None, "b_ci": None, "tau_ci": None, "a_half_width_rel": None, "corr_ab": None,
           "identifiable": False}
-    if dof > 0 and np.linalg.matrix_rank(jtj) == 3:
-        cov = np.linalg.inv(jtj) * (2 * best.cost / dof)
+    free = np.flatnonzero(~pinned)  # a parameter at its bound is held there: the others' intervals are conditional
+    jtj = best.jac[:, free].T @ best.jac[:, free]
+    if dof > 0 and len(free) and np.linalg.matrix_rank(jtj) == len(free):
+        cov = np.zeros((3, 3))
+        cov[np.ix_(free, free)] = np.linalg.inv(jtj) * (2 * best.cost / dof)
         se = np.sqrt(np.maximum(np.diag(cov), 0))
         q = float(stdtrit(dof, 0.975))
+
+        def interval(i, log):
+            if pinned[i]:
+                return None
+            x = best.x[i]
+            return [math.exp(x - q * se[i]), math.exp(x + q * se[i])] if log else [float(x - q * se[i]), float(x + q * se[i])]
+
         half = q * se[0]
-        ci = {"a_ci": [float(a - half), float(a + half)],
-              "b_ci": [math.exp(log_b - q * se[1]), math.exp(log_b + q * se[1])],
-              "tau_ci": [math.exp(log_tau - q * se[2]), math.exp(log_tau + q * se[2])],
-              "a_half_width_rel": float(half / a),
+        ci = {"a_ci": interval(0, False), "b_ci": interval(1, True), "tau_ci": interval(2, True),
+              "a_half_width_rel": None if pinned[0] else float(half / a),
               "corr_ab": float(cov[0, 1] / (se[0] * se[1])) if se[0] > 0 and se[1] > 0 else None,
               "identifiable": bool(not at_bound and half / a <= IDENTIFIABLE_HALF_WIDTH)}
     return {**out, **ci}
