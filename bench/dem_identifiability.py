@@ -28,6 +28,27 @@ def windows(n_max: int) -> list[int]:
     return out + [n_max]
 
 
+def needed_length(ts_per_gyration: float, c: float, tau: float, noise: float, a: float, draws: int = 3) -> int | None:
+    """Gyrations a run would need for the free fit to identify A (median 95 % half-width <= 30 %
+    over ``draws`` noisy copies) if it followed Knight's law with this A and the run's own
+    log-form slope c = A·B and tau, with white noise of the run's scatter about its fit; None
+    beyond 5,000 gyrations. Real phi(N) noise is serially correlated, so this is a lower bound."""
+    from labtool.model.rearrangement import rearrangement_group
+
+    rng = np.random.default_rng(0)
+    for n_max in (100, 150, 200, 300, 500, 750, 1000, 1500, 2000, 3000, 5000):
+        ts = np.arange(n_max + 1) * ts_per_gyration
+        truth = rearrangement_group(ts, a, c / a, tau)
+        widths = []
+        for _ in range(draws):
+            y = truth + rng.normal(0, noise, size=len(ts)) * (ts > 0)
+            f = fit_knight_free(ts, y)
+            widths.append(f["a_half_width_rel"] if f["identifiable"] else np.inf)
+        if np.median(widths) <= IDENTIFIABLE_HALF_WIDTH:
+            return n_max
+    return None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_file", type=Path)
@@ -53,7 +74,10 @@ def main() -> None:
         if f["a_half_width_rel"] is not None and w >= n[-1] / 2:
             trend.append((w, f["a_half_width_rel"]))
     last = trend[-1][1] if trend else None
-    if f["status"] != "fitted":
+    if "a" in f["at_bound"]:
+        print(f"A runs to its bound ({f['a']:g}) on the whole run: the run shows no asymptote (Knight's form in its "
+              f"log limit, c = A·B = {f['a'] * f['b']:.4f}); A is not identified")
+    elif f["status"] != "fitted":
         print(f"Knight's form runs to a bound ({', '.join(f['at_bound'])}) on the whole run: A is not identified "
               f"within it; A {f['a']:.4f} is the asymptote of its limit, its interval conditional on the bound")
     elif last is not None and last <= IDENTIFIABLE_HALF_WIDTH:
@@ -67,6 +91,14 @@ def main() -> None:
     else:
         print("A not identified, and its half-width does not shrink with N in this run: no run length can be "
               "extrapolated from it")
+    if not f["identifiable"]:
+        from labtool.dem.fit import PAPER_A, fit_log
+
+        lg = fit_log(ts, y - y[0])
+        for a_hyp in (PAPER_A, 2 * PAPER_A):
+            need = needed_length(float(ts[1]), lg["c"], lg["tau"], lg["rmse"], a_hyp)
+            print(f"if it followed Knight's law with A = {a_hyp:g} (its c {lg['c']:.4f}, tau {lg['tau']:.3g}, scatter "
+                  f"{lg['rmse']:.1e}): {'more than 5000' if need is None else f'about {need}'} gyrations would identify A")
 
 
 if __name__ == "__main__":

@@ -196,3 +196,19 @@ def test_the_factor_sweep_is_twelve_periodic_runs_one_factor_at_a_time():
     wide = dict(plan)["factors-nmas19-s1"]
     assert max(p[0] for p in wide.gradation_mm) > 19 and wide.grains > 300  # raised to the base's height
     assert sweep.loose_height_d(wide) >= 0.98 * sweep.loose_height_d(base[1])
+
+
+def test_the_shipped_long_periodic_run_imports_with_its_free_knight_fit(tmp_path):
+    from conftest import SAMPLE
+
+    run = Runner(tmp_path / "store.db")
+    res = json.loads(run("dem", "import", str(SAMPLE / "dem" / "periodic"), "--json").stdout)
+    assert res["imported"] == ["periodic-200g-s1"]
+    rec = json.loads(run("dem", "show", "periodic-200g-s1", "--json").stdout)
+    assert rec["settings"]["scene"] == "periodic" and rec["settings"]["gyrations"] == 100
+    assert len(rec["phi"]) == 101 and rec["escaped"] == 0 and rec["sessions"] == 2  # interrupted once, resumed
+    kf = rec["fit"]["global"]["knight_free"]  # recomputed from phi(N) on import
+    n = np.arange(101)
+    again = fit_knight_free(t_star(n, 0.5e-3 * rec["settings"]["d_mm"]), np.array(rec["phi"]) - rec["phi"][0])
+    assert kf["a"] == pytest.approx(again["a"], rel=1e-9) and kf["status"] == again["status"]
+    assert "Eq. 7 free: A" in run("dem", "show", "periodic-200g-s1").stdout
