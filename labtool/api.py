@@ -1214,7 +1214,7 @@ class Store:
     def run_dem(self, *, grains: int = 700, gyrations: int = 20, pressure_kpa: float = 600.0,
                 angle_deg: float = 1.25, mix: str | None = None, d_mm: float = 2.0, spread: float = 0.2,
                 mould_diameters: float = 10.0, friction: float = 0.5, seed: int = 1, ranks: int = 1,
-                period_s: float = 0.02, name: str | None = None,
+                period_s: float = 0.02, scene: str = "mould", name: str | None = None,
                 progress: Callable[[str], None] | None = None) -> dict:
         """Generate, prepare under load, gyrate and store one DEM run with LAMMPS (docs/dem.md);
         its record (as :meth:`dem_run`).
@@ -1241,8 +1241,12 @@ class Store:
             Random seed, and MPI ranks (at most the machine's cores).
         period_s : float
             Simulated time of one gyration [s].
+        scene : {"mould", "periodic"}
+            The gyrating particle mould, or a laterally periodic cell of the same cross-section
+            between rough plates (no side wall; docs/dem.md).
         name : str, optional
-            Run id (default ``MIX-700g-600kPa-s1``, ``mono`` without a mix).
+            Run id (default ``MIX-700g-600kPa-s1``, ``mono`` without a mix, ``-periodic`` added
+            for the periodic scene).
         progress : callable, optional
             Called with a line per gyration.
 
@@ -1258,7 +1262,7 @@ class Store:
         settings = new_settings(self.conn, grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa,
                                 angle_deg=angle_deg, mix=self._id(mix, "mix"), d_mm=d_mm, spread=spread,
                                 mould_diameters=mould_diameters, friction=friction, seed=seed, ranks=ranks,
-                                period_s=period_s)
+                                period_s=period_s, scene=scene)
         name = name or default_run_name(settings)
         if (bad := new_run_problem(settings, name)) is not None:
             raise InvalidInput(f"dem run: {bad}")

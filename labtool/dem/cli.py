@@ -28,7 +28,7 @@ def _print_run(record: dict, as_json: bool) -> None:
         echo_json(record)
         return
     s = record["settings"]
-    click.echo(f"DEM run {record['run']}: {s['grains']} grains, {s['gyrations']} gyrations at {s['pressure_kpa']:g} kPa, "
+    click.echo(f"DEM run {record['run']}: {s.get('scene', 'mould')} scene, {s['grains']} grains, {s['gyrations']} gyrations at {s['pressure_kpa']:g} kPa, "
                f"{s['angle_deg']:g} deg, seed {s['seed']}, {s['ranks']} rank(s); {record['engine']}; "
                f"wall {record['wall_s']:.1f} s")
     click.echo(f"{'N':>4} {'phi':>8} {'phi_core':>9} {'height mm':>10} {'escaped':>8}")
@@ -43,6 +43,23 @@ def _print_run(record: dict, as_json: bool) -> None:
         click.echo(f"fit ({key}): dphi {f['dphi_final']:.4f}; log form c {lg['c']:.5f}, tau {lg['tau']:.4g} "
                    f"(rmse {lg['rmse']:.1e}); Eq. 7 A {kn['a']:g} fixed: B {kn['b']:.4g}, tau {kn['tau']:.4g} "
                    f"(rmse {kn['rmse']:.1e}, {kn['status']})")
+        if f.get("knight_free"):
+            click.echo(f"fit ({key}): {knight_free_line(f['knight_free'])}")
+
+
+def knight_free_line(kf: dict) -> str:
+    """One line of the free Knight fit with its 95 % intervals."""
+    def span(key, fmt):
+        ci = kf[f"{key}_ci"]
+        return "at its bound" if key in kf.get("at_bound", []) else "-" if ci is None else \
+            f"[{ci[0]:{fmt}}, {ci[1]:{fmt}}]"
+
+    hw = "" if kf["a_half_width_rel"] is None else f" (±{kf['a_half_width_rel']:.0%})"
+    corr = "-" if kf["corr_ab"] is None else f"{kf['corr_ab']:+.3f}"
+    held = f"; held at a bound: {', '.join(kf['at_bound'])}" if kf.get("at_bound") else ""
+    return (f"Eq. 7 free: A {kf['a']:.4f} {span('a', '.4f')}{hw}, B {kf['b']:.4g} {span('b', '.3g')}, "
+            f"tau {kf['tau']:.4g} {span('tau', '.3g')}, corr(A, B) {corr}; A "
+            f"{'identified' if kf['identifiable'] else 'not identified'} (95 % half-width <= 30 %){held}")
 
 
 @click.group("dem")
@@ -72,11 +89,14 @@ def dem_group():
 @click.option("--ranks", type=click.IntRange(min=1, max=64), default=1, show_default=True,
               help="MPI ranks, at most the machine's cores (the same seed and rank count reproduce a run exactly).")
 @click.option("--period-s", type=float, default=0.02, show_default=True, help="Simulated time of one gyration [s], 0.001 to 2.")
+@click.option("--scene", type=click.Choice(["mould", "periodic"]), default="mould", show_default=True,
+              help="mould: the gyrating particle mould; periodic: a laterally periodic cell of the same cross-section "
+                   "between rough plates, sheared by the gyration angle (no side wall).")
 @click.option("--name", default=None, help="Run id (default: from the settings).")
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
 def run_cmd(obj, grains, gyrations, pressure_kpa, angle_deg, mix_id, d_mm, spread, mould_diameters, friction, seed,
-            ranks, period_s, name, as_json):
+            ranks, period_s, scene, name, as_json):
     """Generate, prepare under load, gyrate and store one DEM run; progress on stderr.
 
     Ctrl-C or kill leaves a resumable run ('labtool dem resume NAME'), never a half-stored one.
@@ -87,14 +107,14 @@ def run_cmd(obj, grains, gyrations, pressure_kpa, angle_deg, mix_id, d_mm, sprea
       labtool dem run --mix 3N50 --grains 700 --pressure-kpa 600 --name 3N50-a
     """
     obj.command = "dem run"
-    scene = dict(grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa, angle_deg=angle_deg, mix=mix_id,
-                 d_mm=d_mm, spread=spread, mould_diameters=mould_diameters, friction=friction, seed=seed, ranks=ranks,
-                 period_s=period_s)
-    settings = new_settings(**scene)  # the options alone: a bad one is a usage error
+    options = dict(grains=grains, gyrations=gyrations, pressure_kpa=pressure_kpa, angle_deg=angle_deg, mix=mix_id,
+                   d_mm=d_mm, spread=spread, mould_diameters=mould_diameters, friction=friction, seed=seed,
+                   ranks=ranks, period_s=period_s, scene=scene)
+    settings = new_settings(**options)  # the options alone: a bad one is a usage error
     if (bad := new_run_problem(settings, name or default_run_name(settings))) is not None:
         raise click.UsageError(bad)
     with _interrupt_message():
-        record = obj.store.run_dem(name=name, progress=progress_to_stderr, **scene)
+        record = obj.store.run_dem(name=name, progress=progress_to_stderr, **options)
     _say_finished(record, as_json)
 
 

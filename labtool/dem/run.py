@@ -198,11 +198,13 @@ class _Terminated(Exception):
     pass
 
 
-def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lambda s: None) -> RunState:
+def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lambda s: None,
+            keep_dumps: bool = False) -> RunState:
     """Run (or resume) the scene in ``folder`` until all gyrations are done. Each finished
     gyration is recorded in state.json before the next one is reported. Raises
     KeyboardInterrupt on Ctrl-C or SIGTERM after LAMMPS has stopped (the folder stays resumable).
-    One process at a time: a second one on the same folder is refused."""
+    One process at a time: a second one on the same folder is refused. ``keep_dumps`` keeps
+    each gyration's grain dump (``grains_k.dump``) for a bench to look at."""
     folder = run_folder(folder.parent, folder.name)
     if not (folder / STATE).is_file():
         raise NotFound(f"{folder}: no unfinished DEM run '{folder.name}' (no {STATE}); expected a run folder made "
@@ -218,12 +220,12 @@ def advance(folder: Path, engine: Engine, progress: Callable[[str], None] = lamb
         raise StoreError(f"{folder}: run '{folder.name}' is being advanced by another labtool process; "
                            "expected it to finish (or that process to be stopped) first") from None
     try:
-        return _advance_locked(folder, engine, progress)
+        return _advance_locked(folder, engine, progress, keep_dumps)
     finally:
         lock.close()
 
 
-def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None]) -> RunState:
+def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None], keep_dumps: bool) -> RunState:
     from .scene import Geometry
 
     state = load_state(folder)
@@ -271,7 +273,7 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
                 assert state.centre_z_m is not None  # the scene prints CENTRE before its first gyration
                 alpha = math.radians(settings.angle_deg) if k > 0 else 0.0
                 snap = snapshot(read_dump(folder / f"grains_{k}.dump"), plate_z, geo.r_in_m, geo.d_ref_m, alpha,
-                                state.centre_z_m, geo.wall_d_m)
+                                state.centre_z_m, geo.wall_d_m, periodic=settings.scene == "periodic")
                 state.wall_s = base_wall + (time.monotonic() - t0)
                 cpu = _cpu_seconds(proc.pid) if settings.ranks == 1 else None  # mpiexec: not its ranks
                 if cpu is not None:
@@ -281,7 +283,8 @@ def _advance_locked(folder: Path, engine: Engine, progress: Callable[[str], None
                                    "wall_s": round(state.wall_s, 3),
                                    "cpu_s": None if cpu is None else round(state.cpu_s, 3)})
                 _save_state(folder, state)
-                (folder / f"grains_{k}.dump").unlink(missing_ok=True)
+                if not keep_dumps:
+                    (folder / f"grains_{k}.dump").unlink(missing_ok=True)
                 (folder / f"gyration_{k - 2}.restart").unlink(missing_ok=True)
                 core = "-" if snap.phi_core is None else f"{snap.phi_core:.4f}"
                 progress(f"dem {state.name}: gyration {k}/{settings.gyrations}  phi {snap.phi:.4f}  core {core}  "
@@ -333,14 +336,23 @@ def mix_coarse_fraction(conn, mix_id: str) -> tuple[tuple[tuple[float, float], .
     mix = load_mix(conn, mix_id)
     if mix.gradation is None:
         raise InvalidInput(f"mix '{mix_id}' has no gradation; expected a mix design with a sieve analysis for --mix")
-    groups = size_groups(mix.gradation.sieve_mm, mix.gradation.pct_passing)
-    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
-    if not keep.any():
+    pairs, d50c = coarse_fraction(mix.gradation.sieve_mm, mix.gradation.pct_passing)
+    if not pairs:
         raise InvalidInput(f"mix '{mix_id}' has nothing coarser than {COARSE_LIMIT_MM} mm; expected a coarse fraction "
                            "to simulate (use --d-mm for a monodisperse scene)")
+    return pairs, d50c
+
+
+def coarse_fraction(sieve_mm, pct_passing) -> tuple[tuple[tuple[float, float], ...], float]:
+    """The coarse (> 2.36 mm) size groups of a gradation as (dbar mm, mass fraction), empty
+    when nothing is coarser, and its coarse median d50c [mm]."""
+    groups = size_groups(sieve_mm, pct_passing)
+    keep = (groups.lower_mm >= COARSE_LIMIT_MM - 1e-9) & (groups.psi > 0)
+    if not keep.any():
+        return (), float("nan")
     psi = groups.psi[keep] / groups.psi[keep].sum()
     pairs = tuple((float(d), float(p)) for d, p in zip(groups.dbar_mm[keep], psi))
-    return pairs, float(coarse_median_mm(mix.gradation.sieve_mm, mix.gradation.pct_passing))
+    return pairs, float(coarse_median_mm(sieve_mm, pct_passing))
 
 
 def new_settings(conn=None, *, mix: str | None = None, spread: float = 0.2, **scene) -> SceneSettings:
@@ -355,8 +367,10 @@ def new_settings(conn=None, *, mix: str | None = None, spread: float = 0.2, **sc
 
 
 def default_run_name(settings: SceneSettings) -> str:
-    """A run's id when none is given: ``MIX-700g-600kPa-s1`` (``mono`` without a mix)."""
-    return f"{settings.mix or 'mono'}-{settings.grains}g-{settings.pressure_kpa:g}kPa-s{settings.seed}"
+    """A run's id when none is given: ``MIX-700g-600kPa-s1`` (``mono`` without a mix;
+    ``-periodic`` added for the periodic scene)."""
+    return (f"{settings.mix or 'mono'}-{settings.grains}g-{settings.pressure_kpa:g}kPa-s{settings.seed}"
+            + ("-periodic" if settings.scene == "periodic" else ""))
 
 
 def new_run_problem(settings: SceneSettings, name: str) -> str | None:
