@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
+
 MIX_NO_GMM = """Mix ID,NOGMM
 NMAS (mm),9.5
 Pb (%),5.3
@@ -48,6 +50,7 @@ def test_specimen_without_gmm_is_not_available_not_fail(run, tmp_path):
     assert checks["pct_gmm_nini"] is None and checks["pct_gmm_ndes"] is None
 
 
+@pytest.mark.filterwarnings("error::UserWarning")  # no empty legend on a plot without %Gmm curves
 def test_mix_without_gmm_volumetrics_report_export(run, tmp_path):
     _store_without_gmm(run, tmp_path)
     out = json.loads(run("volumetrics", "NOGMM", "--json").stdout)

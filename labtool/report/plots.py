@@ -242,9 +242,11 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
         ax.grid(True, which="major")
         ax.set_xlabel("gyrations N" + ("" if linear else " (log scale)"))
         ax.set_ylabel("%Gmm (corrected)")
-        # with a band the curves fill the lower right; the upper left stays clear
-        ax.legend(loc="upper left" if band is not None else "lower right", frameon=True, framealpha=0.9,
-                  edgecolor="#cccccc", ncols=2 if len(curves) > 4 else 1)
+        # with a band the curves fill the lower right; the upper left stays clear; a plot with
+        # nothing labelled (a mix without Gmm has no %Gmm curves) gets no empty legend box
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper left" if band is not None else "lower right", frameon=True, framealpha=0.9,
+                      edgecolor="#cccccc", ncols=2 if len(curves) > 4 else 1)
         return _svg(fig, font_family)
 
 
