@@ -34,3 +34,7 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt
 fi
 # The DEM engine (LAMMPS) and labtool's mould plugin, built once against it.
 .venv/bin/python -m labtool.dem.engine >/dev/null
+# labtool's own modules byte-compiled now: the checkout is installed editable, and where
+# PYTHONDONTWRITEBYTECODE is set (as on CI machines) Python would otherwise compile every
+# module from source at each command's start (about 0.4 s of a sheet's start-up here).
+.venv/bin/python -m compileall -q labtool >/dev/null

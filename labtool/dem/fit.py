@@ -20,7 +20,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from labtool.model.params import GRAVITY_M_S2
 from labtool.model.rearrangement import rearrangement_group
@@ -48,6 +47,8 @@ def _summary(resid: np.ndarray, dphi: np.ndarray, n_params: int) -> dict:
 
 def fit_log(ts: np.ndarray, dphi: np.ndarray) -> dict:
     """dphi ≈ c·ln(1 + t*/tau): least squares in (c, ln tau)."""
+    from scipy.optimize import least_squares  # scipy loads only when a run is fitted
+
     ts, dphi = np.asarray(ts, float), np.asarray(dphi, float)
 
     def resid(p):
@@ -69,6 +70,8 @@ def fit_log(ts: np.ndarray, dphi: np.ndarray) -> dict:
 
 def fit_knight(ts: np.ndarray, dphi: np.ndarray, a: float = PAPER_A) -> dict:
     """Eq. 7 with A fixed: least squares in (ln B, ln tau)."""
+    from scipy.optimize import least_squares  # scipy loads only when a run is fitted
+
     ts, dphi = np.asarray(ts, float), np.asarray(dphi, float)
     bounds = ([math.log(1e-6), LOG_TAU_BOUNDS[0]], [math.log(1e3), LOG_TAU_BOUNDS[1]])
 
@@ -107,6 +110,8 @@ def fit_knight_free(ts: np.ndarray, dphi: np.ndarray) -> dict:
     bound with tau large is the hyperbolic limit A·k·t*/(1 + k·t*), k = B/tau), and A does
     not count as identified. The residuals of phi(N) are serially correlated, so these
     intervals are a lower bound on the true uncertainty (docs/dem.md compares seeds)."""
+    from scipy.optimize import least_squares  # scipy loads only when a run is fitted
+
     from scipy.special import stdtrit  # Student t quantile (scipy.stats is slow to import)
 
     ts, dphi = np.asarray(ts, float), np.asarray(dphi, float)

@@ -59,11 +59,34 @@ def font_faces() -> list[dict]:
             for (w, s), name in _FONT_FILES.items()]
 
 
+def _import_weasyprint() -> None:
+    """Import WeasyPrint, skipping the library search that costs a third of its import.
+
+    WeasyPrint loads pango, harfbuzz, fontconfig and GObject by trying several names per
+    library (``libpango-1.0-0``, ``pango-1.0``, ..., ``libpango-1.0.so.0``); cffi hands every
+    name without a dot to ``ctypes.util.find_library``, which on Linux starts ``ldconfig``,
+    ``gcc`` and ``ld`` processes for each (about 20 processes, 0.4-0.6 s here). On Linux
+    the names WeasyPrint ends with (``lib*.so.0``) are opened by the dynamic loader
+    directly, so while WeasyPrint is first imported the search answers "not found" at
+    once and the loader finds the same files. Elsewhere the import is left as it is."""
+    if "weasyprint" in sys.modules or not sys.platform.startswith("linux"):
+        return
+    import ctypes.util
+
+    search = ctypes.util.find_library
+    ctypes.util.find_library = lambda name: None
+    try:
+        import weasyprint  # noqa: F401 - the import is the point
+    finally:
+        ctypes.util.find_library = search
+
+
 def _sheet_fetcher():
     """WeasyPrint's URL fetcher for a sheet: ``data:`` URIs (plots, the checked logo) and the
     bundled fonts, nothing else. Anything else a sheet names (an SVG logo's ``http:`` or
     ``file:`` reference, a FIFO, ``/dev/zero``) is refused unread; WeasyPrint then leaves
     that image out with a warning (:func:`_pdf_from_html` reports it)."""
+    _import_weasyprint()
     from weasyprint.urls import URLFetcher, URLFetcherResponse
 
     class SheetFetcher(URLFetcher):
@@ -295,6 +318,7 @@ def warm_fonts() -> None:
 
 def _pdf_from_html(html: str, target: str | None) -> tuple[bytes | None, int]:
     global _FONT_CONFIG
+    _import_weasyprint()
     from weasyprint import HTML
     from weasyprint.text.fonts import FontConfiguration
 
