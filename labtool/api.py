@@ -966,15 +966,15 @@ class Store:
 
         return rename_specimen(self.conn, specimen, new_id)
 
-    def delete(self, target: str, *, reason: str, rice: str | None = None, gmb: bool = False) -> dict:
-        """Delete a specimen (with its Gmb), a mix without specimens (with its Rice results),
-        one Rice result of mix ``target`` (``rice``: its sample) or a specimen's Gmb (``gmb``);
+    def delete(self, target: str, *, reason: str, rice: str | None = None, gmb: bool = False,
+               sample: str | None = None) -> dict:
+        """Delete a specimen (with its Gmb), a mix without specimens or production samples
+        (with its Rice results), one Rice result of mix ``target`` (``rice``: its sample), one
+        production sample of mix ``target`` (``sample``: its id) or a specimen's Gmb (``gmb``);
         what is deleted is kept as superseded (:meth:`restore` puts it back)."""
         from labtool.store.correct import delete
 
-        if rice is not None and gmb:
-            raise InvalidInput(f"delete {target}: give rice or gmb, not both")
-        return delete(self.conn, target, reason, rice=rice, gmb=gmb)
+        return delete(self.conn, target, reason, rice=rice, gmb=gmb, sample=sample)
 
     def restore(self, record: str | None = None, *, superseded: int | None = None) -> dict:
         """Put back the newest superseded version of mix or specimen ``record``, or exactly

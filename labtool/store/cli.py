@@ -179,22 +179,26 @@ def rename(obj, specimen, new_id, as_json):
 @click.argument("target")
 @click.option("--reason", required=True, help="What was wrong (kept in the history).")
 @click.option("--rice", "rice", default=None, metavar="SAMPLE", help="Delete this Rice (Gmm) result of mix TARGET.")
+@click.option("--sample", "sample", default=None, metavar="SAMPLE",
+              help="Delete this production sample (binder content, gradation) of mix TARGET.")
 @click.option("--gmb", is_flag=True, help="Delete the Gmb result of specimen TARGET (the specimen stays).")
 @click.option("--json", "as_json", is_flag=True)
 @click.pass_obj
-def delete(obj, target, reason, rice, gmb, as_json):
-    """Delete a specimen (with its Gmb), a mix without specimens (with its Rice results), one
-    Rice result (--rice SAMPLE) or a specimen's Gmb (--gmb). What is deleted is kept:
-    'labtool restore --superseded N' puts it back.
+def delete(obj, target, reason, rice, sample, gmb, as_json):
+    """Delete a specimen (with its Gmb), a mix without specimens or production samples (with
+    its Rice results), one Rice result (--rice SAMPLE), one production sample (--sample
+    SAMPLE) or a specimen's Gmb (--gmb). What is deleted is kept: 'labtool restore
+    --superseded N' puts it back.
 
     \b
     Example:
       labtool delete 3N50-9 --reason "compacted from the wrong bag"
       labtool delete 3N50 --rice 2 --reason "bowl not de-aired"
+      labtool delete PLANT-9.5 --sample P-04 --reason "sample split mislabelled"
     """
-    if rice is not None and gmb:
-        raise click.UsageError("give --rice or --gmb, not both")
-    result = obj.store.delete(target, reason=reason, rice=rice, gmb=gmb)
+    if sum((rice is not None, sample is not None, gmb)) > 1:
+        raise click.UsageError("give one of --rice, --sample or --gmb")
+    result = obj.store.delete(target, reason=reason, rice=rice, gmb=gmb, sample=sample)
     if as_json:
         echo_json(result)
         return

@@ -128,12 +128,15 @@ def rename_specimen(conn: sqlite3.Connection, specimen: str, new_id: str, *, com
 
 
 def delete(conn: sqlite3.Connection, target: str, reason: str | None, *, rice: str | None = None, gmb: bool = False,
-           command: str | None = None) -> dict:
-    """Delete a specimen (with its Gmb), a mix without specimens (with its Rice results), one
-    Rice result of a mix (``rice``: its sample) or a specimen's Gmb result (``gmb``). Every
+           sample: str | None = None, command: str | None = None) -> dict:
+    """Delete a specimen (with its Gmb), a mix without specimens or production samples (with
+    its Rice results), one Rice result of a mix (``rice``: its sample), one production sample
+    of a mix (``sample``: its id, with its sieves) or a specimen's Gmb result (``gmb``). Every
     removed record is kept in ``superseded``; returns what was deleted and where it is kept."""
     command = command or audit.current_command()
-    kinds = ("mix",) if rice is not None else ("specimen",) if gmb else ("specimen", "mix")
+    if sum((rice is not None, sample is not None, gmb)) > 1:
+        raise InvalidInput(f"delete {target}: give one of rice, sample or gmb")
+    kinds = ("mix",) if rice is not None or sample is not None else ("specimen",) if gmb else ("specimen", "mix")
     kind, key = resolve(conn, target, kinds)
     why = _reason(reason, f"delete {key}")
     details = {"reason": why}
@@ -144,6 +147,14 @@ def delete(conn: sqlite3.Connection, target: str, reason: str | None, *, rice: s
                 samples = ", ".join(r[0] for r in conn.execute("SELECT sample FROM gmm_results WHERE mix_id = ?", (key,)))
                 raise NotFound(f"mix {key} has no Rice result '{rice}'; expected one of: {samples or 'none'}")
             kept = [_remove_row(conn, "gmm", f"{key} / {rice}", row, command, details, f"delete Rice {key} / {rice}")]
+        elif sample is not None:
+            row = conn.execute("SELECT * FROM production_samples WHERE mix_id = ? AND sample = ?", (key, sample)).fetchone()
+            if row is None:
+                samples = ", ".join(r[0] for r in conn.execute(
+                    "SELECT sample FROM production_samples WHERE mix_id = ? ORDER BY sample", (key,)))
+                raise NotFound(f"mix {key} has no production sample '{sample}'; expected one of: {samples or 'none'}")
+            kept = [_remove_row(conn, "sample", f"{key} / {sample}", row, command, details,
+                                f"delete production sample {key} / {sample}")]
         elif gmb:
             row = conn.execute("SELECT * FROM gmb_results WHERE specimen_id = ?", (key,)).fetchone()
             if row is None:
@@ -158,12 +169,17 @@ def delete(conn: sqlite3.Connection, target: str, reason: str | None, *, rice: s
             if count:
                 raise InvalidInput(f"mix {key} has {count} specimen{'s' if count > 1 else ''}; expected a mix without "
                                    "specimens (delete or rename its specimens first)")
+            count = conn.execute("SELECT count(*) FROM production_samples WHERE mix_id = ?", (key,)).fetchone()[0]
+            if count:
+                raise InvalidInput(f"mix {key} has {count} production sample{'s' if count > 1 else ''}; expected a mix "
+                                   "without production samples (delete them first: --sample ID)")
             kept = [_remove_row(conn, "gmm", f"{key} / {r['sample']}", r, command, details, f"delete mix {key}")
                     for r in conn.execute("SELECT * FROM gmm_results WHERE mix_id = ?", (key,)).fetchall()]
             row = conn.execute("SELECT * FROM mixes WHERE id = ?", (key,)).fetchone()
             kept.append(_remove_row(conn, "mix", key, row, command, details, f"delete mix {key}"))
-    entity = "gmm" if rice is not None else "gmb" if gmb else kind
-    return {"deleted": entity, "id": f"{key} / {rice}" if rice is not None else key, "reason": why, "superseded_ids": kept}
+    entity = "gmm" if rice is not None else "sample" if sample is not None else "gmb" if gmb else kind
+    part = rice if rice is not None else sample
+    return {"deleted": entity, "id": f"{key} / {part}" if part is not None else key, "reason": why, "superseded_ids": kept}
 
 
 def _remove_row(conn, entity: str, key: str, row: sqlite3.Row, command: str, details: dict, label: str) -> int:
@@ -174,6 +190,7 @@ def _remove_row(conn, entity: str, key: str, row: sqlite3.Row, command: str, det
     audit.record(conn, "delete", entity, key, import_id=entry, command=command, replaced={"superseded_id": sup},
                  details=details)
     table, where = {"mix": ("mixes", "id = ?"), "gmm": ("gmm_results", "mix_id = ? AND sample = ?"),
+                    "sample": ("production_samples", "mix_id = ? AND sample = ?"),  # its sieves cascade
                     "gmb": ("gmb_results", "specimen_id = ?")}[entity]
-    conn.execute(f"DELETE FROM {table} WHERE {where}", tuple(key.split(" / ", 1)) if entity == "gmm" else (key,))
+    conn.execute(f"DELETE FROM {table} WHERE {where}", tuple(key.split(" / ", 1)) if entity in ("gmm", "sample") else (key,))
     return sup
