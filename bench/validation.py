@@ -86,21 +86,33 @@ def kytc_workbook(folder: Path) -> Path:
     return path
 
 
-def load_corpus(folder: Path):
-    """(specimens, options): the 9 FHWA logs and 14 KYTC design summaries, prepared."""
+def corpus_store(folder: Path) -> Path:
+    """A new store in ``folder`` holding the 9 FHWA logs and the 14 KYTC design summaries; its path."""
     import labtool
-    from labtool.store.db import connect
 
     db = folder / "validation.db"
     store = labtool.open(db, create=True)
     store.import_files([str(DATA / "fhwa-pitc" / "Data.xlsx"), str(kytc_workbook(folder))])
     store.close()
-    options = ModelOptions()
+    return db
+
+
+def corpus_specimens(db: Path, options: ModelOptions, *, say_skipped: bool = True) -> list:
+    """The store's specimens prepared under ``options`` (Eq. 7's A, B, tau enter the
+    preparation); the ones left out are printed unless ``say_skipped`` is False."""
+    from labtool.store.db import connect
+
     with connect(db) as conn:
         specimens, skipped = load_specimens(conn, options)
-    for sid, why in skipped:
+    for sid, why in skipped if say_skipped else ():
         print(f"  left out: {sid}: {why}")
-    return specimens, options
+    return specimens
+
+
+def load_corpus(folder: Path):
+    """(specimens, options): the 9 FHWA logs and 14 KYTC design summaries, prepared."""
+    options = ModelOptions()
+    return corpus_specimens(corpus_store(folder), options), options
 
 
 def source(s) -> str:
