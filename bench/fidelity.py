@@ -51,6 +51,7 @@ from labtool.dem.eq7 import POOL_WITH_DEM, eq7_from_run  # noqa: E402
 from labtool.dem.store import import_run_files, load_run  # noqa: E402
 from labtool.model import (DEFAULT_PHI0, ModelInputError, ModelOptions, parse_option_assignments,  # noqa: E402
                            predict_curve)
+from labtool.model.params import option_assignments  # noqa: E402
 from labtool.store.db import connect  # noqa: E402
 from labtool.store.imports import import_files  # noqa: E402
 from labtool.store.queries import load_curves, load_mix, mix_ids  # noqa: E402
@@ -108,19 +109,15 @@ def ladder(conn, dem_run: str, dem_options: list[str]) -> list[dict]:
             opts = ModelOptions().with_overrides(vp_method=method)
             for calibrated in (False, True):
                 errs, costs = [], []
+                o = parse_option_assignments(extra, base=opts) if extra else opts
                 for mix, n, pct, phi0 in items:
-                    version = None
-                    if calibrated:
-                        version = CAL["dem" if key == "e" else "paper"]
-                    mp = predict_mix(conn, mix.id, n.tolist(), phi0=phi0, overrides=[f"vp_method={method}", *extra],
-                                     calibration_version=version) if calibrated or key == "e" else None
-                    if mp is None:
-                        pred = predict_curve(mix, n.tolist(), opts, phi0=phi0, phi0_source="specimen")
+                    if calibrated:  # a named version: without one predict_mix takes the active calibration
+                        pred = predict_mix(conn, mix.id, n.tolist(), phi0=phi0, overrides=[f"vp_method={method}", *extra],
+                                           calibration_version=CAL["dem" if key == "e" else "paper"]).prediction
                     else:
-                        pred = mp.prediction
+                        pred = predict_curve(mix, n.tolist(), o, phi0=phi0, phi0_source="specimen")
                     errs.append(rmse(pred.pct_gmm, pct))
                     if not calibrated:
-                        o = parse_option_assignments(extra, base=opts) if extra else opts
                         _, cost = timed(lambda: predict_curve(mix, n.tolist(), o, phi0=phi0, phi0_source="specimen"),
                                         repeat=3)
                         costs.append(cost)
@@ -453,7 +450,8 @@ def in_sample(a) -> None:
         conn = connect(Path(tmp) / "bench.db")
         import_files(conn, list(SETS.values()))
         import_run_files(conn, sorted(a.sweep.glob("*.json")))
-        dem_options, source = eq7_from_run(conn, a.dem_run)
+        eq7, source = eq7_from_run(conn, a.dem_run)
+        dem_options = option_assignments(eq7)
         CAL["paper"] = calibrate(conn).calibration.version
         CAL["dem"] = calibrate(conn, pooled=(), overrides=dem_options, eq7_source=source).calibration.version
         rows = ladder(conn, a.dem_run, dem_options)
