@@ -21,9 +21,13 @@ design levels (Nini 7 / Ndes 65 / Nmax 105), FHWA at every logged gyration N = 1
 Cost per rung: the DEM run's LAMMPS CPU s (its run file), the calibration (fit and held-out
 band on all 17 mixes, as `labtool calibrate` does) and one `predict_curve`.
 
---in-sample prints, instead, the earlier in-sample ladder: rungs (a)-(e) on the paper's synthetic mixes
-and the FHWA curves, each fitted on the curves it is scored on, and the mould sweep's DEM
-cost per gyration (--live-dem adds three live 300-grain LAMMPS runs).
+The log form's leave-one-mix-out band is not computed (its calibration is 7-16 times slower;
+the band needs 16 more calibrations in each fold); its FHWA -> KYTC band is. About 4 minutes
+per DEM run on the shared machine.
+
+--in-sample prints, instead, the earlier in-sample ladder: rungs (a)-(e) on the paper's
+synthetic mixes and the FHWA curves, each fitted on the curves it is scored on, and the
+mould sweep's DEM cost per gyration (--live-dem adds three live 300-grain LAMMPS runs).
 
 Run: nice .venv/bin/python bench/fidelity.py [--dem RUN.json ...]
      nice .venv/bin/python bench/fidelity.py --in-sample [--dem-run NAME] [--live-dem]
