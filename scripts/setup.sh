@@ -2,14 +2,17 @@
 # Set up everything labtool needs on a fresh Debian machine: the system libraries WeasyPrint
 # loads (pango, harfbuzz), the sqlite3 shell, a virtual environment in .venv, and the package
 # with its pinned dependencies (constraints.txt), the test tools and the browse extra
-# (Datasette, for 'labtool browse'). Safe to run again: it skips what is already there.
+# (Datasette, for 'labtool browse'), and PostgreSQL's server for a store on a server. Safe to
+# run again: it skips what is already there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # g++ compiles the small LAMMPS plugin that moves the gyratory mould (labtool/dem/plugin/);
 # gcc and libc6-dev build the fault-injection shim the tests load with LD_PRELOAD (tests/shims);
-# sqlite3 is the shell that queries the store's views from the command line.
-DEBIAN_PACKAGES=(libpango-1.0-0 libpangoft2-1.0-0 libharfbuzz-subset0 fontconfig g++ gcc libc6-dev sqlite3)
+# sqlite3 is the shell that queries the store's views from the command line; postgresql is the
+# server of a store on PostgreSQL (docs/store.md), which the tests start in a temporary folder
+# (scripts/pg_server.sh).
+DEBIAN_PACKAGES=(libpango-1.0-0 libpangoft2-1.0-0 libharfbuzz-subset0 fontconfig g++ gcc libc6-dev sqlite3 postgresql)
 missing=()
 for pkg in "${DEBIAN_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
