@@ -93,14 +93,14 @@ def record(conn: sqlite3.Connection, action: str, entity: str, entity_id: str | 
     entity_id = str(entity_id)
     if mix_id is None:
         mix_id = _mix_of(conn, entity, entity_id)
-    from labtool.store.db import utils_db
-
     row = {"at": utc_now(), "os_user": os_user(), "command": command or current_command(), "tool_version": __version__,
            "action": action, "entity": entity, "entity_id": entity_id, "mix_id": mix_id, "import_id": import_id,
            "file_sha256": file_sha256,
            "replaced": None if replaced is None else json.dumps(replaced, default=str, sort_keys=True),
            "details": json.dumps(details or {}, default=str, sort_keys=True)}
-    return utils_db(conn)["audit_log"].insert(row).last_rowid
+    cursor = conn.execute(f"INSERT INTO audit_log ({', '.join(row)}) VALUES ({', '.join('?' * len(row))})",
+                          tuple(row.values()))
+    return int(cursor.lastrowid)  # type: ignore[arg-type]
 
 
 def _mix_of(conn: sqlite3.Connection, entity: str, entity_id: str) -> str | None:

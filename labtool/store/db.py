@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from labtool.errors import Problem, StoreError
+from labtool.store.engine import is_server_url
 
 SCHEMA_PACKAGE = "labtool.schemas"
 DEFAULT_DB_PATH = "labtool.db"
@@ -95,13 +96,18 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True, c
     Parameters
     ----------
     db_path : str or path-like, optional
-        The store file (default ``$LABTOOL_DB``, else ``./labtool.db``).
+        The store file (default ``$LABTOOL_DB``, else ``./labtool.db``), or a PostgreSQL URL
+        (``postgresql://user@host/dbname``: labtool.store.engine).
     migrate : bool
         Apply the schema migrations the store lacks.
     create : bool
         Make a new store when the file does not exist; when false, a missing file is a
         StoreError (a mistyped path is not quietly made into an empty store).
     """
+    if is_server_url(db_path if db_path is not None else os.environ.get("LABTOOL_DB")):
+        from labtool.store.engine import connect_pg
+
+        return connect_pg(str(db_path or os.environ["LABTOOL_DB"]), migrate=migrate, create=create)  # type: ignore[return-value]
     path = resolve_db_path(db_path)
     if not create and not path.exists():
         raise StoreError([Problem(str(path), f"no labtool store here; {MISSING_STORE_HINT}")])
@@ -261,7 +267,7 @@ def rollback_quietly(conn: sqlite3.Connection) -> None:
     if conn.in_transaction:
         try:
             conn.execute("ROLLBACK")
-        except sqlite3.Error:
+        except Exception:  # sqlite3.Error, or the server's connection already gone
             pass
 
 
