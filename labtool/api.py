@@ -428,9 +428,9 @@ def open_store(path: str | os.PathLike | None = None, *, create: bool = False) -
         No store at ``path`` (and ``create`` is false), a folder, an unreadable file or a
         store newer than this labtool.
     """
-    from labtool.store.db import connect, resolve_db_path
+    from labtool.store.db import connect, resolve_db_target
 
-    resolved = resolve_db_path(path)
+    resolved = resolve_db_target(path)
     return Store(connect(resolved, create=create), resolved)
 
 
@@ -443,11 +443,17 @@ class Store:
     """
 
     def __init__(self, conn: sqlite3.Connection, path: PathLike) -> None:
+        from labtool.store.engine import is_server_url, mask_url
+
         self.conn = conn
-        self.path = Path(path)
+        self.url = str(path) if is_server_url(path) else None
+        """The PostgreSQL URL of a store on a server (None: an SQLite file)."""
+        self.path = Path(mask_url(str(path))) if self.url else Path(path)
 
     def __repr__(self) -> str:
-        return f"labtool.Store({str(self.path)!r})"
+        from labtool.store.engine import mask_url
+
+        return f"labtool.Store({mask_url(self.url) if self.url else str(self.path)!r})"
 
     @overload
     def _id(self, text: str, *kinds: str) -> str: ...

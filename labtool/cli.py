@@ -25,6 +25,7 @@ from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
 from labtool.frames import records
 from labtool.output import echo_csv, echo_json
 from labtool.store.db import resolve_db_path
+from labtool.store.engine import is_server_url, mask_url
 
 if TYPE_CHECKING:
     from labtool.api import Store
@@ -47,7 +48,7 @@ class Context:
         self.all_problems = False
 
     def store_exists(self) -> bool:
-        return self._store is not None or resolve_db_path(self.db).exists()
+        return self._store is not None or is_server_url(self.db) or resolve_db_path(self.db).exists()
 
     @property
     def store(self):
@@ -100,6 +101,7 @@ LAZY_COMMANDS = {
     "dem": ("labtool.dem.cli", "dem_group"),
     "browse": ("labtool.store.cli", "browse"),
     "qc": ("labtool.qc.cli", "qc_cmd"),
+    "server": ("labtool.store.cli", "server_group"),
 }
 
 
@@ -127,7 +129,7 @@ class LabtoolGroup(click.Group):
             return super().invoke(ctx)
         except LabtoolError as exc:
             for line in exc.lines(None if getattr(ctx.obj, "all_problems", False) else MAX_PROBLEMS):
-                click.echo(line, err=True)
+                click.echo(mask_url(line), err=True)
             ctx.exit(1)
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
@@ -137,7 +139,8 @@ class LabtoolGroup(click.Group):
         except Exception as exc:  # noqa: BLE001 - the user gets one line, not a traceback
             if os.environ.get("LABTOOL_DEBUG"):
                 traceback.print_exc()
-            click.echo(f"labtool: internal error: {type(exc).__name__}: {exc} (set LABTOOL_DEBUG=1 for details)", err=True)
+            click.echo(mask_url(f"labtool: internal error: {type(exc).__name__}: {exc} (set LABTOOL_DEBUG=1 for details)"),
+                       err=True)
             ctx.exit(1)
 
 

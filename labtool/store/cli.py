@@ -275,3 +275,31 @@ def register(group: click.Group) -> None:
     for command in COMMANDS:
         if command.name not in group.commands:
             group.add_command(command)
+
+
+@click.group("server")
+def server_group():
+    """A store on a PostgreSQL server (docs/store.md, "Engines")."""
+
+
+@server_group.command("init")
+@click.argument("url")
+def server_init(url):
+    """Create the schema and the roles technician, engineer and admin in the database at URL.
+
+    Run it as a user who may create roles and owns the database (the server's superuser).
+    Then give each lab user a login in one role, e.g. in psql:
+    CREATE ROLE ana LOGIN PASSWORD '...' IN ROLE technician;
+
+    \b
+    Example:
+      labtool server init postgresql://postgres@dbhost/lab
+    """
+    from labtool.store.engine import is_server_url
+    from labtool.store.roles import init_server
+
+    if not is_server_url(url):
+        raise click.UsageError("URL must be a PostgreSQL URL (postgresql://user@host/dbname)")
+    done = init_server(url)
+    click.echo(f"{done['store']}: labtool schema version {done['schema_version']}; roles "
+               f"{', '.join(done['roles'])} (each also holds the rights of the one before)")

@@ -86,6 +86,12 @@ def resolve_db_path(db_path: str | os.PathLike | None) -> Path:
     return Path(db_path or os.environ.get("LABTOOL_DB") or DEFAULT_DB_PATH)
 
 
+def resolve_db_target(db_path: str | os.PathLike | None) -> Path | str:
+    """As :func:`resolve_db_path`, but a PostgreSQL URL (given or in ``$LABTOOL_DB``) stays text."""
+    target = db_path if db_path is not None else os.environ.get("LABTOOL_DB")
+    return str(target) if is_server_url(target) else resolve_db_path(db_path)
+
+
 MISSING_STORE_HINT = ("expected an existing store (check --db or LABTOOL_DB, or create one with 'labtool import' "
                       "or labtool.open(path, create=True))")
 

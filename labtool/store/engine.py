@@ -278,6 +278,12 @@ def schema_version(conn: PgConnection) -> int | None:
     return int(conn.execute(f"SELECT coalesce(max(version), 0) FROM {VERSION_TABLE}").fetchone()[0])
 
 
+def _may_act_as_admin(conn: PgConnection) -> bool:
+    """The server has labtool's roles and the user may act as ``admin``."""
+    row = conn.execute("SELECT pg_has_role(current_user, oid, 'MEMBER') FROM pg_roles WHERE rolname = 'admin'").fetchone()
+    return bool(row and row[0])
+
+
 def _refuse_foreign(conn: PgConnection) -> None:
     from labtool.store.db import LABTOOL_TABLES
 
@@ -301,9 +307,12 @@ def migrate_pg(conn: PgConnection, *, upto: int | None = None) -> int:
     if current > len(files):
         raise StoreError([Problem(conn.shown, f"store schema version {current} is newer than this labtool knows "
                                   f"({len(files)}); expected a store made by this or an older version (upgrade labtool)")])
+    as_admin = _may_act_as_admin(conn)
     for version, sql_file in files[current:]:
         try:
             conn.execute("BEGIN IMMEDIATE")
+            if as_admin:  # the role admin owns the schema's objects (labtool.store.roles)
+                conn.execute("SET LOCAL ROLE admin")
             conn.execute(f"CREATE TABLE IF NOT EXISTS {VERSION_TABLE} (version bigint PRIMARY KEY, "
                          "file text NOT NULL, applied_at text NOT NULL)")
             before = schema_version(conn) or 0
@@ -319,6 +328,11 @@ def migrate_pg(conn: PgConnection, *, upto: int | None = None) -> int:
                 audit.record(conn, "migrate", "store", "schema",  # type: ignore[arg-type]
                              details={"from_version": before, "to_version": version,
                                       "file": f"{PG_SCHEMA_FOLDER}/{sql_file.name}"})
+            if as_admin:  # a new table gets its rights in the same transaction
+                from labtool.store.roles import grant_statements, public_tables
+
+                for statement in grant_statements(public_tables(conn)):
+                    conn.execute(statement)
             conn.execute("COMMIT")
         except StoreError:
             rollback_quietly(conn)  # type: ignore[arg-type]

@@ -51,21 +51,20 @@ ACTION_RIGHTS = {"calibrate": "calibrate", "activate": "activate a calibration",
                  "migrate": "migrate the schema"}
 
 
-def grant_statements() -> list[str]:
-    """The SQL that makes the roles' rights on the current schema (run again after a migration:
-    every statement can be repeated)."""
-    sql = []
-    for low, high in zip(ROLES, ROLES[1:]):
-        sql.append(f"GRANT {low} TO {high}")
-    sql += ["GRANT USAGE ON SCHEMA public TO technician",
+def grant_statements(tables: set[str]) -> list[str]:
+    """The SQL that makes the roles' rights on the schema holding ``tables`` (run again after a
+    migration: every statement can be repeated)."""
+    sql = ["GRANT USAGE ON SCHEMA public TO technician",
             "GRANT SELECT ON ALL TABLES IN SCHEMA public TO technician",
             "GRANT USAGE ON ALL SEQUENCES IN SCHEMA public TO technician",
-            "GRANT CREATE ON SCHEMA public TO admin",
             "GRANT ALL ON ALL TABLES IN SCHEMA public TO admin",
             "GRANT ALL ON ALL SEQUENCES IN SCHEMA public TO admin"]
-    for _what, role, tables, privileges in RIGHTS:
-        for table in tables:
-            sql.append(f"GRANT {privileges} ON {table} TO {role}")
+    for _what, role, rights_tables, privileges in RIGHTS:
+        for table in rights_tables:
+            if table in tables:
+                sql.append(f"GRANT {privileges} ON {table} TO {role}")
+    if "audit_log" not in tables:
+        return sql
     sql.append("ALTER TABLE audit_log ENABLE ROW LEVEL SECURITY")
     sql.append("DROP POLICY IF EXISTS audit_read ON audit_log")
     sql.append("CREATE POLICY audit_read ON audit_log FOR SELECT TO technician USING (true)")
@@ -74,6 +73,11 @@ def grant_statements() -> list[str]:
         allowed = "true" if actions is None else "action IN (" + ", ".join(f"'{a}'" for a in actions) + ")"
         sql.append(f"CREATE POLICY audit_{role} ON audit_log FOR INSERT TO {role} WITH CHECK ({allowed})")
     return sql
+
+
+def public_tables(conn) -> set[str]:
+    """The tables of the store's schema."""
+    return {r[0] for r in conn.execute("SELECT tablename FROM pg_tables WHERE schemaname = 'public'")}
 
 
 def create_role_statements() -> list[str]:
@@ -122,3 +126,40 @@ def right_refused(message: str, sql: str, params) -> tuple[str, str]:
     if table == "labtool_schema_version" or "schema" in message:
         return "migrate the schema", "admin"
     return f"change {table or 'the store'}", "admin"
+
+
+def membership_statements() -> list[str]:
+    """Each role a member of the one below it (technician < engineer < admin)."""
+    return [f"GRANT {low} TO {high}" for low, high in zip(ROLES, ROLES[1:])]
+
+
+def init_server(url: str) -> dict:
+    """``labtool server init URL``: make the three roles (if the server has none of those names),
+    bring the database's labtool schema up to date with ``admin`` owning every object, and grant
+    each role its rights. Run as a user who may create roles and owns the database (the server's
+    superuser, typically); repeating it changes nothing that is already right.
+
+    Returns ``{"store": masked URL, "schema_version": N, "roles": [...]}``."""
+    from labtool.store.engine import PgConnection, connect_pg, migrate_pg, schema_version
+
+    conn: PgConnection = connect_pg(url, migrate=False, create=True)
+    try:
+        for statement in create_role_statements() + membership_statements():
+            conn.execute(statement)
+        conn.execute("GRANT CREATE ON SCHEMA public TO admin")
+        migrate_pg(conn)  # under SET LOCAL ROLE admin: admin owns what it creates
+        conn.execute("BEGIN IMMEDIATE")
+        for kind, name in conn.execute(
+                "SELECT CASE c.relkind WHEN 'v' THEN 'VIEW' WHEN 'S' THEN 'SEQUENCE' ELSE 'TABLE' END, c.relname "
+                "FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace WHERE n.nspname = 'public' "
+                "AND c.relkind IN ('r', 'v') AND pg_get_userbyid(c.relowner) <> 'admin'").fetchall():
+            conn.execute(f'ALTER {kind} "{name}" OWNER TO admin')  # a store made before the roles
+        for statement in grant_statements(public_tables(conn)):
+            conn.execute(statement)
+        conn.execute("COMMIT")
+        return {"store": conn.shown, "schema_version": schema_version(conn), "roles": list(ROLES)}
+    finally:
+        from labtool.store.db import rollback_quietly
+
+        rollback_quietly(conn)  # type: ignore[arg-type]
+        conn.close()
