@@ -18,6 +18,7 @@ import numpy as np
 
 import labtool
 from labtool.errors import InvalidInput
+from labtool.store.audit import current_command
 from labtool.model import ModelOptions, parse_option_assignments
 
 from .data import SpecimenData, inputs_hash, load_specimens
@@ -476,7 +477,7 @@ def fit_calibration(specimens: list[SpecimenData], options: ModelOptions, settin
         parameters=fit.globals_, correlations=corr, tau_rp_curve=tau_curve,
         phi0_relation=phi0_rel, specimens=tuple(spec_fits), diagnostics=tuple(diagnostics),
         libraries=libraries(), summary=summary, tool_version=labtool.__version__,
-        command=" ".join(["labtool", *sys.argv[1:]]) if sys.argv else "labtool calibrate")
+        command=current_command() if sys.argv else "labtool calibrate")
 
 
 def domain_of(specimens) -> dict:
@@ -608,7 +609,7 @@ def _terminal_calibration(specimens, options, settings, *, skipped=(), other_inp
         parameters=params, correlations=corr, tau_rp_curve=tau_curve,
         phi0_relation=phi0_rel, specimens=tuple(spec_fits), diagnostics=tuple(diagnostics),
         libraries=libraries(), summary=summary, tool_version=labtool.__version__,
-        command=" ".join(["labtool", *sys.argv[1:]]) if sys.argv else "labtool calibrate")
+        command=current_command() if sys.argv else "labtool calibrate")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ sign-off stays on record, and the sheet prints the latest one of each role with 
 
 from __future__ import annotations
 
+import json
+
 import sqlite3
 
 from labtool.errors import LabtoolError, NotFound
@@ -40,6 +42,7 @@ def approve(conn: sqlite3.Connection, mix_id: str, by: str, role: str = "approve
 def sign_offs(conn: sqlite3.Connection, mix_id: str) -> dict:
     """The latest sign-off of each role for a mix: ``{role: {"by", "date"}}`` (date YYYY-MM-DD,
     UTC); a role nobody has signed is absent."""
-    rows = conn.execute("SELECT at, json_extract(details, '$.role'), json_extract(details, '$.by') FROM audit_log "
-                        "WHERE action = 'approve' AND entity = 'mix' AND entity_id = ? ORDER BY id", (mix_id,))
-    return {role: {"by": by, "date": at[:10]} for at, role, by in rows if role in ROLES}
+    rows = conn.execute("SELECT at, details FROM audit_log WHERE action = 'approve' AND entity = 'mix' "
+                        "AND entity_id = ? ORDER BY id", (mix_id,))
+    signed = [(at, json.loads(details)) for at, details in rows]
+    return {d.get("role"): {"by": d.get("by"), "date": at[:10]} for at, d in signed if d.get("role") in ROLES}

@@ -56,13 +56,16 @@ def os_user() -> str:
 
 
 def current_command() -> str:
-    """The command line of this process as the audit trail records it ("labtool import run.xlsx").
+    """The command line of this process as the audit trail records it ("labtool import run.xlsx"),
+    any URL's password masked.
 
     Returns
     -------
     str
     """
-    return " ".join(["labtool"] + sys.argv[1:])
+    from labtool.store.engine import mask_url
+
+    return mask_url(" ".join(["labtool"] + sys.argv[1:]))  # a store's URL is recorded without its password
 
 
 def utc_now() -> str:
@@ -130,9 +133,12 @@ def history(conn: sqlite3.Connection, target: str | None = None) -> list[dict]:
     args: tuple = ()
     if target is not None:
         # ... and the records that left the mix (a specimen moved to another one)
+        from labtool.store.engine import json_text
+
         sql += (" WHERE entity_id = ? OR mix_id = ? OR (entity = 'gmm' AND entity_id LIKE ? ESCAPE '\\')"
-                " OR EXISTS (SELECT 1 FROM superseded s WHERE s.id = json_extract(audit_log.replaced, '$.superseded_id')"
-                " AND json_extract(s.snapshot, '$.row.mix_id') = ?)")
+                " OR EXISTS (SELECT 1 FROM superseded s WHERE s.id = "
+                f"CAST({json_text(conn, 'audit_log.replaced', 'superseded_id')} AS INTEGER)"
+                f" AND {json_text(conn, 's.snapshot', 'row', 'mix_id')} = ?)")
         like = target.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + " / %"
         args = (target, target, like, target)
     rows = conn.execute(sql + " ORDER BY id", args).fetchall()
@@ -194,7 +200,9 @@ def changes_after(conn: sqlite3.Connection, entity: str, entity_id: str, superse
 
 
 def _has_audit(conn: sqlite3.Connection) -> bool:
-    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'audit_log'").fetchone() is not None
+    from labtool.store.db import has_table
+
+    return has_table(conn, "audit_log")
 
 
 def _db_name(conn: sqlite3.Connection) -> str:

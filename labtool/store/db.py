@@ -170,13 +170,20 @@ def utils_db(conn: sqlite3.Connection):
     view and trigger introspection. Writes run inside labtool's open transaction (sqlite-utils
     nests them in a SAVEPOINT when a transaction is open, so nothing commits early); recursive
     triggers stay off, as labtool's triggers are written for."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":  # the same inserts and upserts (labtool.store.engine)
+        from labtool.store.engine import PgWriter
+
+        return PgWriter(conn)  # type: ignore[arg-type]
     import sqlite_utils
 
     return sqlite_utils.Database(conn, recursive_triggers=False)
 
 
 def db_file(conn: sqlite3.Connection) -> str:
-    """The file of the connection's main database ('' for an in-memory store)."""
+    """The file of the connection's main database ('' for an in-memory store); a store on a
+    server: its URL, the password masked."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":
+        return conn.shown  # type: ignore[attr-defined]
     try:
         for row in conn.execute("PRAGMA database_list"):
             if row[1] == "main":
@@ -323,8 +330,14 @@ def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store", *, upto
     return len(files)
 
 
-def _has_table(conn: sqlite3.Connection, name: str) -> bool:
+def has_table(conn: sqlite3.Connection, name: str) -> bool:
+    """Whether the store holds table ``name`` (either engine)."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":
+        return conn.execute("SELECT to_regclass(?) IS NOT NULL", (name,)).fetchone()[0] is True
     return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
+
+
+_has_table = has_table
 
 
 def split_sql(script: str) -> list[str]:

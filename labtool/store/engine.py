@@ -55,6 +55,14 @@ def mask_url(text: str) -> str:
     return _PASSWORD_PARAM.sub(r"\1***", _PASSWORD_IN_URL.sub(r"\1***\3", str(text)))
 
 
+def json_text(conn, column: str, *keys: str) -> str:
+    """SQL for the value at ``keys`` in the JSON text ``column``, per engine (SQLite's
+    ``json_extract``; PostgreSQL's ``#>>``, which gives text: cast it where a number is meant)."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":
+        return f"({column}::json #>> '{{{','.join(keys)}}}')"
+    return f"json_extract({column}, '$.{'.'.join(keys)}')"
+
+
 # ------------------------------------------------------------------------------ schema files
 
 def pg_schema_files():
@@ -151,6 +159,9 @@ class PgCursor:
     def fetchall(self) -> list:
         return self._cursor.fetchall() if self._cursor.description else []
 
+    def fetchmany(self, size: int) -> list:
+        return self._cursor.fetchmany(size) if self._cursor.description else []
+
     def __iter__(self) -> Iterator:
         return iter(self.fetchall())
 
@@ -202,8 +213,15 @@ class PgConnection:
         return PgCursor(cursor, lastrowid)
 
     def executemany(self, sql: str, rows) -> None:
-        for row in rows:
-            self.execute(sql, row)
+        """One statement for many rows, sent in one round trip (psycopg's pipeline)."""
+        import psycopg
+
+        try:
+            self.raw.cursor().executemany(translate(sql, True), [tuple(r) for r in rows])
+        except psycopg.Error as exc:
+            if _is_refusal(exc):
+                raise self.refused(exc, sql, None) from None
+            raise
 
     def close(self) -> None:
         self.raw.close()
@@ -237,6 +255,45 @@ class PgConnection:
 def _is_refusal(exc: BaseException) -> bool:
     """Row-level security's refusal (SQLSTATE 42501 is InsufficientPrivilege; a policy's is too)."""
     return getattr(getattr(exc, "diag", None), "sqlstate", None) == "42501"
+
+
+class PgTable:
+    """Inserts and upserts from dicts on one table, as the store code writes them through
+    sqlite-utils on SQLite (``insert(row).last_rowid``, ``insert_all``, ``upsert(row, pk=)``)."""
+
+    def __init__(self, conn: PgConnection, name: str) -> None:
+        self.conn, self.name = conn, name
+        self.last_rowid: int | None = None
+
+    def insert(self, row: dict) -> "PgTable":
+        cols = ", ".join(row)
+        self.last_rowid = self.conn.execute(f"INSERT INTO {self.name} ({cols}) VALUES ({', '.join('?' * len(row))})",
+                                            tuple(row.values())).lastrowid
+        return self
+
+    def insert_all(self, rows) -> "PgTable":
+        for row in rows:
+            self.insert(row)
+        return self
+
+    def upsert(self, row: dict, pk: str | tuple[str, ...] = "id") -> "PgTable":
+        keys = (pk,) if isinstance(pk, str) else tuple(pk)
+        others = [c for c in row if c not in keys]
+        sets = ", ".join(f"{c} = excluded.{c}" for c in others)
+        self.conn.execute(f"INSERT INTO {self.name} ({', '.join(row)}) VALUES ({', '.join('?' * len(row))}) "
+                          f"ON CONFLICT ({', '.join(keys)}) DO " + (f"UPDATE SET {sets}" if sets else "NOTHING"),
+                          tuple(row.values()))
+        return self
+
+
+class PgWriter:
+    """``writer[table]``: a :class:`PgTable` (what ``labtool.store.db.utils_db`` gives on PostgreSQL)."""
+
+    def __init__(self, conn: PgConnection) -> None:
+        self.conn = conn
+
+    def __getitem__(self, table: str) -> PgTable:
+        return PgTable(self.conn, table)
 
 
 # ------------------------------------------------------------------------------ connect and migrate
@@ -279,8 +336,10 @@ def schema_version(conn: PgConnection) -> int | None:
 
 
 def _may_act_as_admin(conn: PgConnection) -> bool:
-    """The server has labtool's roles and the user may act as ``admin``."""
-    row = conn.execute("SELECT pg_has_role(current_user, oid, 'MEMBER') FROM pg_roles WHERE rolname = 'admin'").fetchone()
+    """The server has labtool's roles, this database was given to them (``labtool server init``:
+    ``admin`` may create in its schema) and the user may act as ``admin``."""
+    row = conn.execute("SELECT pg_has_role(current_user, oid, 'MEMBER') AND has_schema_privilege(oid, "
+                       "current_schema(), 'CREATE') FROM pg_roles WHERE rolname = 'admin'").fetchone()
     return bool(row and row[0])
 
 

@@ -592,7 +592,7 @@ def replicate_flags(conn: sqlite3.Connection, mix_ids: list[str], gmm_d2s: float
         rows = conn.execute(
             """SELECT max(g.n) AS n_final, b.gmb, substr(s.compacted_on, 1, 10) AS day FROM specimens s
                JOIN gmb_results b ON b.specimen_id = s.id
-               JOIN gyrations g ON g.specimen_id = s.id WHERE s.mix_id = ? GROUP BY s.id""", (mix_id,)).fetchall()
+               JOIN gyrations g ON g.specimen_id = s.id WHERE s.mix_id = ? GROUP BY s.id, b.gmb, s.compacted_on""", (mix_id,)).fetchall()
         by_n: dict[tuple, list[float]] = {}
         for r in rows:
             by_n.setdefault((r["n_final"], r["day"] or ""), []).append(r["gmb"])
