@@ -1154,7 +1154,17 @@ class Store:
         ``.problems``."""
         from labtool.store.maintenance import check
 
+        self._sqlite_only("check", "compare it with a copy: 'labtool check --against FILE' after "
+                                   "'labtool backup FILE'; the server itself keeps the keys and triggers")
         return check(self.conn)
+
+    def _sqlite_only(self, what: str, instead: str) -> None:
+        """Refuse a command that only an SQLite store has, on a store on a server, in one line."""
+        if self.url:
+            from labtool.errors import Problem, StoreError
+            from labtool.store.engine import mask_url
+
+            raise StoreError([Problem(mask_url(self.url), f"'{what}' works on an SQLite store; on PostgreSQL {instead}")])
 
     def backup(self, path: str | os.PathLike, *, force: bool = False) -> dict:
         """Copy the store to ``path``: one consistent, self-contained SQLite file, checked
@@ -1168,11 +1178,24 @@ class Store:
         """
         from labtool.store.maintenance import backup
 
+        if self.url:  # a store on a server: its SQLite copy, one consistent snapshot
+            from labtool.errors import StoreError
+            from labtool.store.transfer import copy_store
+
+            if Path(path).exists():
+                raise StoreError(f"{path}: exists; expected a new file for the SQLite copy of a store on a server")
+            done = copy_store(self.url, str(path))
+            from labtool.store.db import latest_schema_version
+
+            return {"backup": str(path), "source": done["from"], "schema_version": latest_schema_version(),
+                    "rows": done["rows"]}
         return backup(self.conn, Path(path), force=force)
 
     def restore_backup(self, backup_file: str | os.PathLike) -> dict:
         """Make this store a copy of ``backup_file`` (written by :meth:`backup`); see
         :func:`restore_backup`. This connection sees the restored store afterwards."""
+        self._sqlite_only("restore-backup", "copy the backup into a new database: 'labtool --db BACKUP migrate "
+                                            "--to URL' (or restore the server's own dump with pg_restore)")
         return restore_backup(self.path, backup_file)
 
     # ---- DEM of the gyratory compactor (docs/dem.md) ------------------------------------

@@ -102,6 +102,7 @@ LAZY_COMMANDS = {
     "browse": ("labtool.store.cli", "browse"),
     "qc": ("labtool.qc.cli", "qc_cmd"),
     "server": ("labtool.store.cli", "server_group"),
+    "migrate": ("labtool.store.cli", "migrate"),
 }
 
 

@@ -68,8 +68,10 @@ def backup(obj, path, force, as_json):
 
 @click.command("check")
 @click.option("--json", "as_json", is_flag=True)
+@click.option("--against", "other", default=None, metavar="STORE",
+              help="Compare with another store (a file or a postgresql:// URL) table by table instead.")
 @click.pass_obj
-def check(obj, as_json):
+def check(obj, as_json, other):
     """Check the store: integrity, foreign keys, derived values, orphans, audit trail.
 
     Gmm, Gmb and water absorption are recomputed from the stored masses, and every mix and
@@ -79,7 +81,11 @@ def check(obj, as_json):
     Example:
       labtool check
       labtool --db backups/labtool-2026-05-01.db check --json
+      labtool check --against postgresql://dbhost/lab
     """
+    if other is not None:
+        _check_against(obj, other, as_json)
+        return
     report = obj.store.check()
     if as_json:
         echo_json(report.to_json())
@@ -303,3 +309,53 @@ def server_init(url):
     done = init_server(url)
     click.echo(f"{done['store']}: labtool schema version {done['schema_version']}; roles "
                f"{', '.join(done['roles'])} (each also holds the rights of the one before)")
+
+
+def _check_against(obj, other: str, as_json: bool) -> None:
+    """``check --against``: both stores' tables, row counts and contents (labtool.store.transfer)."""
+    from labtool.store.db import resolve_db_target
+    from labtool.store.transfer import compare_stores
+
+    tables = compare_stores(str(resolve_db_target(obj.db)), other)
+    differ = [t for t in tables if not t["same"]]
+    if as_json:
+        echo_json({"ok": not differ, "tables": tables})
+        if differ:
+            raise click.exceptions.Exit(1)
+        return
+    for t in tables:
+        a, b = t["rows"]
+        click.echo(f"{t['table']:<24} {a:>9} {b:>9}  {'same' if t['same'] else 'DIFFERENT'}")
+    if differ:
+        raise StoreError(f"{len(differ)} of {len(tables)} tables differ ({', '.join(t['table'] for t in differ)}); "
+                         "expected the same rows on both sides")
+    click.echo(f"the two stores hold the same rows in all {len(tables)} tables (audit trail without migrations)")
+
+
+@click.command("migrate")
+@click.option("--to", "to_url", default=None, metavar="URL", help="Copy the --db store into this new store.")
+@click.option("--from", "from_url", default=None, metavar="URL", help="Copy this store into the new --db store.")
+@click.pass_obj
+def migrate(obj, to_url, from_url):
+    """Copy a store, with all its records, history and calibration versions, to another engine.
+
+    --to copies the --db store (an SQLite file) into a new store on a server (after 'labtool
+    server init URL'); --from copies a store on a server into a new --db file. The target must
+    hold no data; the copy is one transaction. 'labtool check --against' compares the two.
+
+    \b
+    Example:
+      labtool --db labtool.db migrate --to postgresql://dbhost/lab
+      labtool --db copy.db migrate --from postgresql://dbhost/lab
+    """
+    from labtool.store.db import resolve_db_target
+    from labtool.store.transfer import copy_store
+
+    if (to_url is None) == (from_url is None):
+        raise click.UsageError("give one of --to URL or --from URL")
+    here = str(resolve_db_target(obj.db))
+    done = copy_store(here, to_url) if to_url is not None else copy_store(from_url, here)
+    total = sum(done["rows"].values())
+    click.echo(f"copied {total} rows of {len(done['rows'])} tables from {done['from']} to {done['to']} "
+               f"({done['rows'].get('specimens', 0)} specimens, {done['rows'].get('calibrations', 0)} calibration "
+               f"versions, {done['rows'].get('audit_log', 0)} audit rows)")
