@@ -9,6 +9,7 @@ import psycopg
 import pytest
 from click.testing import CliRunner
 
+from labtool import open as labtool_open
 from labtool.cli import cli
 from labtool.errors import StoreError
 from labtool.store import audit
@@ -113,7 +114,7 @@ def test_a_technician_may_not_calibrate_an_engineer_may_not_migrate(lab):
     with pytest.raises(StoreError, match=r"\(role technician\) may not calibrate: .*expected a user of role engineer"):
         _calibrate_as(lab["technician"])
     conn = connect(lab["engineer"])
-    with pytest.raises(StoreError, match=r"\(role engineer\) may not migrate the schema: .*role admin"):
+    with pytest.raises(StoreError, match=r"\(role engineer\) may not migrate the schema or a store: .*role admin"):
         with transaction(conn):
             audit.record(conn, "migrate", "store", "schema")
     conn.close()
@@ -140,3 +141,20 @@ def test_a_wrong_password_is_one_line_without_it(lab):
 ])
 def test_mask_url(text, shown):
     assert mask_url(text) == shown
+
+
+def test_an_admin_moves_a_store_in_and_a_technician_may_not(lab, tmp_path):
+    from conftest import FHWA
+
+    path = tmp_path / "lab.db"
+    with labtool_open(path, create=True) as store:
+        store.import_files([FHWA])
+    refused = labtool("--db", path, "migrate", "--to", lab["technician"])
+    assert refused.exit_code == 1 and len(refused.stderr.strip().splitlines()) == 1
+    assert "(role technician) may not migrate the schema or a store" in refused.stderr and "role admin" in refused.stderr
+    assert SECRET not in refused.stderr
+    done = labtool("--db", path, "migrate", "--to", lab["admin"])
+    assert done.exit_code == 0, done.output
+    assert "9 specimens" in done.output and SECRET not in done.output
+    readers = labtool("--db", lab["technician"], "specimens", "--mix", "20RAP")
+    assert readers.exit_code == 0 and "20RAP-R1" in readers.output

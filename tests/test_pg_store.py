@@ -14,6 +14,7 @@ from click.testing import CliRunner
 import labtool
 from conftest import FHWA, SAMPLE
 from labtool.cli import cli
+from labtool.errors import StoreError
 from pgserver import pg_server  # noqa: F401
 
 FILES = [FHWA, SAMPLE / "paper-3N"]
@@ -118,3 +119,19 @@ def test_the_audit_trail_records_a_url_without_its_password(monkeypatch):
 
     monkeypatch.setattr("sys.argv", ["labtool", "--db", "postgresql://ana:Secret1@dbhost/lab", "import", "run.xlsx"])
     assert current_command() == "labtool --db postgresql://ana:***@dbhost/lab import run.xlsx"
+
+
+def test_a_connection_the_server_ends_is_one_line(pg_server, tmp_path):  # noqa: F811
+    name = "k_" + uuid.uuid4().hex[:12]
+    pg_server.sql(f"CREATE DATABASE {name}")
+    try:
+        store = labtool.open(pg_server.url(name), create=True)
+        pid = store.conn.execute("SELECT pg_backend_pid()").fetchone()[0]
+        pg_server.sql(f"SELECT pg_terminate_backend({pid})")  # an administrator, or a restart, ends it
+        with pytest.raises(StoreError) as caught:
+            store.specimens()
+        (line,) = caught.value.lines()
+        assert "lost the connection to the server" in line and pg_server.password not in line
+        store.close()
+    finally:
+        pg_server.sql(f"DROP DATABASE {name} WITH (FORCE)")

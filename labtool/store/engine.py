@@ -203,6 +203,8 @@ class PgConnection:
         except psycopg.errors.InsufficientPrivilege as exc:
             raise self.refused(exc, text, params) from None
         except psycopg.Error as exc:
+            if self.raw.closed or self.raw.broken:
+                raise self.lost(exc) from None
             if _is_refusal(exc):
                 raise self.refused(exc, text, params) from None
             raise
@@ -216,11 +218,12 @@ class PgConnection:
         """One statement for many rows, sent in one round trip (psycopg's pipeline)."""
         import psycopg
 
+        batch = [tuple(r) for r in rows]
         try:
-            self.raw.cursor().executemany(translate(sql, True), [tuple(r) for r in rows])
+            self.raw.cursor().executemany(translate(sql, True), batch)
         except psycopg.Error as exc:
             if _is_refusal(exc):
-                raise self.refused(exc, sql, None) from None
+                raise self.refused(exc, sql, batch, many=True) from None
             raise
 
     def close(self) -> None:
@@ -233,8 +236,14 @@ class PgConnection:
         cursor.execute("SELECT pg_advisory_xact_lock(%s)", (WRITE_LOCK_KEY,))
         return PgCursor(cursor)
 
+    def lost(self, exc: BaseException) -> StoreError:
+        """A StoreError for a connection the server ended or a server that stopped answering."""
+        first = mask_url((str(exc).strip().splitlines() or [type(exc).__name__])[0])
+        return StoreError([Problem(self.shown, f"lost the connection to the server ({first}); expected a running "
+                                   "server (what this command had not committed was not written; run it again)")])
+
     # -- refusals by the server's roles ---------------------------------------------------
-    def refused(self, exc: BaseException, sql: str, params) -> StoreError:
+    def refused(self, exc: BaseException, sql: str, params, many: bool = False) -> StoreError:
         """A StoreError for a change the server's roles refused: who, which role, what right."""
         from labtool.store import roles
 
@@ -245,7 +254,11 @@ class PgConnection:
             held = roles.held_role(self)
         except Exception:  # the refusal is what matters; the role is only named if it can be read
             pass
-        right, needed = roles.right_refused(str(exc), sql, params)
+        if many:  # the row needing the highest role names the right
+            right, needed = max((roles.right_refused(str(exc), sql, row) for row in params or [()]),
+                                key=lambda rn: roles.ROLES.index(rn[1]))
+        else:
+            right, needed = roles.right_refused(str(exc), sql, params)
         who = f"user {user!r} ({'role ' + held if held else 'no labtool role'})"
         detail = str(exc).strip().splitlines()[0]
         return StoreError([Problem(self.shown, f"{who} may not {right}: the server refused it ({detail}); "

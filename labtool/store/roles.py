@@ -48,7 +48,7 @@ AUDIT_ACTIONS = {
 ACTION_RIGHTS = {"calibrate": "calibrate", "activate": "activate a calibration", "exclude": "exclude specimens",
                  "include": "include specimens", "approve": "approve sheets", "delete": "delete records",
                  "rename": "rename records", "restore": "restore records", "simulate": "store DEM runs",
-                 "migrate": "migrate the schema"}
+                 "migrate": "migrate the schema or a store"}
 
 
 def grant_statements(tables: set[str]) -> list[str]:
