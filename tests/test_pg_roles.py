@@ -24,7 +24,7 @@ CALIBRATION = ("INSERT INTO calibrations (version, created_at, inputs_sha256, to
 
 
 def labtool(*args: str):
-    return CliRunner().invoke(cli, list(args), catch_exceptions=False)
+    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
 
 
 @pytest.fixture
@@ -158,3 +158,32 @@ def test_an_admin_moves_a_store_in_and_a_technician_may_not(lab, tmp_path):
     assert "9 specimens" in done.output and SECRET not in done.output
     readers = labtool("--db", lab["technician"], "specimens", "--mix", "20RAP")
     assert readers.exit_code == 0 and "20RAP-R1" in readers.output
+
+
+def test_each_role_does_its_own_work_through_labtool(lab):
+    from conftest import FHWA
+
+    tech, eng = lab["technician"], lab["engineer"]
+    imported = labtool("--db", tech, "import", FHWA)
+    assert imported.exit_code == 0, imported.output
+    assert "imported (fhwa_workbook): 3 mix, 9 specimen, 3 gmm" in imported.output
+    for args, right in ((("exclude", "20RAP-R1", "--reason", "cracked"), "exclude or include specimens"),
+                        (("approve", "20RAP", "--by", "A. Tech"), "approve sheets"),
+                        (("delete", "20RAP-R2", "--reason", "wrong bag"), "delete records")):
+        refused = labtool("--db", tech, *args)
+        assert refused.exit_code == 1, refused.output
+        assert len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+        assert f"(role technician) may not {right}" in refused.stderr and "role engineer" in refused.stderr
+    with psycopg.connect(lab["superuser"]) as conn:
+        assert conn.execute("SELECT count(*) FROM specimens").fetchone()[0] == 9  # the refused delete deleted nothing
+    for args in (("exclude", "20RAP-R1", "--reason", "cracked"), ("approve", "20RAP", "--by", "A. Engineer"),
+                 ("delete", "20RAP-R2", "--reason", "wrong bag"), ("restore", "20RAP-R2")):
+        done = labtool("--db", eng, *args)
+        assert done.exit_code == 0, done.output
+    with psycopg.connect(lab["superuser"]) as conn:
+        actions = [r[0] for r in conn.execute("SELECT action FROM audit_log WHERE action <> 'migrate' ORDER BY id")]
+        assert conn.execute("SELECT count(*) FROM specimens").fetchone()[0] == 9  # deleted, then restored
+        assert conn.execute("SELECT count(*) FROM superseded").fetchone()[0] >= 1
+    assert actions.count("import") == 1 + 3 + 9 + 3
+    assert [a for a in actions if a != "import"][:3] == ["exclude", "approve", "delete"]
+    assert actions[-1] == "restore"

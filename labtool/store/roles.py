@@ -32,7 +32,7 @@ RIGHTS: tuple[tuple[str, str, tuple[str, ...], str], ...] = (
     ("record changes in the audit trail", "technician", ("audit_log",), "INSERT"),
     ("calibrate", "engineer", ("calibrations", "calibration_parameters", "calibration_specimens"), "INSERT"),
     ("activate a calibration", "engineer", ("active_calibration",), "INSERT, UPDATE"),
-    ("exclude or include specimens", "engineer", ("specimen_exclusions",), "INSERT, DELETE"),
+    ("exclude or include specimens", "engineer", ("specimen_exclusions",), "INSERT, UPDATE, DELETE"),
     ("store DEM runs", "engineer", ("dem_runs", "dem_phi"), "INSERT"),
 )
 """Write rights beyond reading (every role reads every table and view)."""
