@@ -7,6 +7,7 @@ A test module uses it with ``from pgserver import pg_server, pg_db  # noqa: F401
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import tempfile
@@ -43,14 +44,20 @@ class PgServer:
 
 
 def _binaries_present() -> bool:
+    """Debian's server binaries (or those in $PG_BIN, as scripts/pg_server.sh reads it)."""
+    if os.environ.get("PG_BIN"):
+        return Path(os.environ["PG_BIN"], "pg_ctl").exists()
     return any(Path(p, "pg_ctl").exists() for p in Path("/usr/lib/postgresql").glob("*/bin"))
+
+
+MISSING = ("PostgreSQL server binaries not found (pg_ctl in /usr/lib/postgresql/*/bin or $PG_BIN); "
+           "run scripts/setup.sh (it installs Debian's postgresql package)")
 
 
 @pytest.fixture(scope="session")
 def pg_server():
     if not _binaries_present():
-        pytest.fail("PostgreSQL server binaries not found in /usr/lib/postgresql/*/bin; "
-                    "run scripts/setup.sh (it installs Debian's postgresql package)", pytrace=False)
+        pytest.fail(MISSING, pytrace=False)
     # under /tmp (searchable by everyone): as root the server runs as the user postgres,
     # which must reach the folder
     folder = Path(tempfile.mkdtemp(prefix="labtool-pg-", dir="/tmp"))
