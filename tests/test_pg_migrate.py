@@ -124,3 +124,7 @@ def test_backup_of_a_store_on_the_server_is_a_checked_sqlite_copy(source, pg_db,
     refused = labtool_cli("--db", pg_db, "check")  # SQLite's own checks: one line saying what to do instead
     assert refused.exit_code == 1 and len(refused.stderr.strip().splitlines()) == 1
     assert "'check' works on an SQLite store; on PostgreSQL compare it with a copy" in refused.stderr
+    for args in (("browse",), ("restore-backup", copy)):  # the same: one line, what to do instead
+        refused = labtool_cli("--db", pg_db, *args)
+        assert refused.exit_code == 1 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+        assert f"'{args[0]}' works on an SQLite store; on PostgreSQL" in refused.stderr

@@ -138,6 +138,7 @@ def test_a_wrong_password_is_one_line_without_it(lab):
     ("cannot open postgres://a:b@h/d (x); and postgresql://c:d@e/f", "cannot open postgres://a:***@h/d (x); and "
                                                                      "postgresql://c:***@e/f"),
     ("labtool.db", "labtool.db"),
+    ("postgresql:/ana:pw@host/lab.partial", "postgresql:/ana:***@host/lab.partial"),  # through a file path
 ])
 def test_mask_url(text, shown):
     assert mask_url(text) == shown

@@ -123,6 +123,8 @@ def browse(obj, port, host, allow_sql):
     from labtool.store.browse import exposure_warning, serve, store_columns
 
     store = obj.store  # an existing store, migrated: the views are there
+    store._sqlite_only("browse", "browse its SQLite copy ('labtool backup copy.db', then 'labtool --db copy.db "
+                                 "browse') or read it with any PostgreSQL client")
     columns = store_columns(store.conn)
     store.close()
     warning = exposure_warning(store.path, host, port, allow_sql)

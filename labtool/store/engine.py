@@ -45,7 +45,9 @@ def is_server_url(target: object) -> bool:
     return isinstance(target, str) and target.startswith(URL_SCHEMES)
 
 
-_PASSWORD_IN_URL = re.compile(r"(\b[a-z][a-z0-9+.-]*://[^:/?#@\s]*:)([^@/\s]*)(@)", re.IGNORECASE)
+_PASSWORD_IN_URL = re.compile(r"(\b[a-z][a-z0-9+.-]*:/{1,2}[^:/?#@\s]*:)([^@/\s]*)(@)", re.IGNORECASE)
+"""``scheme://user:password@`` (and ``scheme:/user:...@``: a URL that went through a file path,
+which folds the double slash)."""
 _PASSWORD_PARAM = re.compile(r"(\bpassword=)([^&\s]*)", re.IGNORECASE)
 
 
