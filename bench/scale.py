@@ -9,7 +9,13 @@ the sheet has at most 6 pages, takes at most 5x the 4-specimen sheet, peaks at m
 re-importing the unchanged logs takes at most 0.3x the first import. Exit status 1 if a check
 fails.
 
-    .venv/bin/python bench/scale.py [--large] [--sizes 500 2000]
+    .venv/bin/python bench/scale.py [--large] [--sizes 500 2000] [--engine postgresql]
+
+With --engine postgresql every step runs on both engines, side by side: the SQLite file and a
+database on a throw-away PostgreSQL server (scripts/pg_server.sh, on loopback in the temporary
+folder; its fsync is off, so its commits cost less than a real server's). Both engines also
+get the step "import, 4 at once": the logs split among four concurrent `labtool import`
+processes into a store holding only the mix and its Rice results.
 
 The 8,000 case takes long on a shared 2-core machine (calibrate is most of it: 13 minutes
 for 2,000 specimens at a load average of 10), so it only runs with --large; --no-calibrate
@@ -21,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -36,7 +43,7 @@ CHECK_AT = 2000
 MAX_PAGES, MAX_SHEET_RATIO, MAX_PEAK_MB, MAX_REIMPORT_RATIO = 6, 5.0, 600.0, 0.3
 
 
-def timed(args: list[str], db: Path, cwd: Path) -> tuple[float, float, str]:
+def timed(args: list[str], db: Path | str, cwd: Path) -> tuple[float, float, str]:
     """(wall s, peak RSS MB, stdout) of one labtool command."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(LABTOOL + ["--db", str(db), *args], cwd=cwd, stdout=subprocess.PIPE,
@@ -50,12 +57,31 @@ def timed(args: list[str], db: Path, cwd: Path) -> tuple[float, float, str]:
     return wall, usage.ru_maxrss / 1024.0, out
 
 
-def measure(n: int, folder: Path, calibrate: bool = True) -> dict:
+def concurrent_import(db: Path | str, logs_dir: Path, logs: list[Path], cwd: Path, writers: int = 4) -> tuple[float, float]:
+    """(wall s, peak RSS MB of one importer) of ``writers`` concurrent imports of the logs."""
+    timed(["import", str(logs_dir / "mix.csv"), str(logs_dir / "rice.csv")], db, cwd)
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen(LABTOOL + ["--db", str(db), "import", *map(str, logs[i::writers])], cwd=cwd,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(writers)]
+    peaks = []
+    for proc in procs:
+        _, status, usage = os.wait4(proc.pid, 0)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise SystemExit(f"a concurrent import failed with exit {os.waitstatus_to_exitcode(status)}")
+        peaks.append(usage.ru_maxrss / 1024.0)
+    return time.perf_counter() - t0, max(peaks)
+
+
+def measure(n: int, folder: Path, calibrate: bool = True, store=None, concurrent_store=None) -> dict:
+    """Each step on one store: ``store()`` and ``concurrent_store()`` give a new one (a file
+    path by default, a PostgreSQL URL with --engine postgresql)."""
     logs_dir = folder / f"n{n}"
     logs = write_production_logs(logs_dir, n, seed=n)
-    db = folder / f"n{n}.db"
+    db = store() if store else folder / f"n{n}.db"
     files = [str(logs_dir / "mix.csv"), str(logs_dir / "rice.csv"), str(logs_dir / "logs")]
     rows = {}
+    if concurrent_store is not None:
+        rows["import, 4 at once"] = concurrent_import(concurrent_store(), logs_dir, logs, folder)
     rows["import"] = timed(["import", *files], db, folder)[:2]
     rows["re-import"] = timed(["import", *files], db, folder)[:2]
     timed(["import", str(ROOT / "sample_data" / "paper-3N")], db, folder)
@@ -77,25 +103,53 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="*", default=None)
     ap.add_argument("--no-calibrate", action="store_true",
                     help="skip calibrate (the slowest step: minutes for 2,000 specimens on a loaded machine)")
+    ap.add_argument("--engine", choices=("sqlite", "postgresql"), default="sqlite",
+                    help="postgresql: every step on both engines, side by side, and 4 concurrent importers")
     args = ap.parse_args()
     sizes = args.sizes or ([500, 2000, 8000] if args.large else [500, 2000])
     results = []
-    with tempfile.TemporaryDirectory(prefix="labtool-scale-") as tmp:
-        for n in sizes:
-            print(f"... {n} specimens", file=sys.stderr, flush=True)
-            results.append(measure(n, Path(tmp), calibrate=not args.no_calibrate))
+    with tempfile.TemporaryDirectory(prefix="labtool-scale-", dir="/tmp") as tmp:
+        # the server's folder where its user (postgres, when run as root) reaches it
+        server = Path(tempfile.mkdtemp(prefix="labtool-pg-", dir="/tmp")) if args.engine == "postgresql" else None
+        if server is not None:
+            started = subprocess.run(["bash", str(ROOT / "scripts" / "pg_server.sh"), "start", str(server)],
+                                     capture_output=True, text=True)
+            if started.returncode != 0:
+                raise SystemExit(started.stderr.strip())
+            port = started.stdout.split()[-1]
+        try:
+            for n in sizes:
+                print(f"... {n} specimens", file=sys.stderr, flush=True)
+                folder = Path(tmp) / f"sqlite-{n}"
+                folder.mkdir()
+                made = iter(range(1000))
+                sqlite_concurrent = (lambda: folder / f"concurrent-{next(made)}.db") if server else None
+                results.append(dict(measure(n, folder, calibrate=not args.no_calibrate, concurrent_store=sqlite_concurrent),
+                                    engine="sqlite"))
+                if server is not None:
+                    folder = Path(tmp) / f"pg-{n}"
+                    folder.mkdir()
+                    results.append(dict(measure(n, folder, calibrate=not args.no_calibrate,
+                                                store=lambda: _pg_database(server, port),
+                                                concurrent_store=lambda: _pg_database(server, port)), engine="pg"))
+        finally:
+            if server is not None:
+                subprocess.run(["bash", str(ROOT / "scripts" / "pg_server.sh"), "stop", str(server)], capture_output=True)
+                shutil.rmtree(server, ignore_errors=True)
     steps = list(results[0]["rows"])
-    head = f"{'step':<27}" + "".join(f"{str(r['n']) + ' s':>10}{'MB':>7}" for r in results)
-    if len(results) > 1:
-        head += "".join(f"{'x' + str(b['n'] // a['n']) + ' n':>9}" for a, b in zip(results, results[1:]))
+    label = {"sqlite": "", "pg": " pg"}
+    head = f"{'step':<27}" + "".join(f"{str(r['n']) + label[r['engine']] + ' s':>12}{'MB':>7}" for r in results)
+    same = [r for r in results if r["engine"] == "sqlite"]
+    if len(same) > 1:
+        head += "".join(f"{'x' + str(b['n'] // a['n']) + ' n':>9}" for a, b in zip(same, same[1:]))
     print(head)
     for step in steps:
-        line = f"{step:<27}" + "".join(f"{r['rows'][step][0]:>10.2f}{r['rows'][step][1]:>7.0f}" for r in results)
-        line += "".join(f"{b['rows'][step][0] / a['rows'][step][0]:>8.2f}x" for a, b in zip(results, results[1:]))
+        line = f"{step:<27}" + "".join(f"{r['rows'][step][0]:>12.2f}{r['rows'][step][1]:>7.0f}" for r in results)
+        line += "".join(f"{b['rows'][step][0] / a['rows'][step][0]:>8.2f}x" for a, b in zip(same, same[1:]))
         print(line)
-    print("sheet pages: " + ", ".join(f"{r['n']:,}: {r['pages']}" for r in results))
+    print("sheet pages: " + ", ".join(f"{r['n']:,}{label[r['engine']]}: {r['pages']}" for r in results))
     failed = []
-    for r in results:
+    for r in same:
         if r["n"] != CHECK_AT:
             continue
         rows = r["rows"]
@@ -112,6 +166,19 @@ def main() -> None:
                 failed.append(text)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     sys.exit(1 if failed else 0)
+
+
+def _pg_database(server: Path, port: str) -> str:
+    """A new database on the bench's server: its URL (the superuser's password, never printed)."""
+    import uuid
+
+    import psycopg
+
+    password = (server / "superuser_password").read_text().strip()
+    name = "bench_" + uuid.uuid4().hex[:10]
+    with psycopg.connect(f"postgresql://postgres:{password}@127.0.0.1:{port}/postgres", autocommit=True) as conn:
+        conn.execute(f"CREATE DATABASE {name}")
+    return f"postgresql://postgres:{password}@127.0.0.1:{port}/{name}"
 
 
 if __name__ == "__main__":

@@ -287,8 +287,13 @@ class PgTable:
         return self
 
     def insert_all(self, rows) -> "PgTable":
+        """Rows with the same columns in one round trip (a log's gyrations: hundreds of rows)."""
+        by_columns: dict[tuple[str, ...], list[tuple]] = {}
         for row in rows:
-            self.insert(row)
+            by_columns.setdefault(tuple(row), []).append(tuple(row.values()))
+        for cols, values in by_columns.items():
+            self.conn.executemany(f"INSERT INTO {self.name} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+                                  values)
         return self
 
     def upsert(self, row: dict, pk: str | tuple[str, ...] = "id") -> "PgTable":
