@@ -188,3 +188,23 @@ def test_each_role_does_its_own_work_through_labtool(lab):
     assert actions.count("import") == 1 + 3 + 9 + 3
     assert [a for a in actions if a != "import"][:3] == ["exclude", "approve", "delete"]
     assert actions[-1] == "restore"
+
+
+def test_a_technician_replaces_a_corrected_log_and_the_old_one_is_kept(lab, tmp_path):
+    from conftest import SAMPLE
+
+    production = SAMPLE / "production-9.5"
+    tech = lab["technician"]
+    assert labtool("--db", tech, "import", production / "mix.csv", production / "rice.csv").exit_code == 0
+    log = production / "logs" / "PLANT-9.5-00001.csv"
+    assert labtool("--db", tech, "import", log).exit_code == 0
+    corrected = tmp_path / log.name
+    corrected.write_text(log.read_text().replace("\n5,124.5\n", "\n5,124.6\n"))
+    done = labtool("--db", tech, "import", "--replace", corrected)
+    assert done.exit_code == 0, done.output
+    with psycopg.connect(lab["superuser"]) as conn:
+        assert conn.execute("SELECT height_mm FROM gyrations WHERE specimen_id = 'PLANT-9.5-00001' AND n = 5"
+                            ).fetchone()[0] == 124.6
+        (snapshot,) = conn.execute("SELECT snapshot FROM superseded WHERE entity = 'specimen'").fetchone()
+        assert '"n": 5, "height_mm": 124.5' in snapshot  # the replaced log stays retrievable
+        assert conn.execute("SELECT count(*) FROM audit_log WHERE action = 'replace'").fetchone()[0] >= 1
