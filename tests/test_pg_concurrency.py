@@ -72,3 +72,35 @@ def test_twelve_concurrent_importers_lose_nothing_and_duplicate_nothing(pg_db, t
             one_by_one = [tuple(x) for x in r(f"SELECT {columns} FROM {table} ORDER BY {key}")]
             assert on_server == one_by_one, table
         assert len([x for x in q("SELECT id FROM specimens")]) == 33
+
+
+# A writer that holds the store's write lock with half an import written, says so, and waits.
+HALF_WRITTEN = ("import sys\n"
+                "from labtool.store import audit\n"
+                "from labtool.store.db import begin_immediate, connect\n"
+                "conn = connect(sys.argv[1])\n"
+                "begin_immediate(conn)\n"
+                "conn.execute(\"INSERT INTO imports (file_name, sha256, kind, imported_at, tool_version, os_user, \"\n"
+                "             \"command, row_counts) VALUES ('half.csv', ?, 'sgc_log', 't', '-', 'x', 'x', '{}')\", ('e' * 64,))\n"
+                "audit.record(conn, 'import', 'file', 'half.csv')\n"
+                "print('holding', flush=True)\n"
+                "sys.stdin.read()\n")
+
+
+def test_a_writer_killed_mid_transaction_leaves_nothing_and_frees_the_store(pg_db):  # noqa: F811
+    with labtool.open(pg_db, create=True) as store:
+        store.import_files([PRODUCTION / "mix.csv"])
+        before = store.conn.execute("SELECT count(*) FROM audit_log").fetchone()[0]
+    child = subprocess.Popen([sys.executable, "-c", HALF_WRITTEN, pg_db], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "holding"  # it holds the write lock now
+    child.kill()  # kill -9: the client never commits nor rolls back
+    child.wait(timeout=60)
+    with labtool.open(pg_db) as store:
+        # the next writer gets the store (the server ended the dead client's transaction and its lock)
+        done = store.import_files([LOGS[0]])
+        assert done.files[0].status.startswith("imported")
+        q = store.conn.execute
+        assert q("SELECT count(*) FROM imports WHERE file_name = 'half.csv'").fetchone()[0] == 0
+        assert q("SELECT count(*) FROM audit_log WHERE entity_id = 'half.csv'").fetchone()[0] == 0
+        assert q("SELECT count(*) FROM audit_log").fetchone()[0] > before
