@@ -135,3 +135,17 @@ def test_a_connection_the_server_ends_is_one_line(pg_server, tmp_path):  # noqa:
         store.close()
     finally:
         pg_server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+
+
+@pytest.mark.parametrize("sqlite_sql, with_params, pg_sql", [
+    ("SELECT * FROM specimens WHERE id = ? AND mix_id = ?", True, "SELECT * FROM specimens WHERE id = %s AND mix_id = %s"),
+    ("SELECT '?', 'it''s ?' FROM t WHERE a = ?", True, "SELECT '?', 'it''s ?' FROM t WHERE a = %s"),
+    ("SELECT * FROM t WHERE id LIKE ? ESCAPE '\\' AND note LIKE '%x%'", True,
+     "SELECT * FROM t WHERE id LIKE %s ESCAPE '\\' AND note LIKE '%%x%%'"),
+    ("SELECT 100 % 7, '50%'", False, "SELECT 100 % 7, '50%'"),
+    ("INSERT OR IGNORE INTO t (a) VALUES (?);", True, "INSERT INTO t (a) VALUES (%s) ON CONFLICT DO NOTHING"),
+])
+def test_the_adapter_translates_sqlites_dialect(sqlite_sql, with_params, pg_sql):
+    from labtool.store.engine import translate
+
+    assert translate(sqlite_sql, with_params) == pg_sql
