@@ -1203,6 +1203,10 @@ class Store:
     def _dem_root(self) -> Path:
         from labtool.dem.run import work_root
 
+        if self.url:  # nothing is beside a store on a server: the current folder, named after the database
+            from urllib.parse import urlsplit
+
+            return Path.cwd() / f"{urlsplit(self.url).path.strip('/') or 'labtool'}.dem"
         return work_root(self.path)
 
     def dem_runs(self) -> list[dict]:

@@ -149,3 +149,12 @@ def test_the_adapter_translates_sqlites_dialect(sqlite_sql, with_params, pg_sql)
     from labtool.store.engine import translate
 
     assert translate(sqlite_sql, with_params) == pg_sql
+
+
+def test_unfinished_dem_runs_of_a_store_on_a_server_live_in_the_current_folder(stores, tmp_path, monkeypatch):
+    opened, _ = stores
+    monkeypatch.chdir(tmp_path)
+    name = opened["postgresql"].url.rsplit("/", 1)[1]
+    assert opened["postgresql"]._dem_root() == tmp_path / f"{name}.dem"
+    assert opened["postgresql"].dem_runs() == []  # nothing stored, nothing unfinished, no folder made
+    assert not (tmp_path / f"{name}.dem").exists()
