@@ -428,9 +428,9 @@ def open_store(path: str | os.PathLike | None = None, *, create: bool = False) -
         No store at ``path`` (and ``create`` is false), a folder, an unreadable file or a
         store newer than this labtool.
     """
-    from labtool.store.db import connect, resolve_db_path
+    from labtool.store.db import connect, resolve_db_target
 
-    resolved = resolve_db_path(path)
+    resolved = resolve_db_target(path)
     return Store(connect(resolved, create=create), resolved)
 
 
@@ -443,11 +443,17 @@ class Store:
     """
 
     def __init__(self, conn: sqlite3.Connection, path: PathLike) -> None:
+        from labtool.store.engine import is_server_url, mask_url
+
         self.conn = conn
-        self.path = Path(path)
+        self.url = str(path) if is_server_url(path) else None
+        """The PostgreSQL URL of a store on a server (None: an SQLite file)."""
+        self.path = Path(mask_url(str(path))) if self.url else Path(path)
 
     def __repr__(self) -> str:
-        return f"labtool.Store({str(self.path)!r})"
+        from labtool.store.engine import mask_url
+
+        return f"labtool.Store({mask_url(self.url) if self.url else str(self.path)!r})"
 
     @overload
     def _id(self, text: str, *kinds: str) -> str: ...
@@ -1148,7 +1154,17 @@ class Store:
         ``.problems``."""
         from labtool.store.maintenance import check
 
+        self._sqlite_only("check", "compare it with a copy: 'labtool check --against FILE' after "
+                                   "'labtool backup FILE'; the server itself keeps the keys and triggers")
         return check(self.conn)
+
+    def _sqlite_only(self, what: str, instead: str) -> None:
+        """Refuse a command that only an SQLite store has, on a store on a server, in one line."""
+        if self.url:
+            from labtool.errors import Problem, StoreError
+            from labtool.store.engine import mask_url
+
+            raise StoreError([Problem(mask_url(self.url), f"'{what}' works on an SQLite store; on PostgreSQL {instead}")])
 
     def backup(self, path: str | os.PathLike, *, force: bool = False) -> dict:
         """Copy the store to ``path``: one consistent, self-contained SQLite file, checked
@@ -1162,11 +1178,24 @@ class Store:
         """
         from labtool.store.maintenance import backup
 
+        if self.url:  # a store on a server: its SQLite copy, one consistent snapshot
+            from labtool.errors import StoreError
+            from labtool.store.transfer import copy_store
+
+            if Path(path).exists():
+                raise StoreError(f"{path}: exists; expected a new file for the SQLite copy of a store on a server")
+            done = copy_store(self.url, str(path))
+            from labtool.store.db import latest_schema_version
+
+            return {"backup": str(path), "source": done["from"], "schema_version": latest_schema_version(),
+                    "rows": done["rows"]}
         return backup(self.conn, Path(path), force=force)
 
     def restore_backup(self, backup_file: str | os.PathLike) -> dict:
         """Make this store a copy of ``backup_file`` (written by :meth:`backup`); see
         :func:`restore_backup`. This connection sees the restored store afterwards."""
+        self._sqlite_only("restore-backup", "copy the backup into a new database: 'labtool --db BACKUP migrate "
+                                            "--to URL' (or restore the server's own dump with pg_restore)")
         return restore_backup(self.path, backup_file)
 
     # ---- DEM of the gyratory compactor (docs/dem.md) ------------------------------------
@@ -1174,6 +1203,10 @@ class Store:
     def _dem_root(self) -> Path:
         from labtool.dem.run import work_root
 
+        if self.url:  # nothing is beside a store on a server: the current folder, named after the database
+            from urllib.parse import urlsplit
+
+            return Path.cwd() / f"{urlsplit(self.url).path.strip('/') or 'labtool'}.dem"
         return work_root(self.path)
 
     def dem_runs(self) -> list[dict]:

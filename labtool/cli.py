@@ -21,10 +21,11 @@ import click
 
 from labtool import __version__
 from labtool.api import open_store, restore_backup
-from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
+from labtool.errors import MAX_PROBLEMS, LabtoolError, Problem, terminal_safe
 from labtool.frames import records
 from labtool.output import echo_csv, echo_json
 from labtool.store.db import resolve_db_path
+from labtool.store.engine import is_server_url, mask_url
 
 if TYPE_CHECKING:
     from labtool.api import Store
@@ -47,7 +48,7 @@ class Context:
         self.all_problems = False
 
     def store_exists(self) -> bool:
-        return self._store is not None or resolve_db_path(self.db).exists()
+        return self._store is not None or is_server_url(self.db) or resolve_db_path(self.db).exists()
 
     @property
     def store(self):
@@ -65,6 +66,10 @@ class Context:
     def restore_backup(self, backup_file: Path) -> dict:
         """``labtool.api.restore_backup`` onto the --db store, which is not opened first: a
         restore must work on a store this labtool cannot open, or where there is none."""
+        if is_server_url(self.db):
+            raise LabtoolError([Problem(mask_url(str(self.db)), "'restore-backup' works on an SQLite store; on "
+                                        "PostgreSQL copy the backup into a new database: 'labtool --db BACKUP migrate "
+                                        "--to URL' (or restore the server's own dump with pg_restore)")])
         return restore_backup(resolve_db_path(self.db), backup_file)
 
     @property
@@ -100,6 +105,8 @@ LAZY_COMMANDS = {
     "dem": ("labtool.dem.cli", "dem_group"),
     "browse": ("labtool.store.cli", "browse"),
     "qc": ("labtool.qc.cli", "qc_cmd"),
+    "server": ("labtool.store.cli", "server_group"),
+    "migrate": ("labtool.store.cli", "migrate"),
 }
 
 
@@ -127,7 +134,7 @@ class LabtoolGroup(click.Group):
             return super().invoke(ctx)
         except LabtoolError as exc:
             for line in exc.lines(None if getattr(ctx.obj, "all_problems", False) else MAX_PROBLEMS):
-                click.echo(line, err=True)
+                click.echo(mask_url(line), err=True)
             ctx.exit(1)
         except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
             raise
@@ -137,7 +144,8 @@ class LabtoolGroup(click.Group):
         except Exception as exc:  # noqa: BLE001 - the user gets one line, not a traceback
             if os.environ.get("LABTOOL_DEBUG"):
                 traceback.print_exc()
-            click.echo(f"labtool: internal error: {type(exc).__name__}: {exc} (set LABTOOL_DEBUG=1 for details)", err=True)
+            click.echo(mask_url(f"labtool: internal error: {type(exc).__name__}: {exc} (set LABTOOL_DEBUG=1 for details)"),
+                       err=True)
             ctx.exit(1)
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from labtool.errors import Problem, StoreError
+from labtool.store.engine import is_server_url
 
 SCHEMA_PACKAGE = "labtool.schemas"
 DEFAULT_DB_PATH = "labtool.db"
@@ -85,6 +86,12 @@ def resolve_db_path(db_path: str | os.PathLike | None) -> Path:
     return Path(db_path or os.environ.get("LABTOOL_DB") or DEFAULT_DB_PATH)
 
 
+def resolve_db_target(db_path: str | os.PathLike | None) -> Path | str:
+    """As :func:`resolve_db_path`, but a PostgreSQL URL (given or in ``$LABTOOL_DB``) stays text."""
+    target = db_path if db_path is not None else os.environ.get("LABTOOL_DB")
+    return str(target) if is_server_url(target) else resolve_db_path(db_path)
+
+
 MISSING_STORE_HINT = ("expected an existing store (check --db or LABTOOL_DB, or create one with 'labtool import' "
                       "or labtool.open(path, create=True))")
 
@@ -95,13 +102,18 @@ def connect(db_path: str | os.PathLike | None = None, *, migrate: bool = True, c
     Parameters
     ----------
     db_path : str or path-like, optional
-        The store file (default ``$LABTOOL_DB``, else ``./labtool.db``).
+        The store file (default ``$LABTOOL_DB``, else ``./labtool.db``), or a PostgreSQL URL
+        (``postgresql://user@host/dbname``: labtool.store.engine).
     migrate : bool
         Apply the schema migrations the store lacks.
     create : bool
         Make a new store when the file does not exist; when false, a missing file is a
         StoreError (a mistyped path is not quietly made into an empty store).
     """
+    if is_server_url(db_path if db_path is not None else os.environ.get("LABTOOL_DB")):
+        from labtool.store.engine import connect_pg
+
+        return connect_pg(str(db_path or os.environ["LABTOOL_DB"]), migrate=migrate, create=create)  # type: ignore[return-value]
     path = resolve_db_path(db_path)
     if not create and not path.exists():
         raise StoreError([Problem(str(path), f"no labtool store here; {MISSING_STORE_HINT}")])
@@ -158,13 +170,20 @@ def utils_db(conn: sqlite3.Connection):
     view and trigger introspection. Writes run inside labtool's open transaction (sqlite-utils
     nests them in a SAVEPOINT when a transaction is open, so nothing commits early); recursive
     triggers stay off, as labtool's triggers are written for."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":  # the same inserts and upserts (labtool.store.engine)
+        from labtool.store.engine import PgWriter
+
+        return PgWriter(conn)  # type: ignore[arg-type]
     import sqlite_utils
 
     return sqlite_utils.Database(conn, recursive_triggers=False)
 
 
 def db_file(conn: sqlite3.Connection) -> str:
-    """The file of the connection's main database ('' for an in-memory store)."""
+    """The file of the connection's main database ('' for an in-memory store); a store on a
+    server: its URL, the password masked."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":
+        return conn.shown  # type: ignore[attr-defined]
     try:
         for row in conn.execute("PRAGMA database_list"):
             if row[1] == "main":
@@ -261,7 +280,7 @@ def rollback_quietly(conn: sqlite3.Connection) -> None:
     if conn.in_transaction:
         try:
             conn.execute("ROLLBACK")
-        except sqlite3.Error:
+        except Exception:  # sqlite3.Error, or the server's connection already gone
             pass
 
 
@@ -311,8 +330,14 @@ def migrate_schema(conn: sqlite3.Connection, path: Path | str = "store", *, upto
     return len(files)
 
 
-def _has_table(conn: sqlite3.Connection, name: str) -> bool:
+def has_table(conn: sqlite3.Connection, name: str) -> bool:
+    """Whether the store holds table ``name`` (either engine)."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":
+        return conn.execute("SELECT to_regclass(?) IS NOT NULL", (name,)).fetchone()[0] is True
     return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
+
+
+_has_table = has_table
 
 
 def split_sql(script: str) -> list[str]:
