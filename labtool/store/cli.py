@@ -291,7 +291,13 @@ def register(group: click.Group) -> None:
 
 @click.group("server")
 def server_group():
-    """A store on a PostgreSQL server (docs/store.md, "Engines")."""
+    """A store on a PostgreSQL server (docs/store.md, "Engines").
+
+    \b
+    Example:
+      labtool server init postgresql://postgres@dbhost/lab
+      labtool migrate --to postgresql://admin@dbhost/lab
+    """
 
 
 @server_group.command("init")
