@@ -25,6 +25,7 @@ leaves calibrate out.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import shutil
@@ -61,13 +62,17 @@ def concurrent_import(db: Path | str, logs_dir: Path, logs: list[Path], cwd: Pat
     """(wall s, peak RSS MB of one importer) of ``writers`` concurrent imports of the logs."""
     timed(["import", str(logs_dir / "mix.csv"), str(logs_dir / "rice.csv")], db, cwd)
     t0 = time.perf_counter()
+    errs = [tempfile.TemporaryFile(mode="w+") for _ in range(writers)]
     procs = [subprocess.Popen(LABTOOL + ["--db", str(db), "import", *map(str, logs[i::writers])], cwd=cwd,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for i in range(writers)]
+                              stdout=subprocess.DEVNULL, stderr=errs[i]) for i in range(writers)]
     peaks = []
-    for proc in procs:
+    for proc, err in zip(procs, errs):
         _, status, usage = os.wait4(proc.pid, 0)
         if os.waitstatus_to_exitcode(status) != 0:
-            raise SystemExit(f"a concurrent import failed with exit {os.waitstatus_to_exitcode(status)}")
+            err.seek(0)
+            said = err.read().strip().splitlines()[-3:]
+            raise SystemExit(f"a concurrent import failed with exit {os.waitstatus_to_exitcode(status)}: "
+                             + " | ".join(said))
         peaks.append(usage.ru_maxrss / 1024.0)
     return time.perf_counter() - t0, max(peaks)
 
@@ -76,7 +81,9 @@ def measure(n: int, folder: Path, calibrate: bool = True, store=None, concurrent
     """Each step on one store: ``store()`` and ``concurrent_store()`` give a new one (a file
     path by default, a PostgreSQL URL with --engine postgresql)."""
     logs_dir = folder / f"n{n}"
-    logs = write_production_logs(logs_dir, n, seed=n)
+    # 8 a day, ending before today: the importer refuses a compaction date in the future
+    start = (datetime.date.today() - datetime.timedelta(days=n // 8 + 2)).isoformat()
+    logs = write_production_logs(logs_dir, n, seed=n, start=start)
     db = store() if store else folder / f"n{n}.db"
     files = [str(logs_dir / "mix.csv"), str(logs_dir / "rice.csv"), str(logs_dir / "logs")]
     rows = {}
