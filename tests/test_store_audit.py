@@ -7,9 +7,11 @@ import hashlib
 import json
 import sqlite3
 
+import psycopg
 import pytest
 
 from conftest import PAPER_RUN, ROOT, SAMPLE
+from engines import db_path, pg_db, pg_server  # noqa: F401
 from labtool.cli import cli
 from labtool.store import audit
 from labtool.store.cli import register
@@ -106,7 +108,7 @@ def test_audit_log_superseded_and_imports_are_append_only(run, store, tmp_path):
     for sql in ("UPDATE audit_log SET os_user = 'someone else'", "DELETE FROM audit_log",
                 "UPDATE imports SET os_user = 'x'", "DELETE FROM imports WHERE id = 1",
                 "UPDATE superseded SET snapshot = '{}'", "DELETE FROM superseded"):
-        with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+        with pytest.raises((sqlite3.IntegrityError, psycopg.IntegrityError), match="append-only"):
             with transaction(store):
                 store.execute(sql)
 

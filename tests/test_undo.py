@@ -8,10 +8,8 @@ import json
 import sqlite3
 from pathlib import Path
 
-
-from conftest import ROOT, dump_store
-from labtool.store.maintenance import check
-from labtool.store.db import connect
+from conftest import ROOT
+from engines import SQLITE_ONLY, check_store, db_path, dump_store, pg_db, pg_server, row, rows, seeded  # noqa: F401
 
 LOG = ROOT / "templates" / "import" / "sgc_log_template.csv"
 
@@ -25,20 +23,13 @@ def version(tmp: Path, name: str, mass: str = "4341.0", mix: str = "EXAMPLE-MIX"
     return path
 
 
-def specimen(db: Path, ident: str = "EXAMPLE-1") -> sqlite3.Row:
-    conn = sqlite3.connect(db)
-    conn.row_factory = sqlite3.Row
-    return conn.execute("SELECT * FROM specimens WHERE id = ?", (ident,)).fetchone()
+def specimen(db: Path | str, ident: str = "EXAMPLE-1") -> dict:
+    found = row(db, "SELECT * FROM specimens WHERE id = ?", (ident,))
+    assert found is not None
+    return found
 
 
-def _store_ok(db: Path) -> None:
-    conn = connect(db)
-    report = check(conn)
-    conn.close()
-    assert report.ok, report.problems
-
-
-def test_reimporting_the_old_file_with_replace_undoes_a_replace(run, seeded, tmp_path):
+def test_reimporting_the_old_file_with_replace_undoes_a_replace(run, seeded, tmp_path, check_store):  # noqa: F811
     """import v1; import --replace v2; import --replace v1 used to say 'already imported:
     nothing new' and keep v2."""
     v1 = version(tmp_path, "v1.csv", mass="4341.0")
@@ -51,13 +42,13 @@ def test_reimporting_the_old_file_with_replace_undoes_a_replace(run, seeded, tmp
     assert specimen(seeded)["mass_g"] == 4341.0
     # once back, importing it again changes nothing
     assert "already imported" in run("import", "--replace", v1).stdout
-    _store_ok(seeded)
+    check_store()
     history = run("history", "EXAMPLE-1").stdout
     assert "mass_g 4350.5 -> 4341" in history
     assert "mass_g 4341 -> 4350.5" in history
 
 
-def test_restore_puts_back_the_superseded_version_and_is_audited(run, seeded, tmp_path):
+def test_restore_puts_back_the_superseded_version_and_is_audited(run, seeded, tmp_path, check_store):  # noqa: F811
     run("import", "--replace", version(tmp_path, "v2.csv", mass="4350.5"))
     entries = json.loads(run("history", "EXAMPLE-1", "--json").stdout)
     (replace,) = [e for e in entries if e["action"] == "replace" and e["entity"] == "specimen"]
@@ -66,11 +57,11 @@ def test_restore_puts_back_the_superseded_version_and_is_audited(run, seeded, tm
     out = run("restore", "EXAMPLE-1").stdout
     assert f"specimen EXAMPLE-1: restored superseded #{sup}" in out
     assert specimen(seeded)["mass_g"] == 4341.0
-    conn = sqlite3.connect(seeded)
-    rows = conn.execute("SELECT count(*) FROM gyrations WHERE specimen_id = 'EXAMPLE-1'").fetchone()[0]
-    assert rows == len(json.loads(conn.execute("SELECT snapshot FROM superseded WHERE id = ?", (sup,)).fetchone()[0])["gyrations"])
+    ((count,),) = rows(seeded, "SELECT count(*) FROM gyrations WHERE specimen_id = 'EXAMPLE-1'")
+    ((snapshot,),) = rows(seeded, "SELECT snapshot FROM superseded WHERE id = ?", (sup,))
+    assert count == len(json.loads(snapshot)["gyrations"]) == 6  # gyrations 0 to 5 of the log
     assert dump_store(seeded)["superseded"] != before["superseded"]  # the replaced version is kept in turn
-    _store_ok(seeded)
+    check_store()
     entries = json.loads(run("history", "EXAMPLE-1", "--json").stdout)
     restore = [e for e in entries if e["action"] == "restore"]
     assert len(restore) == 1 and restore[0]["details"]["restored_superseded_id"] == sup
@@ -83,10 +74,10 @@ def test_restore_puts_back_the_superseded_version_and_is_audited(run, seeded, tm
     assert "already holds the version" in err
     assert "is not in the store" in run("restore", "--superseded", 999, expect=1).stderr
     assert "has no superseded version" in run("restore", "EXAMPLE-MIX", expect=1).stderr
-    _store_ok(seeded)
+    check_store()
 
 
-def test_history_says_a_specimen_moved_to_another_mix(run, seeded, tmp_path):
+def test_history_says_a_specimen_moved_to_another_mix(run, seeded, tmp_path):  # noqa: F811
     other = tmp_path / "mix.csv"
     other.write_text("Mix ID,OTHER-MIX\nPb (%),5.0\n\nSieve (mm),% passing\n12.5,100\n9.5,90\n4.75,60\n2.36,40\n0.075,5\n")
     run("import", other)
@@ -97,13 +88,14 @@ def test_history_says_a_specimen_moved_to_another_mix(run, seeded, tmp_path):
     assert "moved from mix EXAMPLE-MIX to mix OTHER-MIX" in run("history", "EXAMPLE-MIX").stdout
 
 
-def test_a_replacing_log_without_gmb_says_the_old_gmb_is_kept(run, seeded, tmp_path):
+def test_a_replacing_log_without_gmb_says_the_old_gmb_is_kept(run, seeded, tmp_path):  # noqa: F811
     result = run("import", "--replace", version(tmp_path, "nogmb.csv", mass="4350.5", gmb=False))
     assert "replaced by a log without a Gmb: its stored Gmb 2.412" in result.stderr
     assert "is kept for the new log" in result.stderr
 
 
-def test_restore_backup_brings_the_store_back_and_keeps_the_replaced_one(run, seeded, tmp_path):
+@SQLITE_ONLY
+def test_restore_backup_brings_the_store_back_and_keeps_the_replaced_one(run, seeded, tmp_path, check_store):  # noqa: F811
     copy = tmp_path / "copy.db"
     run("backup", copy)
     at_backup = {k: v for k, v in dump_store(seeded).items() if k != "audit_log"}
@@ -119,10 +111,11 @@ def test_restore_backup_brings_the_store_back_and_keeps_the_replaced_one(run, se
     entries = json.loads(run("history", "--json").stdout)
     assert entries[-1]["action"] == "restore" and entries[-1]["entity"] == "store"
     assert entries[-1]["details"]["previous_saved_as"] == str(saved)
-    _store_ok(seeded)
+    check_store()
 
 
-def test_restore_backup_refuses_what_is_not_a_good_backup(run, seeded, tmp_path):
+@SQLITE_ONLY
+def test_restore_backup_refuses_what_is_not_a_good_backup(run, seeded, tmp_path):  # noqa: F811
     before = dump_store(seeded)
     notes = tmp_path / "notes.db"
     notes.write_text("hello")

@@ -52,10 +52,11 @@ def sample_points(conn: sqlite3.Connection, mix_id: str, sieves_mm: list[float],
     points), ``date``, ``lot``, ``sublot``, the raw ``binder_measured_pct`` and
     ``calibration_factor_pct``, the corrected ``binder_content`` and ``passing_<mm>`` of each
     control sieve (None where not tested)."""
+    # only the bounds given: a bare "? IS NULL" has no type PostgreSQL can infer
+    bounds = [(op, day) for op, day in ((">=", date_from), ("<=", date_to)) if day is not None]
     rows = conn.execute(
-        "SELECT * FROM production_samples WHERE mix_id = ? AND sampled_on IS NOT NULL "
-        "AND (? IS NULL OR sampled_on >= ?) AND (? IS NULL OR sampled_on <= ?)",
-        (mix_id, date_from, date_from, date_to, date_to)).fetchall()
+        "SELECT * FROM production_samples WHERE mix_id = ? AND sampled_on IS NOT NULL"
+        + "".join(f" AND sampled_on {op} ?" for op, _ in bounds), (mix_id, *(day for _, day in bounds))).fetchall()
     passing: dict[str, dict[float, float]] = {}
     for sample, size, pct in conn.execute(
             "SELECT sample, sieve_mm, pct_passing FROM production_sieves WHERE mix_id = ?", (mix_id,)):
