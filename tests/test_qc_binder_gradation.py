@@ -14,7 +14,9 @@ import pytest
 from click.testing import CliRunner
 from openpyxl import Workbook
 
-from conftest import ROOT, dump_store
+from conftest import ROOT
+from engines import db_path, dump_store, pg_db, pg_server  # noqa: F401
+from engines import rows as store_rows
 from labtool.cli import cli
 from labtool.store.db import connect, latest_schema_version, migrate_schema, schema_differences
 
@@ -73,12 +75,12 @@ def _qc(db, *args) -> dict:
     return json.loads(_cli(db, "qc", MIX_ID, "--json", "--criteria", "dot-production", *args).stdout)
 
 
-def test_out_of_tolerance_samples_are_flagged_by_name(tmp_path):
+def test_out_of_tolerance_samples_are_flagged_by_name(tmp_path, db_path):  # noqa: F811
     """Ten samples; P-06's corrected binder content 5.72 % and P-03's 67.6 % passing 4.75 mm
     are outside the JMF tolerance (5.1–5.7 %, 57–67 %) but inside the control limits
     (mean + 2.66·mR̄ = 5.412 + 2.66·0.2989 = 6.207 %; 62.71 + 2.66·4.30 = 74.15 %): the flags
     name exactly those samples, and no other rule fires."""
-    db = tmp_path / "store.db"
+    db = db_path
     _cli(db, "import", _mix(tmp_path), _csv(tmp_path / "samples.csv", _rows()))
     out = _qc(db)
     q = {x["key"]: x for x in out["quantities"]}
@@ -125,10 +127,10 @@ def test_corrected_binder_content_is_measured_minus_the_calibration_factor(tmp_p
     ("G", {6: 8.5}, "calibration factor 8.5 % is outside -2–4 %; expected the oven calibration factor"),
     ("C", {2: "31/31/2026"}, "date '31/31/2026' is not a calendar date"),
 ])
-def test_a_bad_cell_names_file_sheet_row_and_column_and_changes_nothing(tmp_path, column, changes, message):
+def test_a_bad_cell_names_file_sheet_row_and_column_and_changes_nothing(tmp_path, db_path, column, changes, message):  # noqa: F811
     """Sample P-04 (row 5 of sheet 'Ignition') with one bad cell: one error line naming the
     file, sheet, row and column; the store as it was, the file's good rows not written."""
-    db = tmp_path / "store.db"
+    db = db_path
     _cli(db, "import", _mix(tmp_path), _csv(tmp_path / "first.csv", _rows()[:3]))
     before = dump_store(db)
     rows = _rows()
@@ -174,7 +176,7 @@ def _r9_closed_form(values, low, high):
     return mean, s, one((mean - low) / s) + one((high - mean) / s) - 100
 
 
-def test_pwl_of_binder_content_for_a_lot_of_five_sublots(tmp_path):
+def test_pwl_of_binder_content_for_a_lot_of_five_sublots(tmp_path, db_path):  # noqa: F811
     """Lot 7: five sublots of two samples, corrected binder content (sublot means) 5.12,
     5.62, 5.28, 5.55, 5.35 %, limits 5.1 to 5.7 %. x̄ = 5.384, s = √(0.16492/4) = 0.203052;
     Q_L = 0.284/0.203052 = 1.39866, Q_U = 0.316/0.203052 = 1.55625; x_L = 0.890937,
@@ -183,7 +185,7 @@ def test_pwl_of_binder_content_for_a_lot_of_five_sublots(tmp_path):
     pairs = [(5.10, 5.14), (5.60, 5.64), (5.26, 5.30), (5.53, 5.57), (5.33, 5.37)]
     binder = [x for pair in pairs for x in pair]
     lots = [("7", f"7-{i // 2 + 1}") for i in range(10)]
-    db = tmp_path / "store.db"
+    db = db_path
     _cli(db, "import", _mix(tmp_path), _csv(tmp_path / "lot.csv", _rows(binder, lots)))
     out = _qc(db)
     (lot,) = out["lots"]
@@ -203,8 +205,8 @@ def test_pwl_of_binder_content_for_a_lot_of_five_sublots(tmp_path):
     assert line.split() == ["binder_content", "5", "5.38", "0.203", "5.10", "5.70", "1.40", "1.56", "91.3", "1.00"]
 
 
-def test_reimport_is_deduplicated_audited_and_a_changed_sample_supersedes(tmp_path):
-    db = tmp_path / "store.db"
+def test_reimport_is_deduplicated_audited_and_a_changed_sample_supersedes(tmp_path, db_path):  # noqa: F811
+    db = db_path
     mix = _mix(tmp_path)
     first = _csv(tmp_path / "samples.csv", _rows()[:4])
     _cli(db, "import", mix, first)
@@ -221,27 +223,23 @@ def test_reimport_is_deduplicated_audited_and_a_changed_sample_supersedes(tmp_pa
         in r.stderr
     assert dump_store(db) == before
     _cli(db, "import", changed, "--replace")
-    conn = sqlite3.connect(db)
-    (snapshot,) = conn.execute("SELECT snapshot FROM superseded WHERE entity = 'sample'").fetchone()
-    now = conn.execute("SELECT calibration_factor_pct FROM production_samples WHERE sample = 'P-02'").fetchone()
-    conn.close()
+    ((snapshot,),) = store_rows(db, "SELECT snapshot FROM superseded WHERE entity = 'sample'")
+    (now,) = store_rows(db, "SELECT calibration_factor_pct FROM production_samples WHERE sample = 'P-02'")
     old = json.loads(snapshot)
     assert old["row"]["calibration_factor_pct"] == 0.3 and len(old["sieves"]) == 5 and now == (0.35,)
     # the kept version goes back with its gradation; the replaced one is kept in turn
     _cli(db, "restore", "--superseded", "1")
-    conn = sqlite3.connect(db)
-    back = conn.execute("SELECT calibration_factor_pct FROM production_samples WHERE sample = 'P-02'").fetchone()
-    sieves = conn.execute("SELECT count(*) FROM production_sieves WHERE sample = 'P-02'").fetchone()
-    kept = conn.execute("SELECT count(*) FROM superseded WHERE entity = 'sample'").fetchone()
-    conn.close()
+    (back,) = store_rows(db, "SELECT calibration_factor_pct FROM production_samples WHERE sample = 'P-02'")
+    (sieves,) = store_rows(db, "SELECT count(*) FROM production_sieves WHERE sample = 'P-02'")
+    (kept,) = store_rows(db, "SELECT count(*) FROM superseded WHERE entity = 'sample'")
     assert back == (0.3,) and sieves == (5,) and kept == (2,)
     assert _qc(db)["samples"][1]["binder_content_pct"] == pytest.approx(BINDER[1], abs=1e-12)
 
 
-def test_the_template_imports(tmp_path):
+def test_the_template_imports(tmp_path, db_path):  # noqa: F811
     """templates/import/production_samples_template.xlsx (scripts/make_sample_data.py) and
     its CSV twin hold the same three samples of the run template's EXAMPLE-MIX."""
-    db = tmp_path / "store.db"
+    db = db_path
     r = _cli(db, "import", TEMPLATES / "run_template.xlsx", TEMPLATES / "production_samples_template.xlsx")
     assert "production_samples_template.xlsx: imported (production_samples): 3 sample" in r.stdout
     r = _cli(db, "import", TEMPLATES / "production_samples_template.csv")
@@ -319,14 +317,14 @@ def _csv_text(path, lines):
     return path
 
 
-def test_a_bench_sheet_names_the_lot_and_sublot_as_a_log_does(tmp_path):
+def test_a_bench_sheet_names_the_lot_and_sublot_as_a_log_does(tmp_path, db_path):  # noqa: F811
     """Six specimens whose logs name no lot; the bench sheet puts them in lot 4, sublots
     4-1..4-3 (two each): the lot analysis groups them so, and the Va of a sublot is the mean
     of its two specimens."""
     logs = write_production_logs(tmp_path, 6, seed=2, per_day=2)
     lots = [("4", f"4-{i // 2 + 1}") for i in range(6)]
     bench = _bench_sheet(tmp_path, logs, lots)
-    db = tmp_path / "store.db"
+    db = db_path
     _cli(db, "import", tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, bench)
     out = _qc(db)
     (lot,) = out["lots"]
