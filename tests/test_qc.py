@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from conftest import PAPER_RUN, ROOT
+from engines import db_path, pg_db, pg_server  # noqa: F401  (the tests through `run` or `store`: both engines)
 from labtool.qc import charts
 from labtool.store.imports import import_files
 
