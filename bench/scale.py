@@ -58,6 +58,10 @@ def timed(args: list[str], db: Path | str, cwd: Path) -> tuple[float, float, str
     return wall, usage.ru_maxrss / 1024.0, out
 
 
+REFUSALS: list[str] = []
+"""Concurrent importers that stopped, with their message (printed under the table)."""
+
+
 def concurrent_import(db: Path | str, logs_dir: Path, logs: list[Path], cwd: Path, writers: int = 4) -> tuple[float, float]:
     """(wall s, peak RSS MB of one importer) of ``writers`` concurrent imports of the logs."""
     timed(["import", str(logs_dir / "mix.csv"), str(logs_dir / "rice.csv")], db, cwd)
@@ -65,16 +69,19 @@ def concurrent_import(db: Path | str, logs_dir: Path, logs: list[Path], cwd: Pat
     errs = [tempfile.TemporaryFile(mode="w+") for _ in range(writers)]
     procs = [subprocess.Popen(LABTOOL + ["--db", str(db), "import", *map(str, logs[i::writers])], cwd=cwd,
                               stdout=subprocess.DEVNULL, stderr=errs[i]) for i in range(writers)]
-    peaks = []
+    peaks, refused = [], []
     for proc, err in zip(procs, errs):
         _, status, usage = os.wait4(proc.pid, 0)
+        peaks.append(usage.ru_maxrss / 1024.0)
         if os.waitstatus_to_exitcode(status) != 0:
             err.seek(0)
-            said = err.read().strip().splitlines()[-3:]
-            raise SystemExit(f"a concurrent import failed with exit {os.waitstatus_to_exitcode(status)}: "
-                             + " | ".join(said))
-        peaks.append(usage.ru_maxrss / 1024.0)
-    return time.perf_counter() - t0, max(peaks)
+            refused.append(" | ".join(err.read().strip().splitlines()[-2:]))
+    wall = time.perf_counter() - t0
+    if refused:  # a refusal is a result (the store busy for longer than an importer waits), not a crash
+        from labtool.store.engine import mask_url
+
+        REFUSALS.append(mask_url(f"{db}: {len(refused)} of {writers} concurrent importers stopped: {refused[0]}"))
+    return wall, max(peaks)
 
 
 def measure(n: int, folder: Path, calibrate: bool = True, store=None, concurrent_store=None) -> dict:
@@ -154,6 +161,8 @@ def main() -> None:
         line = f"{step:<27}" + "".join(f"{r['rows'][step][0]:>12.2f}{r['rows'][step][1]:>7.0f}" for r in results)
         line += "".join(f"{b['rows'][step][0] / a['rows'][step][0]:>8.2f}x" for a, b in zip(same, same[1:]))
         print(line)
+    for line in REFUSALS:
+        print("refused: " + line)
     print("sheet pages: " + ", ".join(f"{r['n']:,}{label[r['engine']]}: {r['pages']}" for r in results))
     failed = []
     for r in same:
