@@ -11,7 +11,8 @@ as ``labtool dem show RUN --json`` writes them) and prints two tables:
    packing wherever their preparation is the same): the mean difference over the seeds,
    its standard error from the seed-to-seed scatter of the differences pooled over all
    cases, Student's t and the two-sided p on the pooled degrees of freedom (one per case
-   with both seeds). A difference counts as beyond seed scatter at p < 0.05.
+   with both seeds). A difference is beyond seed scatter when Holm's step-down test over
+   the cases of one quantity keeps it at a family-wise 5 % (p < 0.05 alone is also shown).
 
     .venv/bin/python bench/dem_factors.py [sample_data/dem/factors]
 """
@@ -53,17 +54,33 @@ def paired_effects(values: dict[str, dict[int, float]], base: str = "base") -> l
         d = [by_seed[s] - values[base][s] for s in sorted(by_seed) if s in values.get(base, {})]
         if d:
             diffs[case] = d
-    ss = sum(sum((x - sum(d) / len(d)) ** 2 for x in d) for d in diffs.values())
-    dof = sum(len(d) - 1 for d in diffs.values())
+    # a case equal to the base at every seed is so by construction (e.g. phi0 of a case that
+    # changes nothing before gyration starts): it says nothing about the scatter
+    scattered = {case: d for case, d in diffs.items() if any(x != 0.0 for x in d)}
+    ss = sum(sum((x - sum(d) / len(d)) ** 2 for x in d) for d in scattered.values())
+    dof = sum(len(d) - 1 for d in scattered.values())
     s = math.sqrt(ss / dof) if dof > 0 else None
     out = []
     for case, d in diffs.items():
         mean = sum(d) / len(d)
-        se = s / math.sqrt(len(d)) if s is not None else None
+        same = case not in scattered
+        se = s / math.sqrt(len(d)) if s is not None and not same else None
         t = mean / se if se else None
         p = float(2 * stats.t.sf(abs(t), dof)) if t is not None else None
-        out.append({"case": case, "seeds": len(d), "mean": mean, "se": se, "t": t, "dof": dof, "p": p})
+        out.append({"case": case, "seeds": len(d), "mean": mean, "se": se, "t": t, "dof": dof, "p": p, "same": same})
     return out
+
+
+def holm(ps: list[float | None], alpha: float = 0.05) -> list[bool]:
+    """Holm's step-down test over one family of p values: which are beyond chance at
+    family-wise level ``alpha`` (None: not tested, never beyond)."""
+    order = sorted((p, i) for i, p in enumerate(ps) if p is not None)
+    beyond = [False] * len(ps)
+    for rank, (p, i) in enumerate(order):
+        if p > alpha / (len(order) - rank):
+            break
+        beyond[i] = True
+    return beyond
 
 
 def load(folder: Path) -> dict[str, dict[int, dict]]:
@@ -99,17 +116,18 @@ def main() -> None:
                   f"| {g['dphi_final']:.4f} | {fit_text(g['log'], 'c')} | {g['log']['tau']:.0f} "
                   f"| {c['dphi_final']:.4f} | {fit_text(c['log'], 'c')} | {r['cpu_s_per_gyration']:.1f} |")
     print("\nDifference from the base case, paired by seed (pooled seed scatter; p two-sided):\n")
-    print("| quantity | case | seeds | mean difference | SE | t | dof | p | beyond seed scatter? |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    print("| quantity | case | seeds | mean difference | SE | t | dof | p | p < 0.05 | beyond, Holm over the cases |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|---|")
     for label, read in QUANTITIES.items():
         values = {case: {s: read(r) for s, r in by_seed.items()} for case, by_seed in runs.items()}
-        for e in paired_effects(values):
+        effects = paired_effects(values)
+        for e, family in zip(effects, holm([e["p"] for e in effects]), strict=True):
             if e["se"] is None:
-                print(f"| {label} | {e['case']} | {e['seeds']} | {e['mean']:+.4g} | - | - | - | - | no second seed yet |")
+                why = "equal to the base by construction" if e["same"] else "no second seed yet"
+                print(f"| {label} | {e['case']} | {e['seeds']} | {e['mean']:+.4g} | - | - | - | - | {why} | |")
                 continue
-            verdict = "yes" if e["p"] < 0.05 else "no"
             print(f"| {label} | {e['case']} | {e['seeds']} | {e['mean']:+.4g} | {e['se']:.3g} | {e['t']:+.2f} "
-                  f"| {e['dof']} | {e['p']:.3f} | {verdict} |")
+                  f"| {e['dof']} | {e['p']:.3f} | {'yes' if e['p'] < 0.05 else 'no'} | {'yes' if family else 'no'} |")
 
 
 if __name__ == "__main__":

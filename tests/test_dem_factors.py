@@ -47,3 +47,19 @@ def test_shipped_sweep_pairs_by_seed():
         assert runs["angle1.0"][seed]["phi"][0] == base_phi0
         assert runs["angle2.0"][seed]["phi"][0] == base_phi0
         assert runs["mu0.3"][seed]["phi"][0] != base_phi0
+
+
+def test_a_case_equal_by_construction_leaves_the_scatter_alone():
+    # A equals the base at both seeds (as phi0 of an angle case does): it is not a
+    # measurement of scatter, so s² comes from B alone: (0.1² + 0.1²) / 1 = 0.02 on 1 dof
+    values = {"base": {1: 1.0, 2: 2.0}, "A": {1: 1.0, 2: 2.0}, "B": {1: 0.8, 2: 1.6}}
+    got = {e["case"]: e for e in dem_factors.paired_effects(values)}
+    assert got["A"]["same"] and got["A"]["se"] is None
+    assert got["B"]["dof"] == 1
+    assert got["B"]["se"] == pytest.approx(math.sqrt(0.02 / 2))
+
+
+def test_holm_steps_down_and_stops_at_the_first_kept():
+    # m = 4: 0.010 <= 0.05/4, 0.015 <= 0.05/3, then 0.030 > 0.05/2 stops (0.04 kept too)
+    assert dem_factors.holm([0.030, 0.010, None, 0.015, 0.040]) == [False, True, False, True, False]
+    assert dem_factors.holm([0.2, 0.3]) == [False, False]
