@@ -1150,12 +1150,10 @@ class Store:
 
     def check(self) -> CheckReport:
         """Check the store (integrity, foreign keys, derived values, the SQL views against
-        the Python computation, orphans, audit trail); a ``CheckReport`` with ``.ok`` and
-        ``.problems``."""
+        the Python computation, orphans, audit trail; on a server its rows and catalog); a
+        ``CheckReport`` with ``.ok`` and ``.problems``."""
         from labtool.store.maintenance import check
 
-        self._sqlite_only("check", "compare it with a copy: 'labtool check --against FILE' after "
-                                   "'labtool backup FILE'; the server itself keeps the keys and triggers")
         return check(self.conn)
 
     def _sqlite_only(self, what: str, instead: str) -> None:
@@ -1194,9 +1192,7 @@ class Store:
     def restore_backup(self, backup_file: str | os.PathLike) -> dict:
         """Make this store a copy of ``backup_file`` (written by :meth:`backup`); see
         :func:`restore_backup`. This connection sees the restored store afterwards."""
-        self._sqlite_only("restore-backup", "copy the backup into a new database: 'labtool --db BACKUP migrate "
-                                            "--to URL' (or restore the server's own dump with pg_restore)")
-        return restore_backup(self.path, backup_file)
+        return restore_backup(self.url or self.path, backup_file)
 
     # ---- DEM of the gyratory compactor (docs/dem.md) ------------------------------------
 
@@ -1331,13 +1327,16 @@ def restore_backup(store: str | os.PathLike, backup_file: str | os.PathLike) -> 
     a copy of the backup is migrated and checked first, and only a good one replaces the store,
     which is saved beside it as ``STORE.replaced-UTCTIME.db``; recorded in the history
     (docs/store.md). A function of the path, not of an open :class:`Store`: it restores onto
-    a store this labtool cannot open (a newer schema, say), or where there is none.
+    a store this labtool cannot open (a newer schema, say), or where there is none. ``store``
+    may be a PostgreSQL URL (role admin): the server's rows are saved as an SQLite copy beside
+    the backup, ``DBNAME.replaced-UTCTIME.db``, and replaced in one transaction.
 
     Returns
     -------
     dict
         store, backup, sha256, previous_saved_as, schema_version_of_backup, rows.
     """
+    from labtool.store.engine import is_server_url
     from labtool.store.maintenance import restore_backup as restore
 
-    return restore(Path(store), Path(backup_file))
+    return restore(str(store) if is_server_url(store) else Path(store), Path(backup_file))

@@ -21,7 +21,7 @@ import click
 
 from labtool import __version__
 from labtool.api import open_store, restore_backup
-from labtool.errors import MAX_PROBLEMS, LabtoolError, Problem, terminal_safe
+from labtool.errors import MAX_PROBLEMS, LabtoolError, terminal_safe
 from labtool.frames import records
 from labtool.output import echo_csv, echo_json
 from labtool.store.db import resolve_db_path
@@ -66,11 +66,7 @@ class Context:
     def restore_backup(self, backup_file: Path) -> dict:
         """``labtool.api.restore_backup`` onto the --db store, which is not opened first: a
         restore must work on a store this labtool cannot open, or where there is none."""
-        if is_server_url(self.db):
-            raise LabtoolError([Problem(mask_url(str(self.db)), "'restore-backup' works on an SQLite store; on "
-                                        "PostgreSQL copy the backup into a new database: 'labtool --db BACKUP migrate "
-                                        "--to URL' (or restore the server's own dump with pg_restore)")])
-        return restore_backup(resolve_db_path(self.db), backup_file)
+        return restore_backup(str(self.db) if is_server_url(self.db) else resolve_db_path(self.db), backup_file)
 
     @property
     def conn(self):

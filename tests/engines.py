@@ -48,15 +48,10 @@ def seeded(db_path, request) -> Path | str:
 
 
 @pytest.fixture
-def check_store(db_path, tmp_path_factory):
-    """``check_store()`` runs ``labtool check`` on this test's store and expects it clean. On
-    a server, where the full check works on SQLite files only, it checks the server's rows
-    in their ``labtool backup`` copy (every table, one consistent snapshot)."""
+def check_store(db_path):
+    """``check_store()`` runs the full ``labtool check`` on this test's store (a file, or the
+    server's own rows and catalog) and expects it clean."""
     def check():
-        if is_server_url(db_path):
-            copy = tmp_path_factory.mktemp("check") / "copy.db"
-            Runner(db_path)("backup", copy)
-            return Runner(copy)("check")
         return Runner(db_path)("check")
     return check
 

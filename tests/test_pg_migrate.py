@@ -121,10 +121,9 @@ def test_backup_of_a_store_on_the_server_is_a_checked_sqlite_copy(source, pg_db,
     for table in TABLES:
         assert table_rows(copy, table) == table_rows(source, table), table
     assert labtool_cli("--db", copy, "check").exit_code == 0
-    refused = labtool_cli("--db", pg_db, "check")  # SQLite's own checks: one line saying what to do instead
-    assert refused.exit_code == 1 and len(refused.stderr.strip().splitlines()) == 1
-    assert "'check' works on an SQLite store; on PostgreSQL compare it with a copy" in refused.stderr
-    for args in (("browse",), ("restore-backup", copy)):  # the same: one line, what to do instead
-        refused = labtool_cli("--db", pg_db, *args)
-        assert refused.exit_code == 1 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
-        assert f"'{args[0]}' works on an SQLite store; on PostgreSQL" in refused.stderr
+    checked = labtool_cli("--db", pg_db, "check")  # the full check, on the server's own rows
+    assert checked.exit_code == 0 and ": ok (foreign keys, schema" in checked.output, checked.output
+    refused = labtool_cli("--db", pg_db, "browse")  # Datasette reads SQLite files: one line, what to do instead
+    assert refused.exit_code == 1 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+    assert ("'browse' works on an SQLite store; on PostgreSQL browse its SQLite copy ('labtool backup copy.db', "
+            "then 'labtool --db copy.db browse')") in refused.stderr

@@ -6,18 +6,17 @@ things. Against a real server (tests/pgserver.py)."""
 from __future__ import annotations
 
 import json
-import re
 import sqlite3
 
 import psycopg
 import pytest
 
 from labtool.store import engine
+from labtool.store.catalog import pg_catalog as _pg_catalog, sqlite_catalog
 from labtool.store.db import connect, latest_schema_version, migrate_schema
 from pgserver import pg_db, pg_server  # noqa: F401
 
-SQLITE_TYPES = {"INTEGER": "bigint", "REAL": "double precision", "TEXT": "text"}
-PG_ONLY_TABLES = {engine.VERSION_TABLE}
+PG_ONLY_TABLES = frozenset({engine.VERSION_TABLE})
 
 
 def _sqlite_store() -> sqlite3.Connection:
@@ -27,71 +26,8 @@ def _sqlite_store() -> sqlite3.Connection:
     return conn
 
 
-def sqlite_catalog(conn: sqlite3.Connection) -> dict:
-    objects = conn.execute("SELECT type, name, tbl_name, sql FROM sqlite_master").fetchall()
-    tables = sorted(n for t, n, _, _ in objects if t == "table")
-    cat: dict = {"tables": tables, "columns": {}, "primary_keys": {}, "foreign_keys": {}}
-    for table in tables:
-        info = conn.execute(f"PRAGMA table_info({table})").fetchall()
-        cat["columns"][table] = [(c[1], SQLITE_TYPES[c[2]], bool(c[3]) or c[5] > 0, c[4]) for c in info]
-        cat["primary_keys"][table] = [c[1] for c in sorted((c for c in info if c[5]), key=lambda c: c[5])]
-        fks: dict = {}
-        for fk in conn.execute(f"PRAGMA foreign_key_list({table})"):
-            fks.setdefault(fk[0], [fk[2], [], [], fk[6]])
-            fks[fk[0]][1].append(fk[3])
-            fks[fk[0]][2].append(fk[4])
-        cat["foreign_keys"][table] = sorted((t, tuple(f), tuple(r), d) for t, f, r, d in fks.values())
-    cat["indexes"] = sorted((n, tbl, tuple(r[2] for r in conn.execute(f"PRAGMA index_info({n})")))
-                            for t, n, tbl, sql in objects if t == "index" and sql is not None)
-    cat["views"] = {n: [c[1] for c in conn.execute(f"PRAGMA table_info({n})")] for t, n, _, _ in objects if t == "view"}
-    triggers = {}
-    for t, n, tbl, sql in objects:
-        if t == "trigger":
-            m = re.search(r"\b(BEFORE|AFTER)\s+(UPDATE|DELETE|INSERT)\s+ON\s+(\w+)", sql, re.IGNORECASE)
-            assert m, sql
-            triggers[n] = (m.group(3), m.group(1).upper(), m.group(2).upper())
-    cat["triggers"] = triggers
-    return cat
-
-
 def pg_catalog(conn) -> dict:
-    q = conn.execute
-    tables = sorted(r[0] for r in q("SELECT tablename FROM pg_tables WHERE schemaname = 'public'")
-                    if r[0] not in PG_ONLY_TABLES)
-    cat: dict = {"tables": tables, "columns": {}, "primary_keys": {}, "foreign_keys": {}}
-    for table in tables:
-        cols = q("SELECT column_name, data_type, is_nullable = 'NO', column_default, is_identity = 'YES' "
-                 "FROM information_schema.columns WHERE table_schema = 'public' AND table_name = ? "
-                 "ORDER BY ordinal_position", (table,)).fetchall()
-        # defaults as SQLite reports them: the literal's text ('{}'::text -> '{}')
-        cat["columns"][table] = [(c[0], c[1], c[2], None if c[3] is None else c[3].split("::")[0]) for c in cols]
-        cat["primary_keys"][table] = [r[0] for r in q(
-            "SELECT a.attname FROM pg_index i JOIN pg_attribute a ON a.attrelid = i.indrelid "
-            "AND a.attnum = ANY(i.indkey) WHERE i.indrelid = ?::regclass AND i.indisprimary "
-            "ORDER BY array_position(i.indkey, a.attnum)", (table,))]
-        fks = q("SELECT c.confrelid::regclass::text, "
-                "ARRAY(SELECT attname FROM unnest(c.conkey) WITH ORDINALITY k(n, o) JOIN pg_attribute "
-                "ON attrelid = c.conrelid AND attnum = k.n ORDER BY k.o), "
-                "ARRAY(SELECT attname FROM unnest(c.confkey) WITH ORDINALITY k(n, o) JOIN pg_attribute "
-                "ON attrelid = c.confrelid AND attnum = k.n ORDER BY k.o), c.confdeltype "
-                "FROM pg_constraint c WHERE c.contype = 'f' AND c.conrelid = ?::regclass", (table,)).fetchall()
-        actions = {"a": "NO ACTION", "c": "CASCADE", "r": "RESTRICT", "n": "SET NULL", "d": "SET DEFAULT"}
-        cat["foreign_keys"][table] = sorted((t, tuple(f), tuple(r), actions[d]) for t, f, r, d in fks)
-    cat["indexes"] = sorted(
-        (r[0], r[1], tuple(r[2])) for r in q(
-            "SELECT ic.relname, t.relname, ARRAY(SELECT a.attname FROM unnest(i.indkey) WITH ORDINALITY k(n, o) "
-            "JOIN pg_attribute a ON a.attrelid = i.indrelid AND a.attnum = k.n ORDER BY k.o) "
-            "FROM pg_index i JOIN pg_class ic ON ic.oid = i.indexrelid JOIN pg_class t ON t.oid = i.indrelid "
-            "JOIN pg_namespace s ON s.oid = t.relnamespace "
-            "WHERE s.nspname = 'public' AND NOT i.indisprimary AND NOT i.indisunique"))
-    cat["views"] = {r[0]: [c[0] for c in q("SELECT column_name FROM information_schema.columns WHERE "
-                                           "table_schema = 'public' AND table_name = ? ORDER BY ordinal_position",
-                                           (r[0],))]
-                    for r in q("SELECT viewname FROM pg_views WHERE schemaname = 'public'")}
-    cat["triggers"] = {r[0]: (r[1], r[2], r[3]) for r in q(
-        "SELECT trigger_name, event_object_table, action_timing, event_manipulation "
-        "FROM information_schema.triggers WHERE trigger_schema = 'public'")}
-    return cat
+    return _pg_catalog(conn, PG_ONLY_TABLES)
 
 
 @pytest.fixture

@@ -49,7 +49,8 @@ def backup(obj, path, force, as_json):
     """Copy the store to PATH, consistently, even while others import.
 
     The copy is one SQLite file, checked before it gets its name; an existing PATH is kept
-    unless --force.
+    unless --force. A store on a server is copied into a new SQLite file (one snapshot of its
+    rows); the server's own pg_dump backs up the whole database (docs/store.md).
 
     \b
     Example:
@@ -74,8 +75,10 @@ def backup(obj, path, force, as_json):
 def check(obj, as_json, other):
     """Check the store: integrity, foreign keys, derived values, orphans, audit trail.
 
-    Gmm, Gmb and water absorption are recomputed from the stored masses, and every mix and
-    specimen's content hash from its stored rows. Exit 1 listing each problem.
+    Gmm, Gmb and water absorption are recomputed from the stored masses, and every mix,
+    specimen and superseded record's content hash from its stored rows. On a store on a
+    server the same checks run on its rows, with its catalog compared with labtool's schema
+    (a server has no file for SQLite's integrity check). Exit 1 listing each problem.
 
     \b
     Example:
@@ -95,7 +98,8 @@ def check(obj, as_json, other):
     if not report.ok:
         raise StoreError(report.problems + [Problem(report.store, f"{len(report.problems)} problems found; expected none")])
     c = report.checked
-    click.echo(f"{report.store}: ok (integrity, foreign keys, schema and append-only triggers; "
+    integrity = "integrity, " if "integrity_check" in c else ""  # an SQLite file's own check
+    click.echo(f"{report.store}: ok ({integrity}foreign keys, schema and append-only triggers; "
                f"{c.get('gmm_recomputed', 0)} Gmm and {c.get('gmb_recomputed', 0)} Gmb recomputed from masses; "
                f"{c.get('mix_hash', 0)} mix and {c.get('specimen_hash', 0)} specimen hashes; no orphans; "
                f"{c.get('audit_rows', 0)} records with their audit rows; {c.get('view_curve_rows', 0)} rows of the "
@@ -113,7 +117,8 @@ def browse(obj, port, host, allow_sql):
 
     Every table, view and column carries its title, unit and description. A visitor's own
     SQL is refused unless --allow-sql; a --host other than 127.0.0.1 (or ::1) prints a
-    warning naming what becomes reachable. Stop with Ctrl-C.
+    warning naming what becomes reachable. Stop with Ctrl-C. Datasette reads SQLite files:
+    for a store on a server, browse its copy ('labtool backup copy.db').
 
     \b
     Example:
@@ -225,9 +230,14 @@ def restore_backup(obj, backup_file, as_json):
     labtool's own); only a good one replaces the store, which is saved beside it as
     STORE.replaced-UTCTIME.db (nothing is lost); the restore is recorded in the history.
 
+    A store on a server (role admin only): its rows are saved as an SQLite copy beside
+    BACKUP_FILE (DBNAME.replaced-UTCTIME.db), then replaced by the backup's in one
+    transaction; a failure leaves the server as it was.
+
     \b
     Example:
       labtool restore-backup backups/labtool-2026-05-01.db
+      labtool --db postgresql://labadmin@dbhost/lab restore-backup backups/lab.db
     """
     with removed_on_terminate():
         result = obj.restore_backup(backup_file)

@@ -9,7 +9,11 @@
   recomputed from the stored masses with ``labtool.volumetrics.density``, each record's
   content hash recomputed from its stored rows (a record changed outside labtool shows up),
   orphans, an audit row for every imported record, and the SQL views (``curves``,
-  ``specimen_summary``) against the same values computed in Python.
+  ``specimen_summary``) against the same values computed in Python. On a store on a server
+  the same checks read the server's rows; its catalog (labtool.store.catalog) stands in for
+  SQLite's schema text, a lookup of every reference for its foreign-key check.
+- :func:`restore_backup`: an SQLite store, or a store on a server (role admin), made a copy of
+  a checked backup; what it replaces is saved first.
 """
 
 from __future__ import annotations
@@ -18,15 +22,19 @@ import hashlib
 import json
 import math
 import sqlite3
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Iterator
 
 from labtool.errors import InvalidInput, NotFound, Problem, StoreError
 from labtool.files import SQLITE_HEADER, OutputFile, write_error
 from labtool.importers.parsed import OPTIONAL_MIX_FIELDS, OPTIONAL_SPECIMEN_FIELDS, content_hash
-from labtool.store.db import (describe_difference, latest_schema_version, query_time_limit, rollback_quietly, schema_differences,
-                              schema_files, schema_objects, store_error, store_errors, transaction, utils_db as _introspect)
+from labtool.store.catalog import expected_objects, pg_schema_differences
+from labtool.store.db import (QUERY_TIME_LIMIT_S, describe_difference, has_table, latest_schema_version, query_time_limit,
+                              rollback_quietly, schema_differences, schema_files, schema_objects, store_error, store_errors,
+                              transaction, utils_db as _introspect)
 from labtool.volumetrics.density import gmb_ssd, gmm_bowl, gmm_flask, ssd_absorption_pct
 
 GRAVITY_TOLERANCE = 5e-4
@@ -82,9 +90,10 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
     return summary
 
 
-def restore_backup(store: Path, backup_file: Path, *, command: str | None = None) -> dict:
+def restore_backup(store: Path | str, backup_file: Path, *, command: str | None = None) -> dict:
     """Make the store at ``store`` a copy of ``backup_file`` (a file ``labtool backup``
-    wrote). Nothing of the live store changes until the backup has passed every check:
+    wrote). Nothing of the live store changes until the backup has passed every check
+    (a store on a server, ``store`` a URL: :func:`_restore_onto_server`):
 
     1. the backup's bytes are copied, and hashed, to a temporary file beside the store
        (nothing is opened or made beside the backup; one with changes in a -wal or hot
@@ -98,20 +107,14 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
        other processes holding it open see either the old or the restored store.
 
     The sha256 recorded in the audit row is that of exactly the bytes restored."""
-    from labtool.files import partial_name, store_file_role, sweep_partials
+    from labtool.files import partial_name, sweep_partials
     from labtool.store import audit
-    from labtool.store.db import connect
+    from labtool.store.engine import is_server_url
 
+    if is_server_url(store):
+        return _restore_onto_server(str(store), Path(backup_file), command=command)
     store, backup_file = Path(store), Path(backup_file)
-    if not backup_file.is_file():
-        raise NotFound(f"{backup_file}: no such file; expected a backup written by 'labtool backup'")
-    if store_file_role(backup_file, store) is not None:
-        raise InvalidInput(f"{backup_file}: is the store itself or one of its -wal/-shm files; expected a backup file")
-    pending = _pending_changes(backup_file)
-    if pending:
-        raise InvalidInput(f"{backup_file}: has {pending[0].name} beside it with changes not yet in the file (the backup "
-                           "is open, or was not closed cleanly: its hash would not cover what is restored); expected a "
-                           "single-file backup as 'labtool backup' writes (close what holds it open)")
+    _refuse_unusable(backup_file, store)
     saved = None
     if store.exists():
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
@@ -119,15 +122,8 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
     sweep_partials(store)
     tmp = partial_name(store)
     try:
-        digest = _copy_hashed(backup_file, tmp)  # the hash covers exactly the bytes restored
-        version = _checked_copy_version(backup_file, tmp, _page_size(store))
-        conn = connect(tmp)  # migrates a backup made by an older labtool (its schema is labtool's own)
+        digest, version, conn = _checked_backup(backup_file, tmp, _page_size(store), str(store))
         try:
-            report = check(conn, name=str(backup_file))  # its schema objects again, after the migration
-            if not report.ok:
-                raise InvalidInput(report.problems + [Problem(str(backup_file), f"the backup fails 'labtool check' "
-                                                      f"({len(report.problems)} problems); expected a good backup "
-                                                      f"(the store {store} was not changed)")])
             with transaction(conn):
                 audit.record(conn, "restore", "store", "backup", file_sha256=digest, command=command,
                              details={"backup": str(backup_file), "sha256": digest,
@@ -149,6 +145,113 @@ def restore_backup(store: Path, backup_file: Path, *, command: str | None = None
     return {"store": str(store), "backup": str(backup_file), "sha256": digest, "previous_saved_as": None if saved is None else str(saved),
             "schema_version_of_backup": version, "rows": rows, "check_ok": True, "problems": []}
 
+
+def _refuse_unusable(backup_file: Path, store: Path | None) -> None:
+    """Refuse a backup file that is missing, is the store ``store`` itself (or one of its files),
+    or has changes beside it that its hash would not cover."""
+    from labtool.files import store_file_role
+
+    if not backup_file.is_file():
+        raise NotFound(f"{backup_file}: no such file; expected a backup written by 'labtool backup'")
+    if store is not None and store_file_role(backup_file, store) is not None:
+        raise InvalidInput(f"{backup_file}: is the store itself or one of its -wal/-shm files; expected a backup file")
+    pending = _pending_changes(backup_file)
+    if pending:
+        raise InvalidInput(f"{backup_file}: has {pending[0].name} beside it with changes not yet in the file (the backup "
+                           "is open, or was not closed cleanly: its hash would not cover what is restored); expected a "
+                           "single-file backup as 'labtool backup' writes (close what holds it open)")
+
+
+def _checked_backup(backup_file: Path, tmp: Path, page_size: int | None, store: str):
+    """Copy ``backup_file`` to ``tmp``, check it before anything runs its SQL, migrate it and
+    run :func:`check` on it. Returns (sha256 of the bytes copied, the backup's schema version,
+    the open connection to the checked copy); a bad backup is an InvalidInput saying the store
+    ``store`` was not changed."""
+    from labtool.store.db import connect
+
+    digest = _copy_hashed(backup_file, tmp)  # the hash covers exactly the bytes restored
+    version = _checked_copy_version(backup_file, tmp, page_size)
+    conn = connect(tmp)  # migrates a backup made by an older labtool (its schema is labtool's own)
+    try:
+        report = check(conn, name=str(backup_file))  # its schema objects again, after the migration
+        if not report.ok:
+            raise InvalidInput(report.problems + [Problem(str(backup_file), f"the backup fails 'labtool check' "
+                                                  f"({len(report.problems)} problems); expected a good backup "
+                                                  f"(the store {store} was not changed)")])
+    except BaseException:
+        conn.close()
+        raise
+    return digest, version, conn
+
+
+def _restore_onto_server(url: str, backup_file: Path, *, command: str | None = None) -> dict:
+    """``restore-backup`` onto the store on a server at ``url`` (role admin: the server refuses
+    anyone else). The backup is checked as for an SQLite store (in a temporary folder); then,
+    in one transaction under the store's write lock, the server's current rows are written to
+    an SQLite copy beside the backup (``DBNAME.replaced-UTCTIME.db``, as ``labtool backup``
+    writes it), every table is emptied (TRUNCATE: the append-only triggers are for rows, not
+    for a restore), the backup's rows are copied in (labtool.store.transfer) and the restore is
+    audited. A failure or a killed process at any point leaves the server as it was."""
+    import tempfile
+    from urllib.parse import urlsplit
+
+    from labtool.store import audit
+    from labtool.store.db import connect
+    from labtool.store.transfer import TABLES, copy_rows
+
+    _refuse_unusable(backup_file, None)
+    conn = connect(url, create=False)
+    try:
+        shown = conn.shown  # type: ignore[attr-defined]
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        saved = backup_file.with_name(f"{urlsplit(url).path.strip('/') or 'labtool'}.replaced-{stamp}.db")
+        if saved.exists():
+            raise InvalidInput(f"{saved}: exists; expected a new file for the copy of the store the restore replaces "
+                               f"(run the restore again; the store {shown} was not changed)")
+        with tempfile.TemporaryDirectory(prefix="labtool-restore-") as folder:
+            digest, version, copy = _checked_backup(backup_file, Path(folder) / "backup.db", None, shown)
+            try:
+                conn.execute("BEGIN IMMEDIATE")  # the store's write lock until the restore commits or rolls back
+                try:
+                    # the server's own refusal (role admin only), before anything is written
+                    conn.execute("SAVEPOINT may_restore")
+                    conn.execute("TRUNCATE " + ", ".join(TABLES))
+                    conn.execute("ROLLBACK TO SAVEPOINT may_restore")
+                    _save_copy(conn, saved)
+                    conn.execute("TRUNCATE " + ", ".join(TABLES))
+                    rows = copy_rows(copy, conn)
+                    audit.record(conn, "restore", "store", "backup", file_sha256=digest, command=command,
+                                 details={"backup": str(backup_file), "sha256": digest, "previous_saved_as": str(saved),
+                                          "backup_schema_version": version})
+                    conn.execute("COMMIT")
+                except BaseException:
+                    rollback_quietly(conn)
+                    raise
+            finally:
+                copy.close()
+        rows["audit_log"] = rows.get("audit_log", 0) + 1
+        return {"store": shown, "backup": str(backup_file), "sha256": digest, "previous_saved_as": str(saved),
+                "schema_version_of_backup": version, "rows": rows, "check_ok": True, "problems": []}
+    finally:
+        conn.close()
+
+
+def _save_copy(conn, saved: Path) -> None:
+    """The rows of the store on a server, as its write transaction ``conn`` sees them, into the
+    new SQLite store ``saved`` (as ``labtool backup`` copies a store on a server); a copy that
+    fails half-way is removed."""
+    from labtool.store.db import connect
+    from labtool.store.transfer import copy_into
+
+    kept = connect(saved, create=True)
+    try:
+        copy_into(conn, kept)
+    except BaseException:
+        kept.close()
+        for leftover in [saved, *_side_files(saved)]:
+            leftover.unlink(missing_ok=True)
+        raise
+    kept.close()
 
 def _pending_changes(path: Path) -> list[Path]:
     """The -wal and -journal files beside an SQLite file that hold something SQLite would
@@ -287,28 +390,91 @@ class CheckReport:
 
 def check(conn: sqlite3.Connection, *, name: str | None = None) -> CheckReport:
     """Every check; problems are collected, not raised. Each statement runs under the time
-    limit of :func:`labtool.store.db.query_time_limit`; when the store holds tables, views,
-    triggers or indexes labtool's schema does not make (or made otherwise), that is reported
-    and the checks that would run them are skipped. ``name``: how problems name the store
-    (default its file)."""
-    report = CheckReport(name or _main_file(conn) or "store")
-    row_factory, conn.row_factory = conn.row_factory, sqlite3.Row
-    try:
-        with store_errors(conn, "cannot read the store"), query_time_limit(conn, report.store):
-            conn.execute("BEGIN")  # one read snapshot: an import committing meanwhile is not half seen
-            try:
-                # a damaged file, or SQL labtool did not write, makes the other checks meaningless or unsafe
-                if _check_sqlite(conn, report) and _check_schema(conn, report):
-                    _check_gravities(conn, report)
-                    _check_records(conn, report)
-                    _check_orphans(conn, report)
-                    _check_audit(conn, report)
-                    _check_views(conn, report)
-            finally:
-                rollback_quietly(conn)
-    finally:
-        conn.row_factory = row_factory
+    limit of :func:`labtool.store.db.query_time_limit` (on a server, its statement timeout);
+    when the store holds tables, views, triggers or indexes labtool's schema does not make (or
+    made otherwise), that is reported and the checks that would run them are skipped.
+    ``name``: how problems name the store (default its file, or its URL with the password
+    masked). On a server the same checks run on its rows; the server's catalog stands in for
+    SQLite's schema text and its foreign keys are looked up row by row (:func:`_check_server`)."""
+    server = _on_server(conn)
+    report = CheckReport(name or (conn.shown if server else _main_file(conn)) or "store")  # type: ignore[attr-defined]
+    with _one_snapshot(conn, report.store, server):
+        # a damaged file, or SQL labtool did not write, makes the other checks meaningless or unsafe
+        # (on a server the foreign keys are looked up by SQL built from its catalog: after the schema is known)
+        if (_check_schema(conn, report) and _check_server(conn, report)) if server else \
+                (_check_sqlite(conn, report) and _check_schema(conn, report)):
+            _check_gravities(conn, report)
+            _check_records(conn, report)
+            _check_orphans(conn, report)
+            _check_audit(conn, report)
+            _check_views(conn, report)
     return report
+
+
+def _on_server(conn) -> bool:
+    return getattr(conn, "engine", "sqlite") == "postgresql"
+
+
+@contextmanager
+def _one_snapshot(conn, store: str, server: bool) -> Iterator[None]:
+    """Read one snapshot of the store (an import committing meanwhile is not half seen), each
+    statement under the time limit; nothing is written."""
+    if not server:
+        row_factory, conn.row_factory = conn.row_factory, sqlite3.Row
+        try:
+            with store_errors(conn, "cannot read the store"), query_time_limit(conn, store):
+                conn.execute("BEGIN")
+                try:
+                    yield
+                finally:
+                    rollback_quietly(conn)
+        finally:
+            conn.row_factory = row_factory
+        return
+    import psycopg
+
+    conn.raw.execute("BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY")
+    try:
+        conn.raw.execute(f"SET LOCAL statement_timeout = {int(QUERY_TIME_LIMIT_S * 1000)}")
+        yield
+    except psycopg.errors.QueryCanceled as exc:
+        raise StoreError([Problem(store, f"a query ran longer than {QUERY_TIME_LIMIT_S:g} s and was stopped; expected "
+                                  "the SQL of a labtool store, which ends in seconds (nothing was changed)")]) from exc
+    finally:
+        rollback_quietly(conn)
+
+
+def _schema_version(conn) -> int:
+    if _on_server(conn):
+        from labtool.store.engine import schema_version
+
+        return schema_version(conn) or 0
+    return conn.execute("PRAGMA user_version").fetchone()[0]
+
+
+def _check_server(conn, report: CheckReport) -> bool:
+    """What SQLite's foreign-key check does, on a server: the server enforces its foreign keys,
+    but a superuser can write with them off (``session_replication_role = replica``), so
+    every row's references are looked up. Always True (a server has no damaged file to stop at;
+    its data checks go on)."""
+    fks = conn.execute(
+        "SELECT c.conrelid::regclass::text, c.confrelid::regclass::text, "
+        "ARRAY(SELECT quote_ident(a.attname) FROM unnest(c.conkey) WITH ORDINALITY k(n, o) JOIN pg_attribute a "
+        "ON a.attrelid = c.conrelid AND a.attnum = k.n ORDER BY k.o), "
+        "ARRAY(SELECT quote_ident(a.attname) FROM unnest(c.confkey) WITH ORDINALITY k(n, o) JOIN pg_attribute a "
+        "ON a.attrelid = c.confrelid AND a.attnum = k.n ORDER BY k.o) "
+        "FROM pg_constraint c JOIN pg_namespace n ON n.oid = c.connamespace "
+        "WHERE c.contype = 'f' AND n.nspname = 'public' ORDER BY 1, 2").fetchall()
+    for table, parent, columns, parent_columns in fks:
+        given = " AND ".join(f"t.{c} IS NOT NULL" for c in columns)
+        match = " AND ".join(f"p.{pc} = t.{c}" for c, pc in zip(columns, parent_columns))
+        for r in conn.execute(f"SELECT {', '.join('t.' + c for c in columns)} FROM {table} t WHERE {given} AND NOT EXISTS "
+                              f"(SELECT 1 FROM {parent} p WHERE {match}) ORDER BY 1"):
+            key = ", ".join(str(v) for v in r)
+            report.add(f"foreign key: {table} row ({', '.join(columns)}) = ({key}) refers to a {parent} row that is "
+                       "not in the store")
+    report.count("foreign_key_check")
+    return True
 
 
 def _check_sqlite(conn, report: CheckReport) -> bool:
@@ -330,7 +496,7 @@ def _check_schema(conn, report: CheckReport) -> bool:
     """The schema version and every schema object against what the schema files create.
     False (the data checks are skipped) when an object is extra or changed, or a table is
     missing: the data checks would run SQL labtool did not write, or fail on it."""
-    version = conn.execute("PRAGMA user_version").fetchone()[0]
+    version = _schema_version(conn)
     latest = latest_schema_version()
     if version != latest:
         report.add(f"schema version {version}; expected {latest} (open the store with this labtool to migrate)")
@@ -338,13 +504,14 @@ def _check_schema(conn, report: CheckReport) -> bool:
     if not 1 <= version <= latest:
         return False
     safe = True
-    for what, kind, name in schema_differences(conn, version):
+    server = _on_server(conn)
+    for what, kind, name in (pg_schema_differences(conn, version) if server else schema_differences(conn, version)):
         if what == "missing" and kind == "trigger" and name in APPEND_ONLY_TRIGGERS:
             report.add(f"trigger {name} is missing; expected the append-only triggers of schema 003 (the audit trail can be altered)")
             continue
         report.add(describe_difference(what, kind, name, version))
         safe = safe and what == "missing" and kind != "table"
-    report.count("schema_objects", len(schema_objects(version)))
+    report.count("schema_objects", len(expected_objects(version) if server else schema_objects(version)))
     if not safe:
         report.add("the checks of the data were skipped: they would run SQL that labtool's schema does not make; "
                    "expected a store made by labtool (restore the last 'labtool backup')")
@@ -389,11 +556,13 @@ def _check_gravities(conn, report: CheckReport) -> None:
             report.add(f"{label}: stored water absorption {r['absorption_pct']:.3f} % but the masses give {absorption:.3f} %")
 
 
-def specimen_content(conn, row: sqlite3.Row) -> dict:
-    """A stored specimen as the content dict its importer hashed (ParsedSpecimen.content())."""
+def specimen_content(conn, row: sqlite3.Row | dict, gyrations: list | None = None) -> dict:
+    """A stored specimen as the content dict its importer hashed (ParsedSpecimen.content());
+    its gyration rows read from the store, or ``gyrations`` (a superseded snapshot's)."""
+    if gyrations is None:
+        gyrations = conn.execute("SELECT * FROM gyrations WHERE specimen_id = ? ORDER BY n", (row["id"],)).fetchall()
     gyrations = [{"n": g["n"], "height_mm": g["height_mm"], "pct_gmm_reported": g["pct_gmm_reported"],
-                  "extra": json.loads(g["extra"]) if g["extra"] else None}
-                 for g in conn.execute("SELECT * FROM gyrations WHERE specimen_id = ? ORDER BY n", (row["id"],))]
+                  "extra": json.loads(g["extra"]) if g["extra"] else None} for g in gyrations]
     content = {"id": row["id"], "mix_id": row["mix_id"], "curve_kind": row["curve_kind"], "gyrations": gyrations,
                "mass_g": row["mass_g"], "diameter_mm": row["diameter_mm"], "pressure_kpa": row["pressure_kpa"],
                "angle_deg": row["angle_deg"], "compacted_on": row["compacted_on"], "gyration_target": row["gyration_target"],
@@ -405,9 +574,12 @@ def specimen_content(conn, row: sqlite3.Row) -> dict:
     return content
 
 
-def mix_content(conn, row: sqlite3.Row) -> dict:
-    """A stored mix as the content dict its importer hashed (ParsedMix.content())."""
-    sieves = [[s[0], s[1]] for s in conn.execute("SELECT sieve_mm, pct_passing FROM gradations WHERE mix_id = ? ORDER BY sieve_mm DESC", (row["id"],))]
+def mix_content(conn, row: sqlite3.Row | dict, gradations: list | None = None) -> dict:
+    """A stored mix as the content dict its importer hashed (ParsedMix.content()); its
+    gradation read from the store, or ``gradations`` (a superseded snapshot's)."""
+    if gradations is None:
+        gradations = conn.execute("SELECT sieve_mm, pct_passing FROM gradations WHERE mix_id = ?", (row["id"],)).fetchall()
+    sieves = sorted(([g["sieve_mm"], g["pct_passing"]] for g in gradations), key=lambda s: s[0], reverse=True)
     keys = ("id", "nmas_mm", "pb_pct", "gb", "gsb", "gse", "binder_grade", "traffic_mesal", "ndes", "r50_override_mm", "notes")
     content = {k: row[k] for k in keys}
     content["sieves"] = sieves
@@ -417,9 +589,9 @@ def mix_content(conn, row: sqlite3.Row) -> dict:
     return content
 
 
-def _given(row: sqlite3.Row, fields: tuple[str, ...]) -> dict:
+def _given(row: sqlite3.Row | dict, fields: tuple[str, ...]) -> dict:
     """The optional fields a stored row holds (hashed only when given, as the importer does)."""
-    keys = row.keys()
+    keys = list(row.keys())
     return {k: row[k] for k in fields if k in keys and row[k] is not None}
 
 
@@ -438,6 +610,37 @@ def _check_records(conn, report: CheckReport) -> None:
         if content_hash(mix_content(conn, row)) != row["content_sha256"]:
             report.add(f"mix {row['id']}: its stored rows (gradation, properties) differ from what was imported "
                        "(content hash mismatch); expected changes only through 'labtool import --replace'")
+    _check_superseded(conn, report)
+
+
+class _SnapshotRow(dict):
+    """A superseded record's row; a column its schema version did not have yet reads as the
+    migration that added it fills it (NULL; an empty JSON object or list)."""
+
+    EMPTY_JSON = {"metadata": "{}", "extra": "{}", "extra_columns": "[]"}
+
+    def __missing__(self, key: str):
+        return self.EMPTY_JSON.get(key)
+
+
+def _check_superseded(conn, report: CheckReport) -> None:
+    """Each superseded mix and specimen against the content hash it was stored with: the rows
+    kept in ``superseded`` are those that were replaced (the append-only triggers keep them so;
+    this finds a change made with the triggers off)."""
+    contents = {"specimen": (specimen_content, "gyrations"), "mix": (mix_content, "gradations")}
+    for sid, entity, entity_id, snapshot in conn.execute(
+            "SELECT id, entity, entity_id, snapshot FROM superseded WHERE entity IN ('specimen', 'mix') ORDER BY id"):
+        report.count("superseded_hash")
+        try:
+            snap = json.loads(snapshot)
+            content, children = contents[entity]
+            row = _SnapshotRow(snap["row"])
+            same = content_hash(content(conn, row, snap.get(children, []))) == row["content_sha256"]
+        except (ValueError, KeyError, TypeError):
+            same = False
+        if not same:
+            report.add(f"superseded #{sid} ({entity} {entity_id}): the kept record differs from the one it replaced "
+                       "(content hash mismatch); expected superseded records to stay as they were")
 
 
 def _check_orphans(conn, report: CheckReport) -> None:
@@ -457,7 +660,7 @@ def _check_orphans(conn, report: CheckReport) -> None:
 
 
 def _check_audit(conn, report: CheckReport) -> None:
-    if conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'audit_log'").fetchone() is None:
+    if not has_table(conn, "audit_log"):
         return
     checks = (
         ("mix", "SELECT id, import_id FROM mixes"),
@@ -466,7 +669,7 @@ def _check_audit(conn, report: CheckReport) -> None:
         ("gmb", "SELECT specimen_id, import_id FROM gmb_results"),
         ("sample", "SELECT mix_id || ' / ' || sample, import_id FROM production_samples"),
     )
-    has_samples = conn.execute("SELECT 1 FROM sqlite_master WHERE name = 'production_samples'").fetchone() is not None
+    has_samples = has_table(conn, "production_samples")
     for entity, sql in checks:
         if entity == "sample" and not has_samples:  # a store older than schema 9
             continue
@@ -497,9 +700,10 @@ def _check_views(conn, report: CheckReport) -> None:
     from labtool.store.queries import load_curve
     from labtool.volumetrics.indices import pct_gmm_at
 
-    if conn.execute("PRAGMA user_version").fetchone()[0] < _views_version():
+    if _schema_version(conn) < _views_version():
         return
-    present = set(_introspect(conn).view_names())
+    present = {r[0] for r in conn.execute("SELECT viewname FROM pg_views WHERE schemaname = 'public'")} \
+        if _on_server(conn) else set(_introspect(conn).view_names())
     missing = [v for v in VIEWS if v not in present]
     if missing:
         report.add(f"views {', '.join(missing)} missing; expected the views of the schema (they show %Gmm to other "

@@ -111,6 +111,8 @@ _TABLE = re.compile(r'(?:permission denied for (?:table|relation|sequence)|polic
 def right_refused(message: str, sql: str, params) -> tuple[str, str]:
     """(the right that was missing, the lowest role holding it) for a refusal's message and the
     statement it refused."""
+    if re.match(r"\s*TRUNCATE\b", sql, re.IGNORECASE):  # only 'restore-backup' empties tables
+        return "restore a backup (replace the store's contents)", "admin"
     m = _TABLE.search(message)
     table = m.group(1) if m else ""
     if table == "audit_log" and params is not None:

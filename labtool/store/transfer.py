@@ -66,39 +66,55 @@ def copy_store(source: str, target: str) -> dict:
         src.close()
         raise
     try:
-        src_name, dst_name = db_file(src), db_file(dst)
-        full = _holds_data(dst)
-        if full:
-            raise StoreError([Problem(dst_name, f"already holds data ({', '.join(full)}); expected a new store "
-                                      "(a new file, or a database after 'labtool server init') (nothing was copied)")])
-        counts: dict[str, int] = {}
         _read_snapshot(src)  # every table as of one moment, while others go on writing
-        dst.execute("BEGIN IMMEDIATE")
-        try:
-            for table in TABLES:
-                columns = _columns(src, table)
-                if table == "audit_log":
-                    columns = [c for c in columns if c != "id"]
-                insert = (f"INSERT INTO {table} ({', '.join(columns)}) VALUES ({', '.join('?' * len(columns))})")
-                cursor = _rows(src, table, columns)
-                n = 0
-                while batch := cursor.fetchmany(BATCH_ROWS):
-                    dst.executemany(insert, [tuple(r) for r in batch])
-                    n += len(batch)
-                counts[table] = n
-            if getattr(dst, "engine", "sqlite") == "postgresql":
-                for table in ("imports", "superseded"):  # identity columns continue after the copied ids
-                    dst.execute(f"SELECT setval(pg_get_serial_sequence('{table}', 'id'), "
-                                f"coalesce((SELECT max(id) FROM {table}), 0) + 1, false)")
-            audit.record(dst, "migrate", "store", "copy", details={"from": src_name, "to": dst_name, "rows": counts})
-            dst.execute("COMMIT")
-        except BaseException:
-            rollback_quietly(dst)
-            raise
-        return {"from": src_name, "to": dst_name, "rows": counts}
+        return copy_into(src, dst)
     finally:
         src.close()
         dst.close()
+
+
+def copy_into(src, dst) -> dict:
+    """Copy every row of the open store ``src`` (read in one snapshot or under its write lock:
+    the caller's transaction) into the new store ``dst``, in one transaction on ``dst`` with
+    the audit row of the copy. Returns ``{"from", "to", "rows": {table: n}}``; a ``dst``
+    holding data is refused and left as it was."""
+    src_name, dst_name = db_file(src), db_file(dst)
+    full = _holds_data(dst)
+    if full:
+        raise StoreError([Problem(dst_name, f"already holds data ({', '.join(full)}); expected a new store "
+                                  "(a new file, or a database after 'labtool server init') (nothing was copied)")])
+    dst.execute("BEGIN IMMEDIATE")
+    try:
+        counts = copy_rows(src, dst)
+        audit.record(dst, "migrate", "store", "copy", details={"from": src_name, "to": dst_name, "rows": counts})
+        dst.execute("COMMIT")
+    except BaseException:
+        rollback_quietly(dst)
+        raise
+    return {"from": src_name, "to": dst_name, "rows": counts}
+
+
+def copy_rows(src, dst) -> dict[str, int]:
+    """Every row of every table of ``src`` appended to ``dst`` inside ``dst``'s open write
+    transaction (ids as they are; audit rows get new ids in their order). Returns the rows
+    copied per table."""
+    counts: dict[str, int] = {}
+    for table in TABLES:
+        columns = _columns(src, table)
+        if table == "audit_log":
+            columns = [c for c in columns if c != "id"]
+        insert = (f"INSERT INTO {table} ({', '.join(columns)}) VALUES ({', '.join('?' * len(columns))})")
+        cursor = _rows(src, table, columns)
+        n = 0
+        while batch := cursor.fetchmany(BATCH_ROWS):
+            dst.executemany(insert, [tuple(r) for r in batch])
+            n += len(batch)
+        counts[table] = n
+    if getattr(dst, "engine", "sqlite") == "postgresql":
+        for table in ("imports", "superseded"):  # identity columns continue after the copied ids
+            dst.execute(f"SELECT setval(pg_get_serial_sequence('{table}', 'id'), "
+                        f"coalesce((SELECT max(id) FROM {table}), 0) + 1, false)")
+    return counts
 
 
 def _read_snapshot(conn) -> None:
