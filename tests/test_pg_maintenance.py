@@ -171,6 +171,20 @@ def test_the_servers_catalog_is_compared_with_the_schema(pg_db, statement, expec
     assert found[-1].startswith("the checks of the data were skipped")
 
 
+def test_a_statement_of_the_check_on_a_server_stops_at_the_time_limit(pg_db, monkeypatch):  # noqa: F811
+    """The server's statement timeout stands in for SQLite's progress handler: a read kept
+    waiting (here by a lock another session holds) ends the check with one line, not a hang."""
+    run = Runner(pg_db)
+    run("import", TEMPLATES / "run_template.xlsx")
+    monkeypatch.setattr("labtool.store.maintenance.QUERY_TIME_LIMIT_S", 1.0)
+    with psycopg.connect(pg_db) as holder:  # one transaction until the block ends
+        holder.execute("LOCK TABLE gyrations IN ACCESS EXCLUSIVE MODE")
+        stopped = run("check", expect=1)
+    lines = stopped.stderr.strip().splitlines()
+    assert len(lines) == 1 and "a query ran longer than 1 s and was stopped" in lines[0], stopped.stderr
+    assert run("check").exit_code == 0  # nothing was left behind
+
+
 # --------------------------------------------------------------------- restore-backup onto a server
 
 def table_rows(target, table: str) -> list[tuple]:
@@ -242,16 +256,16 @@ def test_an_admin_restores_a_backup_onto_the_server_table_by_table(on_server, tm
     assert rows(on_server["superuser"], "SELECT max(id) FROM imports")[0][0] == len(table_rows(backup, "imports")) + 1
 
 
-@pytest.mark.parametrize("role", ["technician", "engineer"])
-def test_only_an_admin_restores_a_backup(on_server, tmp_path, role):
+def test_only_an_admin_restores_a_backup(on_server, tmp_path):
     before = dump_store(on_server["superuser"])
-    refused = Runner(on_server[role])("restore-backup", on_server["backup"], expect=1)
-    lines = refused.stderr.strip().splitlines()
-    assert len(lines) == 1, refused.stderr
-    assert f"(role {role}) may not restore a backup (replace the store's contents): the server refused it" in lines[0]
-    assert "expected a user of role admin (nothing was changed)" in lines[0] and SECRET not in lines[0]
-    assert dump_store(on_server["superuser"]) == before
-    assert saved_copies(tmp_path) == []
+    for role in ("technician", "engineer"):
+        refused = Runner(on_server[role])("restore-backup", on_server["backup"], expect=1)
+        lines = refused.stderr.strip().splitlines()
+        assert len(lines) == 1, refused.stderr
+        assert f"(role {role}) may not restore a backup (replace the store's contents): the server refused it" in lines[0]
+        assert "expected a user of role admin (nothing was changed)" in lines[0] and SECRET not in lines[0]
+        assert dump_store(on_server["superuser"]) == before
+        assert saved_copies(tmp_path) == []
 
 
 def _not_sqlite(path):
@@ -271,20 +285,22 @@ def _fails_check(path):
     conn.close()
 
 
-@pytest.mark.parametrize("spoil, expected", [
-    (_not_sqlite, "is not an SQLite file; expected a backup written by 'labtool backup'"),
-    (_damaged, "bad.db: cannot read the backup (database disk image is malformed)"),
-    (_fails_check, "the backup fails 'labtool check' (1 problems); expected a good backup (the store postgresql://"),
-], ids=["not-sqlite", "damaged", "fails-check"])
-def test_a_bad_backup_is_refused_and_the_server_is_unchanged(on_server, tmp_path, spoil, expected):
-    bad = tmp_path / "bad.db"
-    bad.write_bytes(on_server["backup"].read_bytes())
-    spoil(bad)
+BAD_BACKUPS = ((_not_sqlite, "is not an SQLite file; expected a backup written by 'labtool backup'"),
+               (_damaged, "bad.db: cannot read the backup (database disk image is malformed)"),
+               (_fails_check, "the backup fails 'labtool check' (1 problems); expected a good backup (the store "
+                              "postgresql://"))
+
+
+def test_a_bad_backup_is_refused_and_the_server_is_unchanged(on_server, tmp_path):
     before = dump_store(on_server["superuser"])
-    refused = Runner(on_server["admin"])("restore-backup", bad, expect=1)
-    assert expected in refused.stderr and "Traceback" not in refused.stderr
-    assert dump_store(on_server["superuser"]) == before
-    assert saved_copies(tmp_path) == []
+    bad = tmp_path / "bad.db"
+    for spoil, expected in BAD_BACKUPS:
+        bad.write_bytes(on_server["backup"].read_bytes())
+        spoil(bad)
+        refused = Runner(on_server["admin"])("restore-backup", bad, expect=1)
+        assert expected in refused.stderr and "Traceback" not in refused.stderr, refused.stderr
+        assert dump_store(on_server["superuser"]) == before
+        assert saved_copies(tmp_path) == []
     missing = Runner(on_server["admin"])("restore-backup", tmp_path / "nope.db", expect=1)
     assert "no such file; expected a backup written by 'labtool backup'" in missing.stderr
 
