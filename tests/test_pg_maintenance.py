@@ -259,6 +259,8 @@ def test_an_admin_restores_a_backup_onto_the_server_table_by_table(on_server, tm
 def test_only_an_admin_restores_a_backup(on_server, tmp_path):
     before = dump_store(on_server["superuser"])
     for role in ("technician", "engineer"):
+        # every role may check: the catalog it reads shows a reader every trigger
+        assert ": ok (" in Runner(on_server[role])("check").stdout
         refused = Runner(on_server[role])("restore-backup", on_server["backup"], expect=1)
         lines = refused.stderr.strip().splitlines()
         assert len(lines) == 1, refused.stderr

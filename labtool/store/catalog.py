@@ -83,9 +83,14 @@ def pg_catalog(conn, skip_tables: frozenset[str] = frozenset()) -> dict:
                                            "table_schema = 'public' AND table_name = ? ORDER BY ordinal_position",
                                            (r[0],))]
                     for r in q("SELECT viewname FROM pg_views WHERE schemaname = 'public'")}
+    # pg_trigger, not information_schema.triggers: that one hides the triggers of tables the
+    # user may only read (a technician's calibrations), this one shows every user
     cat["triggers"] = {r[0]: (r[1], r[2], r[3]) for r in q(
-        "SELECT trigger_name, event_object_table, action_timing, event_manipulation "
-        "FROM information_schema.triggers WHERE trigger_schema = 'public'")}
+        "SELECT t.tgname, c.relname, CASE WHEN t.tgtype & 2 <> 0 THEN 'BEFORE' WHEN t.tgtype & 64 <> 0 "
+        "THEN 'INSTEAD OF' ELSE 'AFTER' END, CASE WHEN t.tgtype & 4 <> 0 THEN 'INSERT' WHEN t.tgtype & 8 <> 0 "
+        "THEN 'DELETE' WHEN t.tgtype & 16 <> 0 THEN 'UPDATE' ELSE 'TRUNCATE' END "
+        "FROM pg_trigger t JOIN pg_class c ON c.oid = t.tgrelid JOIN pg_namespace n ON n.oid = c.relnamespace "
+        "WHERE n.nspname = 'public' AND NOT t.tgisinternal")}
     return cat
 
 
