@@ -24,7 +24,7 @@ from labtool.api import open_store, restore_backup
 from labtool.errors import MAX_PROBLEMS, LabtoolError, Problem, terminal_safe
 from labtool.frames import records
 from labtool.output import echo_csv, echo_json
-from labtool.store.db import resolve_db_path
+from labtool.store.db import resolve_db_path, resolve_db_target
 from labtool.store.engine import is_server_url, mask_url
 
 if TYPE_CHECKING:
@@ -48,7 +48,14 @@ class Context:
         self.all_problems = False
 
     def store_exists(self) -> bool:
-        return self._store is not None or is_server_url(self.db) or resolve_db_path(self.db).exists()
+        if self._store is not None:
+            return True
+        target = resolve_db_target(self.db)
+        if is_server_url(target):
+            from labtool.store.engine import has_store
+
+            return has_store(target)
+        return target.exists()
 
     @property
     def store(self):

@@ -98,3 +98,16 @@ def dump_store(target, columns: dict[str, list[str]] | None = None) -> dict:
         select = lambda t: ", ".join(columns[t]) if columns and t in columns else "*"  # noqa: E731
         return {t: sorted(repr(tuple(r)) for r in conn.execute(f"SELECT {select(t)} FROM {t}").fetchall())
                 for t in tables(conn)}
+
+
+# ---- branch pgimp: the import and QC tests on both engines ----------------------------------
+
+def no_store(target) -> bool:
+    """Nothing of a store at ``target``: no SQLite file, or a database without any table (a
+    refused import or a dry run on an empty database must not create labtool's schema)."""
+    if is_server_url(target):
+        import psycopg
+
+        with psycopg.connect(target, autocommit=True) as conn:
+            return conn.execute("SELECT count(*) FROM pg_tables WHERE schemaname = current_schema()").fetchone()[0] == 0
+    return not Path(target).exists()

@@ -1,4 +1,5 @@
-"""Importing the sample data, the FHWA workbook and the templates; %Gmm by hand."""
+"""Importing the sample data, the FHWA workbook and the templates; %Gmm by hand. Each test
+runs on an SQLite file and on a PostgreSQL database (tests/engines.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from conftest import FHWA, PAPER_RUN, ROOT, SAMPLE, dump_store
+from conftest import FHWA, PAPER_RUN, ROOT, SAMPLE
+from engines import db_path, dump_store, pg_db, pg_server  # noqa: F401
 from labtool.store.queries import load_curve, load_mix
 
 
@@ -83,7 +85,7 @@ def test_fhwa_workbook_values(run, store):
     assert load_curve(store, "40RAP-P-R2").pct_gmm[50] == pytest.approx(99.89)
 
 
-def test_same_file_twice_is_one_copy(run, db_path):
+def test_same_file_twice_is_one_copy(run, db_path):  # noqa: F811
     run("import", PAPER_RUN)
     before = dump_store(db_path)
     second = json.loads(run("import", PAPER_RUN, "--json").stdout)
@@ -91,7 +93,7 @@ def test_same_file_twice_is_one_copy(run, db_path):
     assert dump_store(db_path) == before
 
 
-def test_resaved_file_with_same_content_is_unchanged(run, db_path, tmp_path):
+def test_resaved_file_with_same_content_is_unchanged(run, db_path, tmp_path):  # noqa: F811
     """A copy with other bytes but the same records (here: a CSV with CRLF line ends)."""
     src = ROOT / "templates" / "import"
     run("import", src / "run_template.xlsx")
@@ -118,7 +120,7 @@ def test_changed_file_needs_replace_and_keeps_history(run, store, tmp_path):
     assert json.loads(snap[0])["row"]["gmb"] == pytest.approx(2.429)
 
 
-def test_dry_run_writes_nothing(run, db_path):
+def test_dry_run_writes_nothing(run, db_path):  # noqa: F811
     run("import", FHWA)
     before = dump_store(db_path)
     out = json.loads(run("import", PAPER_RUN, "--dry-run", "--json").stdout)

@@ -1,5 +1,7 @@
 """Import messages that name the real cause and place, no trace left by a failed import, and
-the scripting side: --json on failure, --csv listings, natural order, d2s warnings once."""
+the scripting side: --json on failure, --csv listings, natural order, d2s warnings once. The
+tests that reach the store run on an SQLite file and on a PostgreSQL database (tests/engines.py);
+those refused before any store is read run on SQLite only."""
 
 from __future__ import annotations
 
@@ -9,7 +11,9 @@ import json
 
 from openpyxl import Workbook
 
-from conftest import ROOT, dump_store
+from conftest import ROOT
+from engines import SQLITE_ONLY, db_path, dump_store, no_store, pg_db, pg_server  # noqa: F401
+from labtool.store.engine import is_server_url
 
 TEMPLATES = ROOT / "templates" / "import"
 LAYOUTS = ROOT / "tests" / "import_layouts"
@@ -45,13 +49,14 @@ def test_changed_gravity_names_the_mass(run, tmp_path):
             "mass_ssd_g 4865.4 -> 4866; absorption_pct 0.400039 -> 0.429185)") in err
 
 
-def test_missing_mix_points_at_the_mix_id_cell(run, db_path, tmp_path):
+def test_missing_mix_points_at_the_mix_id_cell(run, db_path, tmp_path):  # noqa: F811
     path = tmp_path / "nomix.csv"
     path.write_text(log_text("X-1", mix="NOPE"))
     err = run("import", path, expect=1).stderr
     assert f"{path}:2:B: specimen X-1: mix 'NOPE' is not in the store or in this import" in err
 
 
+@SQLITE_ONLY  # refused while the file is read, before any store is opened
 def test_formula_cell_without_saved_value_reported_once(run, tmp_path):
     wb = Workbook()
     ws = wb.active
@@ -67,6 +72,7 @@ def test_formula_cell_without_saved_value_reported_once(run, tmp_path):
     assert sum(":9:B" in ln for ln in err) == 1 and len(err) == 2
 
 
+@SQLITE_ONLY  # refused while the file is read, before any store is opened
 def test_all_problems_lifts_the_cap(run, tmp_path):
     path = tmp_path / "many.csv"
     path.write_text(log_text("M-1", heights=[f"x{i}" for i in range(70)]))
@@ -77,18 +83,19 @@ def test_all_problems_lifts_the_cap(run, tmp_path):
     assert err[-1].endswith(f"many.csv:{8 + 69}:B: height: 'x69' is not a number; expected a height in mm")
 
 
-def test_failed_import_and_dry_run_create_no_store(run, db_path, tmp_path):
+def test_failed_import_and_dry_run_create_no_store(run, db_path, tmp_path):  # noqa: F811
+    """On a server: no labtool schema in the empty database."""
     bad = tmp_path / "bad.csv"
     bad.write_text(log_text("B-1", mix="NOPE"))  # readable, refused only against the (empty) store
     run("import", bad, expect=1)
-    assert not db_path.exists()
+    assert no_store(db_path)
     run("import", bad, "--json", expect=1)
-    assert not db_path.exists()
+    assert no_store(db_path)
     out = run("import", MIX, "--dry-run", "--json").stdout
     assert json.loads(out)["files"][0]["status"] == "would import"
-    assert not db_path.exists() and not list(tmp_path.glob("store.db*"))
+    assert no_store(db_path) and (is_server_url(db_path) or not list(tmp_path.glob("store.db*")))
     run("import", MIX)
-    assert db_path.exists()
+    assert not no_store(db_path)
 
 
 def test_failed_import_json_lists_the_problems(run, tmp_path):

@@ -348,6 +348,16 @@ def connect_pg(url: str, *, migrate: bool = True, create: bool = True) -> PgConn
     return conn
 
 
+def has_store(url: str) -> bool:
+    """Whether the database at ``url`` holds a labtool store already; nothing is created (an
+    import into an empty database is tried first, and makes the schema only when it passes)."""
+    conn = connect_pg(url, migrate=False)
+    try:
+        return schema_version(conn) is not None
+    finally:
+        conn.close()
+
+
 def schema_version(conn: PgConnection) -> int | None:
     """The last schema file applied (None: the database holds no labtool schema)."""
     if conn.execute("SELECT to_regclass(?) IS NOT NULL", (VERSION_TABLE,)).fetchone()[0] is not True:
