@@ -1,7 +1,8 @@
 """Hostile and unlucky input on the import and output surfaces: a log that ends before its
 gyration target, a watched file whose writer pauses, CSV cells a spreadsheet would run,
 escape sequences in file names, a watched folder that vanishes or links outside itself,
-watch intervals that are no numbers, dates of year 1 and 9999."""
+watch intervals that are no numbers, dates of year 1 and 9999. The tests that reach the store
+run on an SQLite file and on a PostgreSQL database (tests/engines.py)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from conftest import FHWA, ROOT
+from engines import SQLITE_ONLY, db_path, no_store, pg_db, pg_server, row  # noqa: F401
 from labtool.store.db import connect
 
 MIX = ROOT / "tests" / "import_layouts" / "mix_lay.csv"
@@ -32,7 +34,7 @@ def log_text(specimen: str, n_last: int = 8, target: int | None = 8, date: str =
 # ---------------------------------------------------------------- logs that end before their target
 
 @pytest.fixture
-def short_store(run, tmp_path):
+def short_store(run, db_path, tmp_path):  # noqa: F811
     """Mix LAY with S-FULL (gyrations 0..8 of a target of 8) and S-SHORT (0..5 of 8)."""
     full, short = tmp_path / "full.csv", tmp_path / "short.csv"
     full.write_text(log_text("S-FULL"))
@@ -55,7 +57,7 @@ def test_a_log_that_ends_before_its_target_is_stored_flagged_and_said_at_import(
     assert "flagged incomplete: the log ends at gyration 5 before its target of 8" in history
 
 
-def test_an_incomplete_log_is_left_out_of_the_mix_means_unless_included(short_store, db_path):
+def test_an_incomplete_log_is_left_out_of_the_mix_means_unless_included(short_store, db_path):  # noqa: F811
     import labtool
 
     with labtool.open(db_path) as store:
@@ -75,7 +77,7 @@ def test_include_of_an_incomplete_log_says_how_to_count_it(short_store):
                                      "'labtool exclude'")
 
 
-def test_an_incomplete_log_is_left_out_of_calibration(short_store, db_path):
+def test_an_incomplete_log_is_left_out_of_calibration(short_store, db_path):  # noqa: F811
     from labtool.calibration.data import load_specimens
     from labtool.model import ModelOptions
 
@@ -88,7 +90,7 @@ def test_an_incomplete_log_is_left_out_of_calibration(short_store, db_path):
     assert dict(skipped)["S-SHORT"] == "incomplete: the log ends at gyration 5 before its target of 8"
 
 
-def test_the_mix_sheet_says_an_incomplete_log_is_not_in_the_means(short_store, db_path):
+def test_the_mix_sheet_says_an_incomplete_log_is_not_in_the_means(short_store, db_path):  # noqa: F811
     from labtool.report.sheet import mix_sheet
 
     conn = connect(db_path)
@@ -219,14 +221,14 @@ def test_a_link_to_a_file_outside_the_watched_folder_is_refused(tmp_path):
     assert len(said) == 1 and f"a link to {outside}, outside {folder}; not followed" in said[0]
 
 
-def test_import_of_a_folder_refuses_a_link_outside_it(run, tmp_path, db_path):
+def test_import_of_a_folder_refuses_a_link_outside_it(run, tmp_path, db_path):  # noqa: F811
     folder = tmp_path / "logs"
     folder.mkdir()
     (tmp_path / "secret.csv").write_text(log_text("OUT"))
     (folder / "link.csv").symlink_to(tmp_path / "secret.csv")
     result = run("import", MIX, folder, expect=1)
     assert "link.csv: a link to" in result.stderr and "not followed" in result.stderr
-    assert not db_path.exists()
+    assert no_store(db_path)
 
 
 @pytest.mark.parametrize("flag, value", [("--interval", "nan"), ("--interval", "inf"), ("--interval", "0"),
@@ -311,16 +313,16 @@ def test_the_watch_log_escapes_file_names(tmp_path):
 # ---------------------------------------------------------------- dates
 
 @pytest.mark.parametrize("date", ["0001-01-01", "9999-12-31", "1949-12-31"])
-def test_implausible_dates_are_refused_at_their_cell(run, tmp_path, db_path, date):
+def test_implausible_dates_are_refused_at_their_cell(run, tmp_path, db_path, date):  # noqa: F811
     path = tmp_path / "log.csv"
     path.write_text(log_text("D-1", date=date))
     result = run("import", MIX, path, expect=1)
     assert result.stderr.splitlines()[0].startswith(f"{path}:6:B: date '{date}' is not a plausible compaction date; "
                                                     "expected a date from 1950-01-01 to ")
-    assert not db_path.exists()
+    assert no_store(db_path)
 
 
-def test_an_implausible_excel_date_is_refused_at_its_sheet_and_cell(run, tmp_path, db_path):
+def test_an_implausible_excel_date_is_refused_at_its_sheet_and_cell(run, tmp_path, db_path):  # noqa: F811
     import datetime
 
     import openpyxl
@@ -336,18 +338,14 @@ def test_an_implausible_excel_date_is_refused_at_its_sheet_and_cell(run, tmp_pat
     result = run("import", MIX, path, expect=1)
     assert result.stderr.splitlines()[0].startswith(f"{path}:Log:6:B: date '9999-12-31' is not a plausible "
                                                     "compaction date; expected a date from 1950-01-01 to ")
-    assert not db_path.exists()
+    assert no_store(db_path)
 
 
-def test_a_plausible_date_is_kept(run, tmp_path, db_path):
+def test_a_plausible_date_is_kept(run, tmp_path, db_path):  # noqa: F811
     path = tmp_path / "log.csv"
     path.write_text(log_text("D-1", date="1950-01-01"))
     run("import", MIX, path)
-    conn = connect(db_path)
-    try:
-        assert conn.execute("SELECT compacted_on FROM specimens WHERE id = 'D-1'").fetchone()[0] == "1950-01-01"
-    finally:
-        conn.close()
+    assert row(db_path, "SELECT compacted_on FROM specimens WHERE id = 'D-1'") == {"compacted_on": "1950-01-01"}
 
 
 def test_scan_lists_only_importable_files(tmp_path):
@@ -365,6 +363,7 @@ def test_scan_lists_only_importable_files(tmp_path):
     assert scan.notes == []
 
 
+@SQLITE_ONLY  # refused as usage (exit 2) before any store is opened
 @pytest.mark.parametrize("value", ["nan", "inf", "-0.1", "2"])
 def test_d2s_options_refuse_values_that_would_silence_the_replicate_checks(run, value):
     result = run("import", "--gmm-d2s", value, str(FHWA), expect=2)

@@ -1,5 +1,7 @@
 """A corpus of malformed files, one fault each: every one is refused with exit 1, a message
-that names the file and the row/column, and a store left exactly as it was."""
+that names the file and the row/column, and a store left exactly as it was. The whole corpus runs on an SQLite file; the faults found only
+against the store's rows, and the tests of several files, also on a PostgreSQL database
+(tests/engines.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ from pathlib import Path
 import pytest
 from openpyxl import Workbook
 
-from conftest import dump_store
+from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server, seeded  # noqa: F401
 
 GOOD_LOG = [
     "Specimen ID,BAD-1",         # 1
@@ -98,13 +100,30 @@ CASES = [
 ]
 
 
+# refused only against the store's rows (an unknown mix or specimen, Gmb against the stored Gmm,
+# a specimen twice) or at parsing with a location in a sheet: these run on both engines
+ON_BOTH = {"unknown-mix", "gmb-unknown-specimen", "gmb-above-gmm", "same-specimen-twice", "ssd-inconsistent"}
+
+
 @pytest.fixture
-def before(seeded):
+def before(seeded):  # noqa: F811
     return dump_store(seeded)
 
 
+@SQLITE_ONLY
 @pytest.mark.parametrize("case_id,name,content,expected,location", CASES, ids=[c[0] for c in CASES])
-def test_malformed_file_is_refused_cleanly(run, db_path, before, tmp_path, case_id, name, content, expected, location):
+def test_malformed_file_is_refused_cleanly(run, db_path, before, tmp_path, case_id, name, content, expected, location):  # noqa: F811
+    _refused_cleanly(run, db_path, before, tmp_path, content, name, expected, location)
+
+
+@pytest.mark.parametrize("case_id,name,content,expected,location", [c for c in CASES if c[0] in ON_BOTH],
+                         ids=[c[0] for c in CASES if c[0] in ON_BOTH])
+def test_malformed_file_is_refused_cleanly_on_either_engine(run, db_path, before, tmp_path, case_id, name, content,  # noqa: F811
+                                                            expected, location):
+    _refused_cleanly(run, db_path, before, tmp_path, content, name, expected, location)
+
+
+def _refused_cleanly(run, db_path, before, tmp_path, content, name, expected, location):  # noqa: F811
     if callable(content):
         content = content(tmp_path)
     path = tmp_path / name
@@ -119,10 +138,11 @@ def test_malformed_file_is_refused_cleanly(run, db_path, before, tmp_path, case_
 
 
 def test_corpus_is_large_enough():
-    assert len(CASES) >= 20
+    assert len(CASES) >= 20 and ON_BOTH <= {c[0] for c in CASES}
 
 
-def test_all_problems_of_a_file_reported_at_once(run, db_path, before, tmp_path):
+@SQLITE_ONLY  # refused while the file is read
+def test_all_problems_of_a_file_reported_at_once(run, db_path, before, tmp_path):  # noqa: F811
     bad = log_with(4, "Diameter (mm),120").replace("2,122.0", "2,abc").replace("3,120.5", "3,500")
     path = tmp_path / "many.csv"
     path.write_text(bad)
@@ -131,7 +151,7 @@ def test_all_problems_of_a_file_reported_at_once(run, db_path, before, tmp_path)
     assert dump_store(db_path) == before
 
 
-def test_one_bad_file_blocks_the_whole_command(run, db_path, before, tmp_path):
+def test_one_bad_file_blocks_the_whole_command(run, db_path, before, tmp_path):  # noqa: F811
     good = tmp_path / "good.csv"
     good.write_text(log_with(1, "Specimen ID,GOOD-1"))
     bad = tmp_path / "bad.csv"

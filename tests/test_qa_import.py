@@ -1,4 +1,5 @@
-"""QA regressions: import edge cases a lab produces."""
+"""QA regressions: import edge cases a lab produces. The tests that reach the store run on an
+SQLite file and on a PostgreSQL database (tests/engines.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, dump_store
+from conftest import ROOT
+from engines import SQLITE_ONLY, db_path, dump_store, no_store, pg_db, pg_server  # noqa: F401
+from labtool.store.engine import is_server_url, mask_url
 from labtool.store.db import connect
 
 TEMPLATES = ROOT / "templates" / "import"
@@ -21,7 +24,7 @@ def _changed_log(tmp_path: Path) -> Path:
     return out
 
 
-def test_two_files_of_one_command_disagree_refused_even_with_replace(run, db_path, tmp_path):
+def test_two_files_of_one_command_disagree_refused_even_with_replace(run, db_path, tmp_path):  # noqa: F811
     changed = _changed_log(tmp_path)
     connect(db_path).close()  # an empty store
     before = dump_store(db_path)
@@ -54,6 +57,7 @@ def _commands(group, prefix=()):
             yield from _commands(cmd, (*prefix, name))
 
 
+@SQLITE_ONLY  # the commands' help: no store is read
 def test_every_command_help_has_an_example(run):
     from labtool.cli import cli
 
@@ -63,12 +67,17 @@ def test_every_command_help_has_an_example(run):
 
 @pytest.mark.parametrize("args", [("mixes",), ("specimens", "--json"), ("calibrate",), ("check",),
                                   ("report", "--all"), ("history",)])
-def test_a_mistyped_store_path_is_an_error_not_a_new_empty_store(run, db_path, args):
+def test_a_mistyped_store_path_is_an_error_not_a_new_empty_store(run, db_path, args):  # noqa: F811
+    """On a server: a database without labtool's schema is left without it."""
     r = run(*args, expect=1)
-    assert r.stderr.strip() == (f"{db_path}: no labtool store here; expected an existing store "
-                                "(check --db or LABTOOL_DB, or create one with 'labtool import' "
-                                "or labtool.open(path, create=True))")
-    assert not db_path.exists()
+    if is_server_url(db_path):
+        assert r.stderr.strip() == (f"{mask_url(db_path)}: no labtool store in this database; expected one made by "
+                                    "'labtool server init URL'")
+    else:
+        assert r.stderr.strip() == (f"{db_path}: no labtool store here; expected an existing store "
+                                    "(check --db or LABTOOL_DB, or create one with 'labtool import' "
+                                    "or labtool.open(path, create=True))")
+    assert no_store(db_path)
 
 
 def test_report_all_on_a_store_without_mixes_says_so(run, store, tmp_path):
@@ -77,7 +86,7 @@ def test_report_all_on_a_store_without_mixes_says_so(run, store, tmp_path):
     assert "the store holds no mixes" in r.stderr
 
 
-def test_rice_result_without_sample_id_never_replaces_a_stored_one(run, db_path, tmp_path):
+def test_rice_result_without_sample_id_never_replaces_a_stored_one(run, db_path, tmp_path):  # noqa: F811
     from conftest import PAPER_RUN
 
     run("import", PAPER_RUN)  # 3N50 has Rice samples '1' and '2'
@@ -103,7 +112,7 @@ def _log_csv(specimen: str, mix: str) -> str:
                       "Gyration,Height (mm)", *rows]) + "\n"
 
 
-def test_gmb_from_gravities_not_below_mix_gmm_is_refused(run, db_path, tmp_path):
+def test_gmb_from_gravities_not_below_mix_gmm_is_refused(run, db_path, tmp_path):  # noqa: F811
     from conftest import PAPER_RUN
 
     run("import", PAPER_RUN)
@@ -123,6 +132,7 @@ def test_gmb_from_gravities_not_below_mix_gmm_is_refused(run, db_path, tmp_path)
     assert dump_store(db_path) == before
 
 
+@SQLITE_ONLY  # refused as usage (exit 2) before the store is read
 def test_report_and_export_ndes_must_be_positive(run, tmp_path):
     from conftest import PAPER_RUN
 
@@ -157,7 +167,7 @@ def test_gravity_value_beside_disagreeing_masses_is_warned(run, tmp_path):
                                 "the masses are used (leave Value empty, or set Method to 'value' to use it)")
 
 
-def test_mix_design_without_sieve_row_says_so(run, db_path, tmp_path):
+def test_mix_design_without_sieve_row_says_so(run, db_path, tmp_path):  # noqa: F811
     f = tmp_path / "mix.csv"
     f.write_text("Mix ID,M1\nNMAS (mm),9.5\nPb (%),5.3\nGb,1.03\nGsb,2.65\n")
     connect(db_path).close()  # an empty store
