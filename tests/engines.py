@@ -111,3 +111,16 @@ def no_store(target) -> bool:
         with psycopg.connect(target, autocommit=True) as conn:
             return conn.execute("SELECT count(*) FROM pg_tables WHERE schemaname = current_schema()").fetchone()[0] == 0
     return not Path(target).exists()
+
+
+@pytest.fixture
+def db_path_sqlite_first(request, tmp_path) -> Path | str:
+    """``db_path`` for a module of tests that mostly check how a file is read: an SQLite file,
+    and also a PostgreSQL database for the tests marked ON_BOTH_ENGINES. A module takes it with
+    ``from engines import ON_BOTH_ENGINES, db_path_sqlite_first as db_path``."""
+    if getattr(request, "param", "sqlite") == "sqlite":
+        return tmp_path / "store.db"
+    return request.getfixturevalue("pg_db")
+
+
+ON_BOTH_ENGINES = pytest.mark.parametrize("db_path", ENGINES, indirect=True)

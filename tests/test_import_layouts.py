@@ -3,7 +3,9 @@ layout): every specimen imports and its %Gmm per gyration equals the hand formul
 100·Gmb·h_final/(Gmm·h_N) within 0.01 %Gmm.
 
 The heights below are the ones written in the files; Gmm 2.486 is the mix design's (the only
-Rice result of mix LAY in these tests), Gmb the value each log gives.
+Rice result of mix LAY in these tests), Gmb the value each log gives. The tests run on an SQLite
+file; those marked ON_BOTH_ENGINES (the JSON columns, a footer's metadata, two tables in one
+file, a refused file) also on a PostgreSQL database (tests/engines.py).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import numpy as np
 import pytest
 from openpyxl import Workbook
 
+from engines import ON_BOTH_ENGINES, no_store, pg_db, pg_server  # noqa: F401
+from engines import db_path_sqlite_first as db_path  # noqa: F401
 from labtool.importers.mix_design import sieve_size_mm
 from labtool.store.queries import load_curve, load_mix
 
@@ -53,6 +57,7 @@ def test_one_specimen_layouts(run, store, name, specimen):
     assert_hand_formula(store, specimen, H1, 2.370)
 
 
+@ON_BOTH_ENGINES
 def test_units_row_names_the_extra_columns_unit(run, store):
     import_layout(run, "units_row.csv")
     row = store.execute("SELECT extra_columns FROM specimens WHERE id = 'LAY-U1'").fetchone()
@@ -67,6 +72,7 @@ def test_leading_columns_kept_with_each_row(run, store):
     assert json.loads(extra) == {"Index": "5", "Clock": "10:00:08"}
 
 
+@ON_BOTH_ENGINES
 def test_footer_kept_as_metadata_and_fills_gmb(run, store):
     out = import_layout(run, "footer_summary.csv")
     assert_hand_formula(store, "LAY-F1", H1, 2.370)  # the Gmb is only in the footer
@@ -89,6 +95,7 @@ def test_footer_that_contradicts_the_block_above_is_warned_and_kept(run, store, 
     assert meta["Gmb (row 22)"] == "2.370"
 
 
+@ON_BOTH_ENGINES
 def test_stacked_specimens(run, store):
     import_layout(run, "stacked_specimens.csv")
     assert_hand_formula(store, "LAY-S1", H1, 2.370)
@@ -128,7 +135,8 @@ def test_side_by_side_in_a_workbook(run, store, tmp_path):
     assert_hand_formula(store, "LAY-W2", H2, 2.375, mass_g=4861.0)
 
 
-def test_side_by_side_with_fewer_ids_than_height_columns_is_refused_not_dropped(run, db_path, tmp_path):
+@ON_BOTH_ENGINES
+def test_side_by_side_with_fewer_ids_than_height_columns_is_refused_not_dropped(run, db_path, tmp_path):  # noqa: F811
     """One id for three height columns used to import the first specimen and drop the others."""
     text = (LAYOUTS / "side_by_side_columns.csv").read_text()
     text = text.replace("Specimen ID,LAY-C1,LAY-C2", "Specimen ID,LAY-C1").replace("Height (mm),Height (mm)", "Height (mm),Height (mm),Height (mm)")
@@ -137,7 +145,7 @@ def test_side_by_side_with_fewer_ids_than_height_columns_is_refused_not_dropped(
     err = run("import", MIX, path, expect=1).stderr
     assert ("three.csv:1: the table has 3 height columns (B, C, D) but the Specimen ID row names 1 specimen; "
             "expected one Specimen ID per height column") in err
-    assert not db_path.exists()
+    assert no_store(db_path)
 
 
 def test_side_by_side_missing_mass_names_the_specimen(run, tmp_path):
@@ -258,7 +266,7 @@ def test_side_by_side_footer_values_go_with_the_height_column_above_them(run, st
                     "LAY-E2": ({"Final height (mm)": "114.5"}, "JS")}
 
 
-def test_side_by_side_named_columns_with_an_id_without_a_column_is_refused(run, db_path, tmp_path):
+def test_side_by_side_named_columns_with_an_id_without_a_column_is_refused(run, db_path, tmp_path):  # noqa: F811
     path = tmp_path / "named.csv"
     path.write_text((LAYOUTS / "side_by_side_named_columns.csv").read_text()
                     .replace("Specimen ID,LAY-N1,LAY-N2", "Specimen ID,LAY-N1,LAY-N2,LAY-N3"))

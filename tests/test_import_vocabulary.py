@@ -1,7 +1,8 @@
 """The label vocabulary every reader shares (labtool/importers/vocabulary.py): each accepted
 spelling has a file in tests/import_layouts/ (vocab_*.csv, written by
 make_vocabulary_layouts.py) that imports with its value read; a missing field names the
-labels seen and the nearest accepted one."""
+labels seen and the nearest accepted one. The tests run on an SQLite file; those marked
+ON_BOTH_ENGINES also on a PostgreSQL database (tests/engines.py)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from engines import ON_BOTH_ENGINES, no_store, pg_db, pg_server  # noqa: F401
+from engines import db_path_sqlite_first as db_path  # noqa: F401
 from labtool.importers.vocabulary import BY_KEY, FIELDS, field_of, nearest
 from labtool.store.queries import load_curve
 from test_import_layouts import GMM, H1, assert_hand_formula
@@ -78,6 +81,7 @@ def test_mix_design_spelling_imports(run, store, name):
     assert gmm[0] == pytest.approx(GMM)
 
 
+@ON_BOTH_ENGINES
 def test_twelve_logs_with_sample_weight_import_unedited(run, store, tmp_path):
     paths = []
     for k in range(1, 13):
@@ -88,7 +92,8 @@ def test_twelve_logs_with_sample_weight_import_unedited(run, store, tmp_path):
     assert store.execute("SELECT COUNT(*) FROM specimens WHERE mass_g = 4858.3").fetchone()[0] == 12
 
 
-def test_missing_mass_names_the_labels_seen_and_the_nearest(run, db_path, tmp_path):
+@ON_BOTH_ENGINES
+def test_missing_mass_names_the_labels_seen_and_the_nearest(run, db_path, tmp_path):  # noqa: F811
     path = tmp_path / "typo.csv"
     path.write_text(make.log("LAY-T", mass_label="Sampel Wieght (g)"))
     err = run("import", MIX, path, expect=1).stderr
@@ -96,7 +101,7 @@ def test_missing_mass_names_the_labels_seen_and_the_nearest(run, db_path, tmp_pa
     assert (f"{path}:7: missing Mass (g); expected a 'Mass (g)' row above the gyration table (labels seen in this "
             "block: 'Specimen ID', 'Mix ID', 'Sampel Wieght (g)', 'Diameter (mm)', 'Gmb'; 'Sampel Wieght (g)' is nearest "
             "to the accepted 'Sample Weight')") in err
-    assert not db_path.exists()
+    assert no_store(db_path)
 
 
 def test_nearest_ignores_units_and_says_nothing_when_far():
@@ -104,6 +109,7 @@ def test_nearest_ignores_units_and_says_nothing_when_far():
     assert nearest("mass", ["Operator"]) is None
 
 
+@ON_BOTH_ENGINES
 def test_mix_no_and_max_specific_gravity_mean_the_same_in_a_log_and_a_mix_design(run, store, tmp_path):
     design = tmp_path / "design.csv"
     design.write_text(MIX.read_text().replace("Mix ID,LAY", "Mix No,LAY").replace("Gmm,2.486", "Max specific gravity,2.486"))
@@ -164,7 +170,7 @@ def test_correction_factor_outside_the_band_is_one_warning_naming_the_specimen(r
     assert not any("correction factor" in w for w in quiet)
 
 
-def test_inch_heights_in_a_mm_column_give_one_message(run, db_path, tmp_path):
+def test_inch_heights_in_a_mm_column_give_one_message(run, db_path, tmp_path):  # noqa: F811
     log = tmp_path / "inches.csv"
     heights = [5.12 - 0.0095 * n for n in range(51)]  # in, N = 0..50, under a 'Height (mm)' header
     log.write_text(make.log("LAY-IN").split("Gyration,")[0] + "Gyration,Height (mm)\n"
@@ -184,6 +190,7 @@ def _dated_logs(tmp_path, date: str, count: int = 3, prefix: str = "D") -> list:
     return paths
 
 
+@ON_BOTH_ENGINES
 def test_date_format_silences_the_warning_it_resolves(run, store, tmp_path):
     result = run("import", MIX, *_dated_logs(tmp_path, "05/06/2024"), "--date-format", "DMY")
     assert warning_lines(result) == []
@@ -264,7 +271,7 @@ def test_export_design_writes_the_design_workbook(run, tmp_path):
     assert "did you mean '3N50D'?" in run("export", "--design", "3N50", "-o", out, expect=1).stderr
 
 
-def test_unrecognised_bench_sheet_names_the_nearest_mass_column(run, db_path, tmp_path):
+def test_unrecognised_bench_sheet_names_the_nearest_mass_column(run, db_path, tmp_path):  # noqa: F811
     path = tmp_path / "bench.csv"
     path.write_text("Specimen,Wgt in air (g),Wt SSD (g),Wgt in wtr (g)\nLAY-G1,4857.2,4865.4,2815.6\n")
     err = run("import", MIX, path, expect=1).stderr.strip().splitlines()
