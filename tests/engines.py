@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import uuid
 from pathlib import Path
 
 import pytest
@@ -124,3 +125,17 @@ def db_path_sqlite_first(request, tmp_path) -> Path | str:
 
 
 ON_BOTH_ENGINES = pytest.mark.parametrize("db_path", ENGINES, indirect=True)
+
+
+@pytest.fixture(scope="module", params=ENGINES)
+def module_db_path(request, tmp_path_factory) -> Path | str:
+    """A store that the tests of one module share (built once by a module fixture), once per
+    engine: a file path on SQLite, the URL of a database of its own on PostgreSQL."""
+    if request.param == "sqlite":
+        yield tmp_path_factory.mktemp("module-store") / "store.db"
+        return
+    server = request.getfixturevalue("pg_server")
+    name = "m_" + uuid.uuid4().hex[:12]
+    server.sql(f"CREATE DATABASE {name}")
+    yield server.url(name)
+    server.sql(f"DROP DATABASE {name} WITH (FORCE)")

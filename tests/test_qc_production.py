@@ -1,6 +1,7 @@
 """Production QC as a plant lab runs it: each specimen against its own day's Rice, results
 that do not move when a later day arrives, one Gmm point per Rice test or day, and
-replicate checks within a day."""
+replicate checks within a day. The tests run on an SQLite file and on a PostgreSQL database
+(tests/engines.py), but for the PDF report's glyphs (SQLite only: a rendering test)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from conftest import ROOT
+from engines import db_path, module_db_path, pg_db, pg_server  # noqa: F401
 from labtool.cli import cli
 from labtool.store.db import connect
 from labtool.store.imports import import_files
@@ -64,10 +66,10 @@ def _by_key(out: dict) -> dict:
 
 
 @pytest.fixture(scope="module")
-def plant(tmp_path_factory):
+def plant(tmp_path_factory, module_db_path):  # noqa: F811
     folder = tmp_path_factory.mktemp("daily")
     design, days = _plant(folder)
-    db = folder / "store.db"
+    db = module_db_path
     conn = connect(db)
     import_files(conn, design + [log for day in days[:-1] for log in day])
     conn.close()
@@ -138,7 +140,7 @@ def test_gmm_chart_has_one_point_per_rice_test_or_per_day(plant):
     assert [p["date"] for p in by_day] == [f"2026-04-{d + 1:02d}" for d in range(DAYS) if DAILY_RICE[d] is not None]
 
 
-def test_window_and_design_fallback(tmp_path):
+def test_window_and_design_fallback(tmp_path, db_path):  # noqa: F811
     """A specimen 10 days after the last Rice takes the design's with the default 7-day
     window, the earlier day's with a 14-day window; a day's two Rice tests are averaged."""
     logs = write_production_logs(tmp_path, 3, seed=5, per_day=1)
@@ -148,7 +150,7 @@ def test_window_and_design_fallback(tmp_path):
     logs[2].write_text(text, encoding="utf-8")
     (tmp_path / "second.csv").write_text(logs[0].read_text(encoding="utf-8").replace(
         "PLANT-9.5-00001", "PLANT-9.5-00009").replace("Gmm,2.520", "Gmm,2.510"), encoding="utf-8")
-    db = tmp_path / "store.db"
+    db = db_path
     conn = connect(db)
     import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, tmp_path / "second.csv"])
     conn.close()
@@ -165,7 +167,7 @@ def test_window_and_design_fallback(tmp_path):
     assert r.exit_code == 1 and "[production] rice_window_days 'a week'; expected a whole number" in r.output
 
 
-def test_d2s_compares_replicates_of_one_day_only(tmp_path):
+def test_d2s_compares_replicates_of_one_day_only(tmp_path, db_path):  # noqa: F811
     """Daily Rice 0.06 apart over two days is no replicate range; two tests of one day
     0.020 apart are (d2s 0.014)."""
     from labtool.importers import limits
@@ -174,7 +176,7 @@ def test_d2s_compares_replicates_of_one_day_only(tmp_path):
     logs = write_production_logs(tmp_path, 4, seed=5, per_day=2)
     for log, rice in zip(logs, ("2.460", "2.462", "2.520", "2.500")):
         _add_rows(log, [f"Gmm,{rice}"])
-    conn = connect(tmp_path / "store.db")
+    conn = connect(db_path)
     import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
     warnings = [w for w in replicate_warnings(conn, [MIX_ID], limits.GMM_D2S, limits.GMB_D2S) if "Gmm" in w]
     conn.close()
@@ -198,6 +200,7 @@ def test_export_and_sheet_carry_the_production_gmm(plant, tmp_path):
     assert va == {p["specimen"]: pytest.approx(p["value"], abs=1e-12) for p in _by_key(plant["after"])["va"]["points"]}
 
 
+@pytest.mark.parametrize("module_db_path", ["sqlite"], indirect=True)  # the sheet's rendering: one engine is enough
 def test_production_report_title_glyphs_and_captions(plant, tmp_path):
     """The production report is titled as one; every character of its charts is in the font
     the sheet embeds (no combining marks, which drew an empty box beside "x"); the caption
@@ -279,12 +282,12 @@ def _lot_logs(folder):
     return logs
 
 
-def test_pwl_and_pay_factor_of_a_lot_of_five_sublots(tmp_path):
+def test_pwl_and_pay_factor_of_a_lot_of_five_sublots(tmp_path, db_path):  # noqa: F811
     """The hand example of docs/qc.md: x̄ = 4.10, s = 0.72457; Q_L = 1.51814 → PWL_L 96.548,
     Q_U = 1.24212 → PWL_U 90.337 (closed form for n = 5); PWL = 86.885 → pay factor 0.96
     (dot-production's example table: 80 ≤ PWL < 90)."""
     logs = _lot_logs(tmp_path)
-    db = tmp_path / "store.db"
+    db = db_path
     conn = connect(db)
     import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
     conn.close()
@@ -309,14 +312,14 @@ def test_pwl_and_pay_factor_of_a_lot_of_five_sublots(tmp_path):
     assert "pay factors are not confirmed" in r.stderr
 
 
-def test_lots_on_the_sheet_and_in_the_export(tmp_path):
+def test_lots_on_the_sheet_and_in_the_export(tmp_path, db_path):  # noqa: F811
     from openpyxl import load_workbook
 
     from labtool.report.render import render_html
     from labtool.report.sheet import mix_sheet
 
     logs = _lot_logs(tmp_path)
-    db = tmp_path / "store.db"
+    db = db_path
     conn = connect(db)
     import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
     sheet = mix_sheet(conn, MIX_ID, criteria="dot-production", date="2026-12-01")
@@ -334,11 +337,11 @@ def test_lots_on_the_sheet_and_in_the_export(tmp_path):
     assert va[3:5] == (5, 10) and va[15] == pytest.approx(86.8847, abs=1e-4) and va[16] == 0.96
 
 
-def test_replacing_a_rice_moves_only_the_specimens_that_use_it(tmp_path):
+def test_replacing_a_rice_moves_only_the_specimens_that_use_it(tmp_path, db_path):  # noqa: F811
     """Sample S-4's Rice (day 4) replaced: day 4's specimens and day 5's (no Rice of its
     own: it takes day 4's) move; every other specimen stays to the last digit."""
     design, days = _plant(tmp_path)
-    db = tmp_path / "store.db"
+    db = db_path
     conn = connect(db)
     import_files(conn, design + [log for day in days for log in day])
     conn.close()
@@ -354,7 +357,7 @@ def test_replacing_a_rice_moves_only_the_specimens_that_use_it(tmp_path):
     assert all(after[s] > before[s] for s in moved)  # a higher Gmm: more air voids
 
 
-def test_many_daily_replicate_warnings_are_summarised_on_the_sheet(tmp_path):
+def test_many_daily_replicate_warnings_are_summarised_on_the_sheet(tmp_path, db_path):  # noqa: F811
     """Seven days whose two specimens' Gmb are 0.03 apart (d2s 0.02): seven warnings, one per
     day; the sheet prints five and says how many more, the export lists all seven."""
     import re
@@ -367,7 +370,7 @@ def test_many_daily_replicate_warnings_are_summarised_on_the_sheet(tmp_path):
     for i, log in enumerate(logs):
         text = re.sub(r"\nGmb,[0-9.]+\n", f"\nGmb,{2.380 + 0.030 * (i % 2):.3f}\n", log.read_text(encoding="utf-8"))
         log.write_text(text, encoding="utf-8")
-    db = tmp_path / "store.db"
+    db = db_path
     conn = connect(db)
     import_files(conn, [tmp_path / "mix.csv", tmp_path / "rice.csv", *logs])
     d = mix_sheet(conn, MIX_ID, date="2026-12-01").data
