@@ -1,6 +1,7 @@
 """`labtool import --watch DIR` run in the background: files dropped into the folder are
 imported one by one with a log line each, a bad file is reported and skipped, and a restart
-imports nothing twice."""
+imports nothing twice; on an SQLite file and on a PostgreSQL database (tests/engines.py). The
+test waits for the watcher's own log lines, never for a fixed time."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import os
 import queue
 import shutil
 import signal
-import sqlite3
 import subprocess
 import sys
 import threading
@@ -16,6 +16,7 @@ import time
 
 
 from conftest import ROOT
+from engines import db_path, pg_db, pg_server, rows  # noqa: F401
 from labtool.store.db import connect
 from labtool.store.queries import load_curve
 
@@ -72,15 +73,12 @@ def drop(folder, name: str, text: str) -> None:
 
 
 def imports_count(db) -> int:
-    conn = sqlite3.connect(db)
-    try:
-        return conn.execute("SELECT count(*) FROM imports").fetchone()[0]
-    finally:
-        conn.close()
+    ((count,),) = rows(db, "SELECT count(*) FROM imports")
+    return count
 
 
-def test_watch_imports_dropped_files_survives_bad_ones_and_restarts(tmp_path):
-    folder, db = tmp_path / "export", tmp_path / "watch.db"
+def test_watch_imports_dropped_files_survives_bad_ones_and_restarts(tmp_path, db_path):  # noqa: F811
+    folder, db = tmp_path / "export", db_path
     folder.mkdir()
     w = Watcher(folder, db)
     try:
