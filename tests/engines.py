@@ -15,6 +15,7 @@ import contextlib
 import shutil
 import uuid
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import pytest
 
@@ -139,3 +140,34 @@ def module_db_path(request, tmp_path_factory) -> Path | str:
     server.sql(f"CREATE DATABASE {name}")
     yield server.url(name)
     server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+
+
+@pytest.fixture
+def store_copy(tmp_path):
+    """``store_copy(source)``: a copy of the store ``source`` (a module's shared store) for one
+    test to change, on the same engine: the file copied on SQLite; on PostgreSQL a new database
+    made with the source as its template (dropped after the test)."""
+    made: list[str] = []
+
+    def copy(source: Path | str) -> Path | str:
+        if not is_server_url(source):
+            return Path(shutil.copy(source, tmp_path / "copy.db"))
+        import gc
+
+        import psycopg
+
+        gc.collect()  # a template must have no session: the in-process commands' connections go now
+        parts = urlsplit(str(source))
+        name = "c_" + uuid.uuid4().hex[:12]
+        with psycopg.connect(parts._replace(path="/postgres").geturl(), autocommit=True) as admin:
+            admin.execute(f"CREATE DATABASE {name} TEMPLATE {parts.path.lstrip('/')}")
+        made.append(parts._replace(path="/" + name).geturl())
+        return made[-1]
+
+    yield copy
+    for url in made:
+        import psycopg
+
+        parts = urlsplit(url)
+        with psycopg.connect(parts._replace(path="/postgres").geturl(), autocommit=True) as admin:
+            admin.execute(f"DROP DATABASE {parts.path.lstrip('/')} WITH (FORCE)")

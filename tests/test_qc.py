@@ -1,6 +1,8 @@
 """Production quality control: control limits and run rules by hand, a synthetic production
 mix with a hidden out-of-tolerance specimen and a hidden run, date filters, cheap repeats
-of an import, and the query plans of the listing commands."""
+of an import, and the query plans of the listing commands. The tests of the store run on an
+SQLite file and on a PostgreSQL database (tests/engines.py; the production store once per
+engine), but for the query plans (SQLite's) and the PDF's rendering."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import sys
 import pytest
 
 from conftest import PAPER_RUN, ROOT
-from engines import db_path, pg_db, pg_server  # noqa: F401  (the tests through `run` or `store`: both engines)
+from engines import db_path, module_db_path, pg_db, pg_server, store_copy  # noqa: F401  (both engines)
 from labtool.qc import charts
 from labtool.store.imports import import_files
 
@@ -81,13 +83,13 @@ RUN = range(24, 32)  # eight specimens 0.5 %Gmm denser: Va about 3.5, inside the
 
 
 @pytest.fixture(scope="module")
-def production(tmp_path_factory):
+def production(tmp_path_factory, module_db_path):  # noqa: F811
     from labtool.store.db import connect
 
     folder = tmp_path_factory.mktemp("plant")
     shift = {HIDDEN: -1.6, **{i: 0.5 for i in RUN}}
     logs = write_production_logs(folder, 48, seed=7, shift_pct=shift, scatter=0.4, gmm_in_log=True)
-    db = folder / "store.db"
+    db = module_db_path
     conn = connect(db)
     import_files(conn, [folder / "mix.csv", folder / "rice.csv", *logs])
     conn.close()
@@ -166,17 +168,14 @@ def test_qc_date_range_and_text_output(production):
     assert f"va: beyond tolerance: {specimen_id(HIDDEN)} (2026-04-03)" in text
 
 
-def test_qc_leaves_out_an_excluded_specimen_and_says_so(production, tmp_path):
+def test_qc_leaves_out_an_excluded_specimen_and_says_so(production, tmp_path, store_copy):  # noqa: F811
     """An excluded specimen counts in no mean: not in the charts or their control limits
     (as on the mix sheet), but listed with its reason."""
-    import shutil
-
     from click.testing import CliRunner
 
     from labtool.cli import cli
 
-    db = tmp_path / "copy.db"
-    shutil.copy(production, db)
+    db = store_copy(production)
     hidden = specimen_id(HIDDEN)
     out = CliRunner().invoke(cli, ["--db", str(db), "exclude", hidden, "--reason", "mould leaked"])
     assert out.exit_code == 0, out.output
@@ -255,6 +254,7 @@ def test_a_file_already_stored_is_not_parsed_again(store, tmp_path, monkeypatch)
 
 # ---- query plans -----------------------------------------------------------------------------
 
+@pytest.mark.parametrize("module_db_path", ["sqlite"], indirect=True)  # the query plans are SQLite's
 def test_listing_and_qc_queries_use_indexes(production):
     """Every statement `specimens --mix`, `mixes` and `qc` run on the store finds its rows
     through an index: no full scan of specimens, gyrations or results, no sort."""
@@ -288,14 +288,16 @@ def production_sheet(production):
     from labtool.store.db import connect
 
     conn = connect(production)
-    yield conn, mix_sheet(conn, MIX_ID, date="2026-12-01")
-    conn.close()
+    try:
+        return mix_sheet(conn, MIX_ID, date="2026-12-01")
+    finally:
+        conn.close()  # no session left on the store (store_copy makes a server's copy from it)
 
 
 def test_summary_sheet_lists_the_latest_and_counts_every_specimen(production_sheet):
     import numpy as np
 
-    conn, sheet = production_sheet
+    sheet = production_sheet
     d = sheet.data
     latest = [specimen_id(i) for i in range(36, 48)]
     assert d["selection"]["summary"] and d["selection"]["total"] == 48 and d["selection"]["shown"] == 12
@@ -338,6 +340,7 @@ def test_summary_sheet_selection(production):
             Selection.parse(bad)
 
 
+@pytest.mark.parametrize("module_db_path", ["sqlite"], indirect=True)  # the PDF's rendering: one engine is enough
 def test_summary_sheet_pdf_has_at_most_six_pages_and_the_charts(production, tmp_path):
     from click.testing import CliRunner
     from pypdf import PdfReader
