@@ -1,6 +1,8 @@
 """Production samples: ignition-oven binder content (AASHTO T 308, measured − calibration
 factor) and gradation per sample, imported one row per sample and charted against the JMF
-(the mix design's Pb and gradation) and the tolerance rows of the criteria set."""
+(the mix design's Pb and gradation) and the tolerance rows of the criteria set. The tests run
+on an SQLite file and on a PostgreSQL database (tests/engines.py), but for the upgrade of a
+schema-8 file (SQLite's own)."""
 
 from __future__ import annotations
 
@@ -15,7 +17,8 @@ from click.testing import CliRunner
 from openpyxl import Workbook
 
 from conftest import ROOT
-from engines import db_path, dump_store, pg_db, pg_server  # noqa: F401
+from engines import db_path, dump_store, no_store, pg_db, pg_server  # noqa: F401
+from engines import row as store_row
 from engines import rows as store_rows
 from labtool.cli import cli
 from labtool.store.db import connect, latest_schema_version, migrate_schema, schema_differences
@@ -100,18 +103,16 @@ def test_out_of_tolerance_samples_are_flagged_by_name(tmp_path, db_path):  # noq
     assert "passing_4.75: beyond tolerance: P-03 (2026-04-03): 67.6 above the upper tolerance limit 67" in text
 
 
-def test_corrected_binder_content_is_measured_minus_the_calibration_factor(tmp_path):
+def test_corrected_binder_content_is_measured_minus_the_calibration_factor(tmp_path, db_path):  # noqa: F811
     """T 308 by hand: measured 5.71 %, calibration factor 0.31 % → 5.40 %. Both raw values
     are stored; the corrected one is not a column of the store."""
-    db = tmp_path / "store.db"
+    db = db_path
     row = ["S-1", MIX_ID, "2026-05-02", "3", "3-1", 5.71, 0.31, 100, 95.4, 61.2, 39.9, 4.5]
     _cli(db, "import", _mix(tmp_path), _xlsx(tmp_path / "one.xlsx", [row]))
-    conn = sqlite3.connect(db)
-    stored = conn.execute("SELECT sampled_on, lot, sublot, binder_measured_pct, calibration_factor_pct "
-                          "FROM production_samples").fetchall()
-    sieves = conn.execute("SELECT sieve_mm, pct_passing FROM production_sieves ORDER BY sieve_mm DESC").fetchall()
-    columns = [r[1] for r in conn.execute("PRAGMA table_info(production_samples)")]
-    conn.close()
+    stored = store_rows(db, "SELECT sampled_on, lot, sublot, binder_measured_pct, calibration_factor_pct "
+                        "FROM production_samples")
+    sieves = store_rows(db, "SELECT sieve_mm, pct_passing FROM production_sieves ORDER BY sieve_mm DESC")
+    columns = list(store_row(db, "SELECT * FROM production_samples"))
     assert stored == [("2026-05-02", "3", "3-1", 5.71, 0.31)]
     assert sieves == [(12.5, 100.0), (9.5, 95.4), (4.75, 61.2), (2.36, 39.9), (0.075, 4.5)]
     assert not any("corrected" in c for c in columns)
@@ -144,10 +145,10 @@ def test_a_bad_cell_names_file_sheet_row_and_column_and_changes_nothing(tmp_path
     assert dump_store(db) == before
 
 
-def test_binder_columns_that_hide_the_raw_values_are_refused(tmp_path):
+def test_binder_columns_that_hide_the_raw_values_are_refused(tmp_path, db_path):  # noqa: F811
     """Only the corrected number, or a plain 'Binder content' that may be either: refused at
     the header cell; a corrected column that disagrees with measured − factor: at its cell."""
-    db = tmp_path / "store.db"
+    db = db_path
     mix = _mix(tmp_path)
     plain = _csv(tmp_path / "plain.csv", [["P-1", MIX_ID, "2026-04-01", 5.4]],
                  header=["Sample ID", "Mix ID", "Date", "Binder content (%)"])
@@ -162,7 +163,7 @@ def test_binder_columns_that_hide_the_raw_values_are_refused(tmp_path):
                          "Corrected AC"])
     r = _cli(db, "import", mix, wrong, expect=1)
     assert f"{wrong}:2:F: corrected binder content 5.3 % is not measured 5.71 − calibration factor 0.31 = 5.40 %" in r.stderr
-    assert not db.exists() or sqlite3.connect(db).execute("SELECT count(*) FROM production_samples").fetchone() == (0,)
+    assert no_store(db)
 
 
 def _r9_closed_form(values, low, high):
@@ -271,14 +272,14 @@ def test_a_store_of_schema_8_keeps_its_superseded_rows(tmp_path):
     conn.close()
 
 
-def test_the_sheet_and_export_chart_the_samples(tmp_path):
+def test_the_sheet_and_export_chart_the_samples(tmp_path, db_path):  # noqa: F811
     from openpyxl import load_workbook
 
     from labtool.report.render import render_html
     from labtool.report.sheet import mix_sheet
 
     logs = write_production_logs(tmp_path, 13, seed=5, per_day=2)
-    db = tmp_path / "store.db"
+    db = db_path
     _cli(db, "import", tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, _csv(tmp_path / "s.csv", _rows()))
     conn = connect(db)
     sheet = mix_sheet(conn, MIX_ID, criteria="dot-production", date="2026-12-01")
@@ -340,29 +341,27 @@ def test_a_bench_sheet_names_the_lot_and_sublot_as_a_log_does(tmp_path, db_path)
     assert "already imported" in _cli(db, "import", bench).stdout
 
 
-def test_a_bench_sheet_lot_that_contradicts_the_log_is_refused(tmp_path):
+def test_a_bench_sheet_lot_that_contradicts_the_log_is_refused(tmp_path, db_path):  # noqa: F811
     logs = write_production_logs(tmp_path, 2, seed=2, per_day=2)
     text = logs[1].read_text(encoding="utf-8")
     logs[1].write_text(text.replace("\nDate,", "\nLot,5\nDate,", 1), encoding="utf-8")
     bench = _bench_sheet(tmp_path, logs, [("5", "5-1"), ("6", "6-1")])
-    db = tmp_path / "store.db"
+    db = db_path
     r = _cli(db, "import", tmp_path / "mix.csv", tmp_path / "rice.csv", *logs, bench, expect=1)
     assert f"{bench}:3: Gmb row of specimen '{logs[1].stem}' says lot '6', but its log says lot '5'" in r.stderr
-    assert not db.exists() or sqlite3.connect(db).execute("SELECT count(*) FROM specimens").fetchone() == (0,)
+    assert no_store(db)
 
 
-def test_a_plant_sheet_with_us_sieve_names_and_short_labels_imports(tmp_path):
+def test_a_plant_sheet_with_us_sieve_names_and_short_labels_imports(tmp_path, db_path):  # noqa: F811
     """'Ignition AC (%)', 'CF', 'Corrected AC', 'Sampled on', 'Lot no.', US sieve names
     ('3/8 in', '% Passing No. 4', '#8', 'No. 200'): the same values as the mm layout."""
     header = ["Sample", "Mix", "Sampled on", "Lot no.", "Sub-lot", "Ignition AC (%)", "CF", "Corrected AC",
               "3/8 in", "% Passing No. 4", "#8", "No. 200"]
-    db = tmp_path / "store.db"
+    db = db_path
     sheet = _csv(tmp_path / "plant.csv", [["P-1", MIX_ID, "2026-04-01", "2", "2-1", 5.71, 0.31, 5.40, 95.0, 61.2,
                                            39.9, 4.5]], header=header)
     _cli(db, "import", _mix(tmp_path), sheet)
-    conn = sqlite3.connect(db)
-    assert conn.execute("SELECT lot, sublot, binder_measured_pct, calibration_factor_pct FROM production_samples"
-                        ).fetchall() == [("2", "2-1", 5.71, 0.31)]
-    assert conn.execute("SELECT sieve_mm, pct_passing FROM production_sieves ORDER BY sieve_mm DESC").fetchall() == \
+    assert store_rows(db, "SELECT lot, sublot, binder_measured_pct, calibration_factor_pct FROM production_samples"
+                      ) == [("2", "2-1", 5.71, 0.31)]
+    assert store_rows(db, "SELECT sieve_mm, pct_passing FROM production_sieves ORDER BY sieve_mm DESC") == \
         [(9.5, 95.0), (4.75, 61.2), (2.36, 39.9), (0.075, 4.5)]
-    conn.close()
