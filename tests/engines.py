@@ -154,20 +154,24 @@ def store_copy(tmp_path):
             return Path(shutil.copy(source, tmp_path / "copy.db"))
         import gc
 
-        import psycopg
-
         gc.collect()  # a template must have no session: the in-process commands' connections go now
         parts = urlsplit(str(source))
-        name = "c_" + uuid.uuid4().hex[:12]
-        with psycopg.connect(parts._replace(path="/postgres").geturl(), autocommit=True) as admin:
-            admin.execute(f"CREATE DATABASE {name} TEMPLATE {parts.path.lstrip('/')}")
-        made.append(parts._replace(path="/" + name).geturl())
+        made.append(parts._replace(path="/c_" + uuid.uuid4().hex[:12]).geturl())
+        _on_server(source, f"CREATE DATABASE {_dbname(made[-1])} TEMPLATE {_dbname(source)}")
         return made[-1]
 
     yield copy
     for url in made:
-        import psycopg
+        _on_server(url, f"DROP DATABASE {_dbname(url)} WITH (FORCE)")
 
-        parts = urlsplit(url)
-        with psycopg.connect(parts._replace(path="/postgres").geturl(), autocommit=True) as admin:
-            admin.execute(f"DROP DATABASE {parts.path.lstrip('/')} WITH (FORCE)")
+
+def _dbname(url: str) -> str:
+    return urlsplit(str(url)).path.lstrip("/")
+
+
+def _on_server(url: str, statement: str) -> None:
+    """One statement on the server of ``url``, from its database postgres (autocommit)."""
+    import psycopg
+
+    with psycopg.connect(urlsplit(str(url))._replace(path="/postgres").geturl(), autocommit=True) as admin:
+        admin.execute(statement)

@@ -54,8 +54,17 @@ MISSING = ("PostgreSQL server binaries not found (pg_ctl in /usr/lib/postgresql/
            "run scripts/setup.sh (it installs Debian's postgresql package)")
 
 
+_RUNNING: list[PgServer] = []
+"""This process's server. Each test module that imports ``pg_server`` holds a fixture of its
+own (session-scoped, but one per module): the first one started starts the server, the others
+share it, and the first one, torn down last at the session's end, stops it."""
+
+
 @pytest.fixture(scope="session")
 def pg_server():
+    if _RUNNING:
+        yield _RUNNING[0]
+        return
     if not _binaries_present():
         pytest.fail(MISSING, pytrace=False)
     # under /tmp (searchable by everyone): as root the server runs as the user postgres,
@@ -66,9 +75,11 @@ def pg_server():
         shutil.rmtree(folder, ignore_errors=True)
         pytest.fail(f"scripts/pg_server.sh start failed: {done.stderr.strip()}", pytrace=False)
     server = PgServer(folder, int(done.stdout.split()[-1]), (folder / "superuser_password").read_text().strip())
+    _RUNNING.append(server)
     try:
         yield server
     finally:
+        _RUNNING.clear()
         subprocess.run(["bash", str(SCRIPT), "stop", str(folder)], capture_output=True, text=True)
         shutil.rmtree(folder, ignore_errors=True)
 
