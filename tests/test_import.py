@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import FHWA, PAPER_RUN, ROOT, SAMPLE
-from engines import db_path, dump_store, pg_db, pg_server  # noqa: F401
+from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server  # noqa: F401
 from labtool.store.queries import load_curve, load_mix
 
 
@@ -120,6 +120,7 @@ def test_changed_file_needs_replace_and_keeps_history(run, store, tmp_path):
     assert json.loads(snap[0])["row"]["gmb"] == pytest.approx(2.429)
 
 
+@SQLITE_ONLY  # a dry run on a server store: test_import_messages.py (both engines)
 def test_dry_run_writes_nothing(run, db_path):  # noqa: F811
     run("import", FHWA)
     before = dump_store(db_path)

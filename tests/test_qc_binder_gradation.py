@@ -2,7 +2,7 @@
 factor) and gradation per sample, imported one row per sample and charted against the JMF
 (the mix design's Pb and gradation) and the tolerance rows of the criteria set. The tests run
 on an SQLite file and on a PostgreSQL database (tests/engines.py), but for the upgrade of a
-schema-8 file (SQLite's own)."""
+schema-8 file (SQLite's own) and the sheet's charts (rendering)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from openpyxl import Workbook
 
 from conftest import ROOT
-from engines import db_path, dump_store, no_store, pg_db, pg_server  # noqa: F401
+from engines import SQLITE_ONLY, db_path, dump_store, no_store, pg_db, pg_server  # noqa: F401
 from engines import row as store_row
 from engines import rows as store_rows
 from labtool.cli import cli
@@ -272,6 +272,7 @@ def test_a_store_of_schema_8_keeps_its_superseded_rows(tmp_path):
     conn.close()
 
 
+@SQLITE_ONLY  # the sheet and workbook chart what the qc tests above read on both engines
 def test_the_sheet_and_export_chart_the_samples(tmp_path, db_path):  # noqa: F811
     from openpyxl import load_workbook
 

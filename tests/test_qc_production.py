@@ -1,7 +1,8 @@
 """Production QC as a plant lab runs it: each specimen against its own day's Rice, results
 that do not move when a later day arrives, one Gmm point per Rice test or day, and
 replicate checks within a day. The tests run on an SQLite file and on a PostgreSQL database
-(tests/engines.py), but for the PDF report's glyphs (SQLite only: a rendering test)."""
+(tests/engines.py), but for the PDF report's glyphs and the lots' sheet (SQLite only: they test
+the rendering of what the other tests read on both engines)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from conftest import ROOT
-from engines import db_path, module_db_path, pg_db, pg_server  # noqa: F401
+from engines import SQLITE_ONLY, db_path, module_db_path, pg_db, pg_server  # noqa: F401
 from labtool.cli import cli
 from labtool.store.db import connect
 from labtool.store.imports import import_files
@@ -312,6 +313,7 @@ def test_pwl_and_pay_factor_of_a_lot_of_five_sublots(tmp_path, db_path):  # noqa
     assert "pay factors are not confirmed" in r.stderr
 
 
+@SQLITE_ONLY  # the sheet and workbook lay out the lots read on both engines (the test above)
 def test_lots_on_the_sheet_and_in_the_export(tmp_path, db_path):  # noqa: F811
     from openpyxl import load_workbook
 
