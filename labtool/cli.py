@@ -50,12 +50,12 @@ class Context:
     def store_exists(self) -> bool:
         if self._store is not None:
             return True
-        target = resolve_db_target(self.db)
-        if is_server_url(target):
-            from labtool.store.engine import has_store
+        target = resolve_db_target(self.db)  # a file's Path, or a PostgreSQL URL as text
+        if isinstance(target, Path):
+            return target.exists()
+        from labtool.store.engine import has_store
 
-            return has_store(target)
-        return target.exists()
+        return has_store(target)
 
     @property
     def store(self):
