@@ -1,5 +1,6 @@
-"""Importing the sample data, the FHWA workbook and the templates; %Gmm by hand. Each test
-runs on an SQLite file and on a PostgreSQL database (tests/engines.py)."""
+"""Importing the sample data, the FHWA workbook and the templates; %Gmm by hand. The tests run
+on an SQLite file and on a PostgreSQL database (tests/engines.py), but for the whole sample data
+and the FHWA workbook, which tests/test_pg_store.py imports on both engines and compares."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server  # noqa: 
 from labtool.store.queries import load_curve, load_mix
 
 
+@SQLITE_ONLY  # these files on a server: tests/test_pg_store.py (every mix, specimen and curve against SQLite's)
 def test_sample_data_and_fhwa_import(run, store):
     result = run("import", SAMPLE / "paper-3N", FHWA, "--json")
     outcome = json.loads(result.stdout)
@@ -67,6 +69,7 @@ def test_semicolon_decimal_comma_cp1252(run, store):
     assert c.height_mm[0] > c.height_mm[-1] > 100
 
 
+@SQLITE_ONLY  # the FHWA workbook on a server: tests/test_pg_store.py (its mixes and curves against SQLite's)
 def test_fhwa_workbook_values(run, store):
     run("import", FHWA)
     m = load_mix(store, "20RAP")
