@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import uuid
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import pytest
 
@@ -93,3 +95,78 @@ def dump_store(target, columns: dict[str, list[str]] | None = None) -> dict:
         select = lambda t: ", ".join(columns[t]) if columns and t in columns else "*"  # noqa: E731
         return {t: sorted(repr(tuple(r)) for r in conn.execute(f"SELECT {select(t)} FROM {t}").fetchall())
                 for t in tables(conn)}
+
+
+# ---- branch pgimp: the import and QC tests on both engines ----------------------------------
+
+def no_store(target) -> bool:
+    """Nothing of a store at ``target``: no SQLite file, or a database without any table (a
+    refused import or a dry run on an empty database must not create labtool's schema)."""
+    if is_server_url(target):
+        import psycopg
+
+        with psycopg.connect(target, autocommit=True) as conn:
+            return conn.execute("SELECT count(*) FROM pg_tables WHERE schemaname = current_schema()").fetchone()[0] == 0
+    return not Path(target).exists()
+
+
+@pytest.fixture
+def db_path_sqlite_first(request, tmp_path) -> Path | str:
+    """``db_path`` for a module of tests that mostly check how a file is read: an SQLite file,
+    and also a PostgreSQL database for the tests marked ON_BOTH_ENGINES. A module takes it with
+    ``from engines import ON_BOTH_ENGINES, db_path_sqlite_first as db_path``."""
+    if getattr(request, "param", "sqlite") == "sqlite":
+        return tmp_path / "store.db"
+    return request.getfixturevalue("pg_db")
+
+
+ON_BOTH_ENGINES = pytest.mark.parametrize("db_path", ENGINES, indirect=True)
+
+
+@pytest.fixture(scope="module", params=ENGINES)
+def module_db_path(request, tmp_path_factory) -> Path | str:
+    """A store that the tests of one module share (built once by a module fixture), once per
+    engine: a file path on SQLite, the URL of a database of its own on PostgreSQL."""
+    if request.param == "sqlite":
+        yield tmp_path_factory.mktemp("module-store") / "store.db"
+        return
+    server = request.getfixturevalue("pg_server")
+    name = "m_" + uuid.uuid4().hex[:12]
+    server.sql(f"CREATE DATABASE {name}")
+    yield server.url(name)
+    server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+
+
+@pytest.fixture
+def store_copy(tmp_path):
+    """``store_copy(source)``: a copy of the store ``source`` (a module's shared store) for one
+    test to change, on the same engine: the file copied on SQLite; on PostgreSQL a new database
+    made with the source as its template (dropped after the test)."""
+    made: list[str] = []
+
+    def copy(source: Path | str) -> Path | str:
+        if not is_server_url(source):
+            return Path(shutil.copy(source, tmp_path / "copy.db"))
+        import gc
+
+        gc.collect()  # a template must have no session: the in-process commands' connections go now
+        parts = urlsplit(str(source))
+        made.append(parts._replace(path="/c_" + uuid.uuid4().hex[:12]).geturl())
+        _on_server(source, f"CREATE DATABASE {_dbname(made[-1])} TEMPLATE {_dbname(source)}")
+        return made[-1]
+
+    yield copy
+    for url in made:
+        _on_server(url, f"DROP DATABASE {_dbname(url)} WITH (FORCE)")
+
+
+def _dbname(url: str) -> str:
+    return urlsplit(str(url)).path.lstrip("/")
+
+
+def _on_server(url: str, statement: str) -> None:
+    """One statement on the server of ``url``, from its database postgres (autocommit)."""
+    import psycopg
+
+    with psycopg.connect(urlsplit(str(url))._replace(path="/postgres").geturl(), autocommit=True) as admin:
+        admin.execute(statement)

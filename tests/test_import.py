@@ -1,4 +1,6 @@
-"""Importing the sample data, the FHWA workbook and the templates; %Gmm by hand."""
+"""Importing the sample data, the FHWA workbook and the templates; %Gmm by hand. The tests run
+on an SQLite file and on a PostgreSQL database (tests/engines.py), but for the whole sample data
+and the FHWA workbook, which tests/test_pg_store.py imports on both engines and compares."""
 
 from __future__ import annotations
 
@@ -7,10 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from conftest import FHWA, PAPER_RUN, ROOT, SAMPLE, dump_store
+from conftest import FHWA, PAPER_RUN, ROOT, SAMPLE
+from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server  # noqa: F401
 from labtool.store.queries import load_curve, load_mix
 
 
+@SQLITE_ONLY  # these files on a server: tests/test_pg_store.py (every mix, specimen and curve against SQLite's)
 def test_sample_data_and_fhwa_import(run, store):
     result = run("import", SAMPLE / "paper-3N", FHWA, "--json")
     outcome = json.loads(result.stdout)
@@ -65,6 +69,7 @@ def test_semicolon_decimal_comma_cp1252(run, store):
     assert c.height_mm[0] > c.height_mm[-1] > 100
 
 
+@SQLITE_ONLY  # the FHWA workbook on a server: tests/test_pg_store.py (its mixes and curves against SQLite's)
 def test_fhwa_workbook_values(run, store):
     run("import", FHWA)
     m = load_mix(store, "20RAP")
@@ -83,7 +88,7 @@ def test_fhwa_workbook_values(run, store):
     assert load_curve(store, "40RAP-P-R2").pct_gmm[50] == pytest.approx(99.89)
 
 
-def test_same_file_twice_is_one_copy(run, db_path):
+def test_same_file_twice_is_one_copy(run, db_path):  # noqa: F811
     run("import", PAPER_RUN)
     before = dump_store(db_path)
     second = json.loads(run("import", PAPER_RUN, "--json").stdout)
@@ -91,7 +96,7 @@ def test_same_file_twice_is_one_copy(run, db_path):
     assert dump_store(db_path) == before
 
 
-def test_resaved_file_with_same_content_is_unchanged(run, db_path, tmp_path):
+def test_resaved_file_with_same_content_is_unchanged(run, db_path, tmp_path):  # noqa: F811
     """A copy with other bytes but the same records (here: a CSV with CRLF line ends)."""
     src = ROOT / "templates" / "import"
     run("import", src / "run_template.xlsx")
@@ -118,7 +123,8 @@ def test_changed_file_needs_replace_and_keeps_history(run, store, tmp_path):
     assert json.loads(snap[0])["row"]["gmb"] == pytest.approx(2.429)
 
 
-def test_dry_run_writes_nothing(run, db_path):
+@SQLITE_ONLY  # a dry run on a server store: test_import_messages.py (both engines)
+def test_dry_run_writes_nothing(run, db_path):  # noqa: F811
     run("import", FHWA)
     before = dump_store(db_path)
     out = json.loads(run("import", PAPER_RUN, "--dry-run", "--json").stdout)
