@@ -1203,10 +1203,9 @@ class Store:
     def _dem_root(self) -> Path:
         from labtool.dem.run import work_root
 
-        if self.url:  # nothing is beside a store on a server: the current folder, named after the database
-            from urllib.parse import urlsplit
-
-            return Path.cwd() / f"{urlsplit(self.url).path.strip('/') or 'labtool'}.dem"
+        if self.url:  # nothing is beside a store on a server: the current folder, named after the
+            # database the server says this is (a URL may name it in a parameter, or not at all)
+            return Path.cwd() / f"{self.conn.raw.info.dbname}.dem"
         return work_root(self.path)
 
     def dem_runs(self) -> list[dict]:

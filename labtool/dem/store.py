@@ -8,6 +8,7 @@ never trusted from a file).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import sqlite3
@@ -92,15 +93,34 @@ def delete_run(conn: sqlite3.Connection, run_id: str) -> dict:
                                               (run_id, MAX_GYRATIONS + 1))]
         kept = {"run": dict(row), "rows": rows, "row_count": n_rows}
         audit.record(conn, "delete", "dem_run", run_id, details=kept)
-        guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' "
-                              "AND name IN ('dem_runs_no_delete', 'dem_phi_no_delete')").fetchall()
-        for name, _ in guards:
-            conn.execute(f'DROP TRIGGER "{name}"')
-        conn.execute("DELETE FROM dem_phi WHERE run_id = ?", (run_id,))
-        conn.execute("DELETE FROM dem_runs WHERE id = ?", (run_id,))
-        for _, sql in guards:
-            conn.execute(sql)
+        with _delete_guards_lifted(conn):
+            conn.execute("DELETE FROM dem_phi WHERE run_id = ?", (run_id,))
+            conn.execute("DELETE FROM dem_runs WHERE id = ?", (run_id,))
     return kept
+
+
+_DELETE_GUARDS = (("dem_runs", "dem_runs_no_delete"), ("dem_phi", "dem_phi_no_delete"))
+
+
+@contextlib.contextmanager
+def _delete_guards_lifted(conn):
+    """Inside a write transaction: the append-only DELETE triggers of the DEM tables lifted,
+    and put back, unchanged, before it commits (SQLite: dropped and created again from their
+    stored text; PostgreSQL: disabled and enabled, which only the tables' owner may do)."""
+    if getattr(conn, "engine", "sqlite") == "postgresql":
+        for table, name in _DELETE_GUARDS:
+            conn.execute(f"ALTER TABLE {table} DISABLE TRIGGER {name}")
+        yield
+        for table, name in _DELETE_GUARDS:
+            conn.execute(f"ALTER TABLE {table} ENABLE TRIGGER {name}")
+        return
+    guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' "
+                          "AND name IN ('dem_runs_no_delete', 'dem_phi_no_delete')").fetchall()
+    for name, _ in guards:
+        conn.execute(f'DROP TRIGGER "{name}"')
+    yield
+    for _, sql in guards:
+        conn.execute(sql)
 
 
 def reference_radius_m(settings: dict) -> float:
