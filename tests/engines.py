@@ -98,3 +98,34 @@ def dump_store(target, columns: dict[str, list[str]] | None = None) -> dict:
         select = lambda t: ", ".join(columns[t]) if columns and t in columns else "*"  # noqa: E731
         return {t: sorted(repr(tuple(r)) for r in conn.execute(f"SELECT {select(t)} FROM {t}").fetchall())
                 for t in tables(conn)}
+
+
+# ---- branch pgcal: module-scoped stores on either engine ----------------------------------------
+
+@contextlib.contextmanager
+def server_database(pg_server, prefix: str = "m"):
+    """A new database on the test server for a module's shared store: its URL; dropped after."""
+    import uuid
+
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    pg_server.sql(f"CREATE DATABASE {name}")
+    try:
+        yield pg_server.url(name)
+    finally:
+        pg_server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+
+
+@contextlib.contextmanager
+def module_target(request, tmp_path_factory, filename: str):
+    """The target of a module-scoped store fixture with ``params=ENGINES``: a new file on
+    SQLite, a new database on PostgreSQL (``yield`` inside it; the database goes after)."""
+    if request.param == "sqlite":
+        yield tmp_path_factory.mktemp(Path(filename).stem) / filename
+        return
+    with server_database(request.getfixturevalue("pg_server")) as url:
+        yield url
+
+
+def sqlite_only(fixture: str):
+    """SQLITE_ONLY for a test on a module-scoped store fixture named ``fixture``."""
+    return pytest.mark.parametrize(fixture, ["sqlite"], indirect=True)

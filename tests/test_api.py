@@ -15,6 +15,7 @@ from pandas.testing import assert_frame_equal
 import labtool
 from labtool.errors import LabtoolError
 from conftest import PAPER_RUN, SAMPLE, Runner
+from engines import ENGINES, db_path, module_target, pg_db, pg_server, sqlite_only  # noqa: F401
 from labtool.api import CURVE_COLUMNS, records
 
 # 3N50-1 by hand from the raw masses in sample_data/paper-3N/run.xlsx (as in test_import):
@@ -22,13 +23,13 @@ GMM_3N50 = (2074.8 / (2074.8 - 1241.4) + 2113.4 / (2113.4 - 1262.2)) / 2
 GMB_3N50_1 = 4857.2 / (4865.4 - 2815.6)
 
 
-@pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    """A store holding the paper-3N sample data, and a CLI runner on it (built once)."""
-    path = tmp_path_factory.mktemp("api") / "paper.db"
-    with labtool.open(path, create=True) as store:
-        store.import_files([SAMPLE / "paper-3N"])
-    return path, Runner(path)
+@pytest.fixture(scope="module", params=ENGINES)
+def paper(request, tmp_path_factory):
+    """A store holding the paper-3N sample data, and a CLI runner on it (built once per engine)."""
+    with module_target(request, tmp_path_factory, "paper.db") as path:
+        with labtool.open(path, create=True) as store:
+            store.import_files([SAMPLE / "paper-3N"])
+        yield path, Runner(path)
 
 
 @pytest.fixture
@@ -48,8 +49,8 @@ def test_a_missing_store_is_an_error_unless_created(tmp_path):
     assert path.exists()
 
 
-def test_import_files_reports_each_file_and_changes_nothing_on_a_dry_run(tmp_path):
-    with labtool.open(tmp_path / "s.db", create=True) as store:
+def test_import_files_reports_each_file_and_changes_nothing_on_a_dry_run(db_path, tmp_path):  # noqa: F811
+    with labtool.open(db_path, create=True) as store:
         dry = store.import_files(PAPER_RUN, dry_run=True)
         assert store.mixes().empty
         result = store.import_files([PAPER_RUN])
@@ -61,7 +62,7 @@ def test_import_files_reports_each_file_and_changes_nothing_on_a_dry_run(tmp_pat
             store.import_files([tmp_path / "nope.xlsx"])
 
 
-def test_curve_frame_equals_the_cli_csv_the_hand_computation_and_the_sql_view(store, paper):
+def test_curve_frame_equals_the_cli_csv_and_the_hand_computation(store, paper):
     df = store.curves(specimen="3N50-1")
     assert list(df.columns) == list(CURVE_COLUMNS)
     assert df["gyration"].dtype == np.int64 and set(df["specimen"]) == {"3N50-1"} and set(df["mix"]) == {"3N50"}
@@ -76,6 +77,10 @@ def test_curve_frame_equals_the_cli_csv_the_hand_computation_and_the_sql_view(st
     from_cli = pd.read_csv(io.StringIO(csv_text))
     assert_frame_equal(from_cli, df, check_exact=True)
 
+
+@sqlite_only("paper")  # the sqlite3 shell and pandas' own reading of the file
+def test_curve_frame_equals_the_sql_view_in_the_sqlite3_shell_and_pandas(store, paper):
+    df = store.curves(specimen="3N50-1")
     # the sqlite3 shell (installed by scripts/setup.sh) sees the same numbers in the view
     shell = subprocess.run(["sqlite3", str(paper[0]), "SELECT pct_gmm FROM curves WHERE specimen_id='3N50-1' "
                             "ORDER BY gyration"], capture_output=True, text=True, check=True).stdout.split()
@@ -146,6 +151,8 @@ def test_predict_frame_and_phi0_from_a_specimen(store):
         store.predict("3N30", specimen="3N50-1")
 
 
+# the calibration's store side on both engines: tests/test_calibration.py, tests/test_api_face.py;
+# here the sheets it goes on to write
 def test_calibrate_calibrations_and_report(tmp_path):
     with labtool.open(tmp_path / "c.db", create=True) as store:
         store.import_files([SAMPLE / "paper-3N"])

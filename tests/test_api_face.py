@@ -16,6 +16,7 @@ import pytest
 
 import labtool
 from conftest import FHWA, ROOT, SAMPLE, Runner
+from engines import ENGINES, db_path, module_target, pg_db, pg_server, sqlite_only  # noqa: F401
 from labtool.api import restore_backup
 from labtool.errors import InvalidInput, LabtoolError, NotFound, StoreError
 
@@ -23,24 +24,24 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from make_production_logs import MIX_ID, write_production_logs  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def paper(tmp_path_factory):
+@pytest.fixture(scope="module", params=ENGINES)
+def paper(request, tmp_path_factory):
     """The paper-3N sample, the 3N50D trial series and the shipped DEM sweep in one store."""
-    path = tmp_path_factory.mktemp("face") / "paper.db"
-    with labtool.open(path, create=True) as store:
-        store.import_files([SAMPLE / "paper-3N", SAMPLE / "design-3N50" / "trials.xlsx", FHWA])
-        store.import_dem_runs(SAMPLE / "dem")
-    return path, Runner(path)
+    with module_target(request, tmp_path_factory, "paper.db") as path:
+        with labtool.open(path, create=True) as store:
+            store.import_files([SAMPLE / "paper-3N", SAMPLE / "design-3N50" / "trials.xlsx", FHWA])
+            store.import_dem_runs(SAMPLE / "dem")
+        yield path, Runner(path)
 
 
-@pytest.fixture(scope="module")
-def production(tmp_path_factory):
+@pytest.fixture(scope="module", params=ENGINES)
+def production(request, tmp_path_factory):
     folder = tmp_path_factory.mktemp("plant")
     logs = write_production_logs(folder, 24, seed=3, shift_pct={5: -1.6}, scatter=0.4, gmm_in_log=True)
-    path = folder / "plant.db"
-    with labtool.open(path, create=True) as store:
-        store.import_files([folder / "mix.csv", folder / "rice.csv", *logs])
-    return path, Runner(path)
+    with module_target(request, tmp_path_factory, "plant.db") as path:
+        with labtool.open(path, create=True) as store:
+            store.import_files([folder / "mix.csv", folder / "rice.csv", *logs])
+        yield path, Runner(path)
 
 
 def _json(run, *args):
@@ -98,6 +99,7 @@ def test_design_json_is_the_store_result_and_its_frame_the_trials(paper):
     assert min(df["pb_pct"]) <= result.optimum_pb <= max(df["pb_pct"])
 
 
+# versions and activation on both engines: tests/test_calibration.py (this one's cost is the cross-validation)
 def test_calibrations_show_activate_and_cross_validation(tmp_path):
     path = tmp_path / "cal.db"
     with labtool.open(path, create=True) as store:
@@ -156,6 +158,7 @@ def test_export_writes_the_same_workbook_through_both(paper, tmp_path):
     assert _cells(tmp_path / "d-cli.xlsx") == _cells(tmp_path / "d-api.xlsx")
 
 
+@sqlite_only("paper")  # restore-backup restores SQLite files (on a server: tests/test_pg_migrate.py)
 def test_backup_and_restore_backup_through_both(paper, tmp_path):
     src, _ = paper
     path = tmp_path / "live.db"
@@ -190,6 +193,7 @@ def test_backup_and_restore_backup_through_both(paper, tmp_path):
     assert again["rows"] == restored_rows and again["previous_saved_as"] is None
 
 
+@sqlite_only("paper")  # every 'dem list' refits the shipped sweep (~45 s); on a server: tests/test_pg_dem.py
 def test_dem_list_show_import_delete_through_both(paper, tmp_path):
     path, run = paper
     with labtool.open(path) as store:
@@ -212,6 +216,7 @@ def test_dem_list_show_import_delete_through_both(paper, tmp_path):
     assert out == {"imported": [name]}
 
 
+@sqlite_only("paper")  # the run read as 'dem show' reads it (on a server: tests/test_pg_dem.py), refitted
 def test_predict_with_eq7_from_a_dem_run_through_both(paper):
     path, run = paper
     name = "sweep-700g-600kPa-s1"
@@ -271,8 +276,9 @@ def test_an_unknown_mix_is_not_found_through_predict_and_curves(paper):
         assert len(out.stderr.strip().splitlines()) == 1 and args[1] in out.stderr
 
 
-def test_corrections_and_runs_say_which_kind_of_problem(tmp_path):
-    with labtool.open(tmp_path / "c.db", create=True) as store:
+def test_corrections_and_runs_say_which_kind_of_problem(db_path, tmp_path, monkeypatch):  # noqa: F811
+    monkeypatch.chdir(tmp_path)  # a store on a server keeps its DEM runs in the current folder
+    with labtool.open(db_path, create=True) as store:
         store.import_files([SAMPLE / "paper-3N"])
         with pytest.raises(InvalidInput, match="no reason given"):
             store.exclude("3N50-1", " ")
@@ -294,6 +300,12 @@ def test_corrections_and_runs_say_which_kind_of_problem(tmp_path):
             store.run_dem(grains=5)
         with pytest.raises(NotFound):
             store.approve("NO-MIX", "A. Engineer")
+
+
+# a backup of a store on a server is its SQLite copy, with its own tests (tests/test_pg_migrate.py)
+def test_a_backup_onto_an_existing_file_is_invalid_input(tmp_path):
+    with labtool.open(tmp_path / "c.db", create=True) as store:
+        store.import_files([SAMPLE / "paper-3N"])
         done = store.backup(tmp_path / "b.db")
         with pytest.raises(InvalidInput, match="already exists"):
             store.backup(tmp_path / "b.db")
@@ -322,10 +334,10 @@ def test_store_problems_are_store_errors(tmp_path):
     assert len(out.stderr.strip().splitlines()) == 1
 
 
-def test_a_bad_import_file_is_invalid_input(tmp_path):
+def test_a_bad_import_file_is_invalid_input(db_path, tmp_path):  # noqa: F811
     bad = tmp_path / "log.csv"
     bad.write_text("Specimen,S1\nGyration,Height mm\n1,abc\n")
-    with labtool.open(tmp_path / "s.db", create=True) as store:
+    with labtool.open(db_path, create=True) as store:
         with pytest.raises(InvalidInput) as caught:
             store.import_files([bad])
         assert str(bad) in str(caught.value)

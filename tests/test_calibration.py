@@ -7,10 +7,12 @@ import sqlite3
 
 import numpy as np
 import openpyxl
+import psycopg
 import pytest
 from numpy.testing import assert_allclose
 
 from conftest import FHWA, PAPER_RUN, SAMPLE
+from engines import SQLITE_ONLY, db_path, pg_db, pg_server, rows  # noqa: F401
 from labtool.calibration import (active_calibration, fit_calibration, list_calibrations,
                                  load_calibration, predict_mix)
 from labtool.calibration import activate as activate_version
@@ -187,7 +189,7 @@ def test_determinism_and_versions(store):
                 "UPDATE calibration_parameters SET value = 0 WHERE version = 1",
                 "UPDATE calibration_specimens SET rmse_pct_gmm = 0 WHERE version = 1",
                 "DELETE FROM calibrations WHERE version = 1"):
-        with pytest.raises(sqlite3.DatabaseError, match="immutable"):
+        with pytest.raises((sqlite3.DatabaseError, psycopg.Error), match="immutable"):
             store.execute(sql)
     assert load_calibration(store, 1).same_parameters(first.calibration)
     # every version written and every activation is in the audit trail, with what it replaced
@@ -201,6 +203,7 @@ def test_determinism_and_versions(store):
     assert {"numpy", "scipy", "labtool"} <= set(old.libraries)
 
 
+@SQLITE_ONLY  # the fit's numbers (the same FHWA calibration on both engines: tests/test_pg_store.py)
 def test_fhwa_calibration_runs_and_is_stored(store):
     import_files(store, [FHWA])
     run = calibrate(store, overrides=ADDITIVE)
@@ -238,6 +241,7 @@ def test_fhwa_calibration_runs_and_is_stored(store):
         assert abs(row["phi0_predicted"] - row["phi0_measured"]) < 0.015
 
 
+@SQLITE_ONLY  # the model's cross-validation, not the store
 def test_air_voids_bound_is_what_fixes_the_plateau_mix(store):
     """The same cross-validation with the paper's unbounded Eq. 10 (voids_bound=none): the
     plateau mix 40RAP-P is overshot past 100 %Gmm, its held-out error several times that
@@ -253,6 +257,7 @@ def test_air_voids_bound_is_what_fixes_the_plateau_mix(store):
     assert per_mix["40RAP-P"] > 2.0 and per_mix["40RAP-P"] > 3 * per_mix_bounded["40RAP-P"]
 
 
+@SQLITE_ONLY  # the model's skill, not the store
 def test_terminal_reading_beats_the_additive_one_and_every_baseline_held_out_on_fhwa(store):
     """The default terminal reading, calibrated as `labtool calibrate` does, predicts each
     FHWA mix held out better than the additive reading and than the log-linear, mean-curve
@@ -297,7 +302,7 @@ def calrun(run):
     return run
 
 
-def test_cli_calibrate_show_activate_and_predict(calrun, db_path):
+def test_cli_calibrate_show_activate_and_predict(calrun, db_path):  # noqa: F811
     dry = json.loads(calrun("calibrate", "--option", "compaction=additive", "--dry-run", "--json").stdout)
     assert dry["stored"] is False and dry["calibration"]["version"] is None
     assert json.loads(calrun("calibrations", "--json").stdout) == []
@@ -330,6 +335,7 @@ def test_cli_calibrate_show_activate_and_predict(calrun, db_path):
     calrun("calibrate", "--option", "compaction=additive", "--free", "bogus", expect=1)
 
 
+@SQLITE_ONLY  # cross-validation's table; it stores nothing
 def test_cli_cross_validate_shape(calrun):
     table = json.loads(calrun("calibrate", "--option", "compaction=additive", "--cross-validate", "--json").stdout)
     assert {r["mix"] for r in table["mixes"]} == {"3N30", "3N50", "3N100"}
@@ -451,6 +457,7 @@ def test_relation_through_as_many_points_as_coefficients_has_unknown_error():
     assert_allclose([known.value(1.5)[1], known.value(1.6)[1]], [1.0, 2.0])
 
 
+@SQLITE_ONLY  # the band's arithmetic, not the store
 def test_predict_band_from_the_two_level_heldout_errors(store):
     """Band half-width at N from the held-out errors of the three FHWA mixes (3 specimens
     each), recomputed here: S from the deviations about each mix's mean error (6 dof), B =
@@ -509,6 +516,44 @@ def test_no_band_without_heldout_errors(store):
     json.dumps(mp.to_json_dict(), allow_nan=False)
 
 
+def test_a_calibration_is_seen_whole_or_not_at_all(store, db_path, monkeypatch):  # noqa: F811
+    """A version's rows, its audit row and the active pointer are one transaction: while it is
+    open (everything written, not committed) another connection sees none of them; when it
+    fails nothing of it stays; the next attempt stores version 1 whole."""
+    from engines import dump_store
+    from labtool.calibration import store as cal_store
+    from labtool.calibration.data import load_specimens
+    from labtool.calibration.store import save_calibration
+
+    import_files(store, [PAPER_RUN])
+    specimens, _ = load_specimens(store, ModelOptions(compaction="additive"), ["3N50"])
+    cal = fit_calibration(specimens, ModelOptions(compaction="additive"), Settings())
+    before = dump_store(db_path)
+    counts = ("SELECT (SELECT count(*) FROM calibrations), (SELECT count(*) FROM calibration_parameters), "
+              "(SELECT count(*) FROM calibration_specimens), (SELECT count(*) FROM active_calibration), "
+              "(SELECT count(*) FROM audit_log WHERE entity = 'calibration')")
+    whole = (1, len(cal.parameters), len(cal.specimens), 1, 2)  # audit: calibrate and activate
+    seen = {}
+    set_active = cal_store._set_active
+
+    def look_then_fail(conn, version):
+        set_active(conn, version)
+        seen["writer"] = tuple(conn.execute(counts).fetchone())
+        seen["other"] = rows(db_path, counts)[0]
+        raise RuntimeError("the power went")
+
+    monkeypatch.setattr(cal_store, "_set_active", look_then_fail)
+    with pytest.raises(RuntimeError, match="the power went"):
+        save_calibration(store, cal)
+    assert seen == {"writer": whole, "other": (0, 0, 0, 0, 0)}
+    assert dump_store(db_path) == before and active_calibration(store) is None
+    monkeypatch.undo()
+    assert save_calibration(store, cal) == 1
+    assert rows(db_path, counts)[0] == whole
+    assert load_calibration(store, 1).same_parameters(cal)
+
+
+@SQLITE_ONLY  # the model's shear rate; the recorded angle is read on both engines by every calibrate above
 def test_specimens_are_fitted_at_their_recorded_angle_and_pressure(store):
     """The sample logs record 1.16° and 600 kPa: the calibration models each specimen at
     those (gammadot = 2·pi·0.5 rev/s·1.16° in its Eq. 4 cell), the FHWA curves (nothing
@@ -524,6 +569,7 @@ def test_specimens_are_fitted_at_their_recorded_angle_and_pressure(store):
     assert rate["20RAP-R1"] == pytest.approx(2 * math.pi * 0.5 * math.radians(1.25), rel=1e-12)
 
 
+@SQLITE_ONLY  # the ranges' arithmetic, not the store
 def test_a_mix_outside_the_calibrated_range_is_said_so(store):
     """3N50 predicted with a calibration on the FHWA mixes: its NMAS (9.5 mm), packing
     index (its Gsb 2.65 against FHWA's 2.92) and Pb (5.3 %) lie outside the mixes the calibration was fitted
@@ -580,6 +626,7 @@ def test_band_of_a_version_stored_before_the_two_level_band():
     assert "held-out RMS error × 3.00" in note and warnings == []
 
 
+@SQLITE_ONLY  # the solver on one specimen (exclusions on both: test_excluded_specimens_stay_out...)
 def test_a_single_plateau_specimen_is_fitted_alone(store):
     """One plateau specimen left (the other two 40RAP-P replicates excluded): fitted on its own
     with the pooled values held, a problem of one unknown (its tau_rp). The sparse solver's

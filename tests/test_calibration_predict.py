@@ -19,6 +19,7 @@ from labtool.model import DEFAULT_PHI0, ModelOptions, predict_curve
 from labtool.store.queries import load_mix
 
 from conftest import PAPER_RUN
+from engines import SQLITE_ONLY, db_path, pg_db, pg_server  # noqa: F401
 
 
 @pytest.fixture
@@ -78,6 +79,7 @@ def test_predict_json_names_inputs_sources_and_version(calrun):
     assert "readings" in d and isinstance(d["warnings"], list)
 
 
+@SQLITE_ONLY  # the options' checks; a version not in the store: tests/test_calibration.py on both engines
 @pytest.mark.parametrize("args, message", [
     (["--option", "tau_rp=-1"], "tau_rp=-1.0 must be a finite number > 0"),
     (["--option", "nonsense=1"], "unknown model option 'nonsense'"),
@@ -90,6 +92,7 @@ def test_predict_errors_are_one_line(calrun, args, message):
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
 
 
+@SQLITE_ONLY  # an option's check, before the store is read
 def test_predict_mix_raises_labtool_error(store):
     from labtool.store.imports import import_files
     import_files(store, [PAPER_RUN])
@@ -97,7 +100,7 @@ def test_predict_mix_raises_labtool_error(store):
         predict_mix(store, "3N50", 10, overrides=["bogus=2"])
 
 
-def test_commands_work_in_a_local_group(db_path):
+def test_commands_work_in_a_local_group(db_path):  # noqa: F811
     """The commands also run on their own group, not only through labtool.cli."""
     import click
 
@@ -116,7 +119,7 @@ def test_commands_work_in_a_local_group(db_path):
     assert res.exit_code == 0 and "no calibration yet" in res.output
 
 
-def test_predict_a_measured_specimen_starts_from_its_own_n0(calrun, db_path):
+def test_predict_a_measured_specimen_starts_from_its_own_n0(calrun, db_path):  # noqa: F811
     """--specimen: phi0 is the specimen's own phi_mix at its first record (N = 0 here), hand
     checked from the raw data (100·Gmb·h_final/(Gmm·h_0) for 3N50-1: h_0 = 137.2 mm)."""
     from labtool.store.db import connect
