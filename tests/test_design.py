@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from openpyxl import Workbook
 
-from conftest import SAMPLE, dump_store
+from conftest import SAMPLE
+from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server, row  # noqa: F401
 from labtool.importers.dates import DateError, normalise_date
 
 GSE, GSB, GB, NDES = 2.700, 2.650, 1.030, 100
@@ -98,6 +99,7 @@ def test_hidden_series_optimum_read_back(run, tmp_path):
     assert checks["pct_gmm_ndes"]["value"] == pytest.approx(96.0, abs=0.05) and checks["pct_gmm_ndes"]["pass"]
 
 
+@SQLITE_ONLY  # the Gse arithmetic; the series is read on both engines above
 def test_gmm_carried_through_gse_from_one_rice_test(run, tmp_path):
     path = tmp_path / "one-rice.xlsx"
     write_series(path, "ONE", [4.5, 5.0, 5.5, 6.0], hidden_va, rice_at=5.0)
@@ -113,7 +115,7 @@ def test_gmm_carried_through_gse_from_one_rice_test(run, tmp_path):
     assert r["optimum_pb"] == pytest.approx(5.15, abs=0.05)
 
 
-def test_target_not_bracketed_is_refused_unless_extrapolate(run, tmp_path, db_path):
+def test_target_not_bracketed_is_refused_unless_extrapolate(run, tmp_path, db_path):  # noqa: F811
     path = tmp_path / "dry.xlsx"
     write_series(path, "DRY", [4.0, 4.5, 5.0], lambda pb: hidden_va(pb) + 0.0)  # Va 6.3..4.3, all above 4
     run("import", path)
@@ -220,7 +222,7 @@ def test_ambiguous_date_is_refused_with_a_hint():
         normalise_date("2024-02-30")
 
 
-def test_import_refuses_an_ambiguous_date_and_leaves_the_store(run, tmp_path, db_path):
+def test_import_refuses_an_ambiguous_date_and_leaves_the_store(run, tmp_path, db_path):  # noqa: F811
     run("import", SAMPLE / "paper-3N" / "run.xlsx")
     path = tmp_path / "amb.xlsx"
     write_series(path, "AMB", [5.0, 5.5], hidden_va, dates=["05/06/2024", "2024-06-07"])
@@ -231,10 +233,8 @@ def test_import_refuses_an_ambiguous_date_and_leaves_the_store(run, tmp_path, db
     assert dump_store(db_path) == before
     run("import", path, "--date-format", "DMY")
     r = json.loads(run("specimens", "--mix", "AMB-5.00", "--json").stdout)
-    import sqlite3
-    conn = sqlite3.connect(db_path)
-    assert conn.execute("SELECT compacted_on, compaction_temp_c, compactor_id, operator FROM specimens "
-                        "WHERE id = 'AMB-5.00-1'").fetchone() == ("2024-06-05", 150.0, "SGC-7", "R. Tester")
+    assert tuple(row(db_path, "SELECT compacted_on, compaction_temp_c, compactor_id, operator FROM specimens "
+                     "WHERE id = 'AMB-5.00-1'").values()) == ("2024-06-05", 150.0, "SGC-7", "R. Tester")
     assert len(r) == 3
 
 
@@ -245,6 +245,7 @@ def _pdf_text(path) -> str:
     return "\n".join(page.extract_text() for page in PdfReader(str(path)).pages)
 
 
+@SQLITE_ONLY  # the PDF's text; what it reads is read on both engines above
 def test_design_sheet_pdf(run, tmp_path):
     path = tmp_path / "s.xlsx"
     write_series(path, "SHEET", [4.5, 5.0, 5.5, 6.0], hidden_va, scatter=(0.12, -0.07, -0.05))
@@ -266,7 +267,8 @@ def test_design_sheet_pdf(run, tmp_path):
     assert "Criteria: AASHTO M 323 / R 35 Superpave volumetric design criteria; AASHTO M 323 and R 35 as quoted" in " ".join(text.split())
 
 
-def test_lab_config_beside_the_store_and_given(run, tmp_path, db_path):
+@SQLITE_ONLY  # labtool.toml beside the store's file
+def test_lab_config_beside_the_store_and_given(run, tmp_path, db_path):  # noqa: F811
     from PIL import Image
 
     path = tmp_path / "s.xlsx"
@@ -299,6 +301,7 @@ def test_lab_config_beside_the_store_and_given(run, tmp_path, db_path):
     assert not (tmp_path / "b.pdf").exists()
 
 
+@SQLITE_ONLY  # the sheet's HTML
 def test_no_config_no_lab_block(run, tmp_path):
     path = tmp_path / "s.xlsx"
     write_series(path, "NOC", [5.0, 5.5], hidden_va)
@@ -344,6 +347,7 @@ def test_report_all_in_parallel_writes_the_same_files_as_one_by_one(run, tmp_pat
     assert "EXCLUDED" in _pdf_text(tmp_path / "pool" / "PAR-5.00.pdf")
 
 
+@SQLITE_ONLY  # the model's series (a calibration is read on both: tests/test_calibration.py)
 def test_model_series_gives_air_voids_falling_with_binder_content(run):
     """The demo's case: calibrated on the FHWA mixes, the terminal reading predicts the
     synthetic 3N50D trials' Va at Ndes falling 2-3 % per 1 % Pb (the rate designers see) and

@@ -218,8 +218,10 @@ def _all_sheets(conn, store: Path, output, fmt: str | None, options: dict, rende
         except LabtoolError as exc:  # an existing sheet without force: that mix only
             failed.extend(Problem(f"mix {ident}", line) for line in exc.lines())
     todo = [i for i in ids if i in outs]
-    # each worker opens its own connection to the store; this process's is never used there
-    tasks = [(str(store), ident, str(outs[ident].tmp), fmt, options, render) for ident in todo]
+    # each worker opens its own connection to the store (a server's by its URL, not the shown
+    # one, whose password is masked); this process's is never used there
+    target = conn.url if getattr(conn, "engine", "sqlite") == "postgresql" else str(store)
+    tasks = [(target, ident, str(outs[ident].tmp), fmt, options, render) for ident in todo]
     done: list[WrittenSheet] = []
     try:
         with SheetPool() as pool:
