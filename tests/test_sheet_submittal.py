@@ -13,6 +13,7 @@ import sys
 import pytest
 from pypdf import PdfReader
 
+from engines import SQLITE_ONLY, db_path, pg_db, pg_server  # noqa: F401
 from labtool.store.db import connect
 
 DATE = "2024-05-01"
@@ -149,7 +150,8 @@ def _sheet_html(run, tmp_path, *args) -> str:
     return " ".join(re.sub(r"<[^>]+>", " ", out.read_text(encoding="utf-8")).split())
 
 
-def test_project_fields_from_the_mix_design_and_labtool_toml(run, db_path, tmp_path):
+@SQLITE_ONLY  # labtool.toml beside the store's file
+def test_project_fields_from_the_mix_design_and_labtool_toml(run, db_path, tmp_path):  # noqa: F811
     (tmp_path / "mix.csv").write_text(MIX_CSV, encoding="utf-8")
     run("import", tmp_path / "mix.csv")
     (db_path.parent / "labtool.toml").write_text(
@@ -167,7 +169,8 @@ def test_project_fields_from_the_mix_design_and_labtool_toml(run, db_path, tmp_p
         assert method in text
 
 
-def test_an_unknown_submittal_key_is_refused_naming_the_file(run, db_path, tmp_path):
+@SQLITE_ONLY  # labtool.toml beside the store's file
+def test_an_unknown_submittal_key_is_refused_naming_the_file(run, db_path, tmp_path):  # noqa: F811
     (tmp_path / "mix.csv").write_text(MIX_CSV, encoding="utf-8")
     run("import", tmp_path / "mix.csv")
     (db_path.parent / "labtool.toml").write_text('[submittal]\nproject = "P"\nengineer = "X"\n', encoding="utf-8")
@@ -176,8 +179,8 @@ def test_an_unknown_submittal_key_is_refused_naming_the_file(run, db_path, tmp_p
     assert not (tmp_path / "x.pdf").exists()
 
 
-def test_approve_is_audited_and_printed_in_the_review_block(run, db_path, tmp_path):
-    from conftest import dump_store
+def test_approve_is_audited_and_printed_in_the_review_block(run, db_path, tmp_path):  # noqa: F811
+    from engines import dump_store
 
     (tmp_path / "mix.csv").write_text(MIX_CSV, encoding="utf-8")
     run("import", tmp_path / "mix.csv")
