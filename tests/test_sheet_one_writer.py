@@ -15,6 +15,7 @@ import labtool
 from labtool.errors import LabtoolError
 
 from conftest import FHWA, PAPER_RUN, SAMPLE
+from engines import SQLITE_ONLY, db_path, pg_db, pg_server  # noqa: F401
 
 DATE = "2024-05-01"
 DESIGN = SAMPLE / "design-3N50" / "trials.xlsx"
@@ -40,7 +41,8 @@ CASES = [
 
 
 @pytest.mark.parametrize("cli_args,kwargs", CASES, ids=["mix", "mix-us-uncalibrated", "design", "specimen"])
-def test_cli_and_store_write_the_same_file(run, db_path, tmp_path, cli_args, kwargs):
+@SQLITE_ONLY  # the PDF writer's two faces; a sheet on both engines: tests/test_pg_store.py
+def test_cli_and_store_write_the_same_file(run, db_path, tmp_path, cli_args, kwargs):  # noqa: F811
     run("import", PAPER_RUN, FHWA, DESIGN)
     out = tmp_path / "sheets"  # no .pdf suffix: a folder receiving ID.pdf, for both
     ident = kwargs.get("mix") or kwargs.get("design") or kwargs.get("specimen")
@@ -56,7 +58,8 @@ def test_cli_and_store_write_the_same_file(run, db_path, tmp_path, cli_args, kwa
     assert expected.read_bytes() == cli_bytes  # the sheet is deterministic: byte for byte the same
 
 
-def test_one_output_rule_for_files_and_folders(run, db_path, tmp_path):
+@SQLITE_ONLY  # output paths, not the store
+def test_one_output_rule_for_files_and_folders(run, db_path, tmp_path):  # noqa: F811
     run("import", PAPER_RUN)
     with labtool.open(db_path) as store:
         for name, fmt in (("a.pdf", "pdf"), ("b.html", "html")):
@@ -82,7 +85,7 @@ def test_one_output_rule_for_files_and_folders(run, db_path, tmp_path):
         assert (tmp_path / "notes").read_text() == "mine\n"
 
 
-def test_all_mixes_from_python_as_from_the_command(run, db_path, tmp_path):
+def test_all_mixes_from_python_as_from_the_command(run, db_path, tmp_path):  # noqa: F811
     run("import", PAPER_RUN)
     run("report", "--all", "-o", tmp_path / "cli", "--format", "html", "--date", DATE)
     with labtool.open(db_path) as store:
@@ -95,7 +98,8 @@ def test_all_mixes_from_python_as_from_the_command(run, db_path, tmp_path):
             encoding="utf-8")
 
 
-def test_lab_config_beside_the_store_reaches_python_too(run, db_path, tmp_path):
+@SQLITE_ONLY  # labtool.toml beside the store's file
+def test_lab_config_beside_the_store_reaches_python_too(run, db_path, tmp_path):  # noqa: F811
     run("import", PAPER_RUN)
     (db_path.parent / "labtool.toml").write_text('[lab]\nname = "County Lab"\n[submittal]\nproject = "SR 7"\n')
     with labtool.open(db_path) as store:
@@ -109,7 +113,8 @@ def test_lab_config_beside_the_store_reaches_python_too(run, db_path, tmp_path):
 
 # ---- no curve from an uncalibrated model unless asked ---------------------------------------
 
-def test_without_a_calibration_no_curve_is_drawn_and_the_sheet_says_why(run, db_path, tmp_path):
+@SQLITE_ONLY  # the sheet's words; no active calibration read on both: tests/test_calibration_predict.py
+def test_without_a_calibration_no_curve_is_drawn_and_the_sheet_says_why(run, db_path, tmp_path):  # noqa: F811
     run("import", FHWA)  # a fresh store with the sample data: no calibration
     out = tmp_path / "s"
     run("report", "20RAP", "-o", out, "--format", "html", "--date", DATE)
@@ -138,7 +143,8 @@ def test_without_a_calibration_no_curve_is_drawn_and_the_sheet_says_why(run, db_
 
 # ---- the design sheet's predicted series outside the calibration's domain --------------------
 
-def test_design_series_outside_the_domain_is_an_extrapolation(run, db_path, tmp_path):
+@SQLITE_ONLY  # the model's domain on the sheet (calibrations on both: tests/test_calibration.py)
+def test_design_series_outside_the_domain_is_an_extrapolation(run, db_path, tmp_path):  # noqa: F811
     run("import", FHWA, DESIGN)
     # calibrated on the FHWA mixes only (NMAS 12.5 mm): the 9.5 mm trials lie outside its domain
     run("calibrate", "--quiet", "--mix", "20RAP", "--mix", "40RAP-B", "--mix", "40RAP-P")
