@@ -22,6 +22,7 @@ import pytest
 
 import labtool
 from conftest import SAMPLE, TEMPLATE, dump_store
+from pgserver import pg_db, pg_server  # noqa: F401
 from labtool.errors import LabtoolError
 from labtool.store.db import latest_schema_version
 
@@ -349,3 +350,45 @@ def test_browse_warns_when_the_store_is_reachable_from_other_computers(run, seed
                "lines, and the canned queries; use --host 127.0.0.1 to keep it on this computer")
     assert (warning in err) is warned
     assert served and served[0][1]["host"] == host
+
+
+# ------------------------------------------------------------ another program's database on a server
+
+def test_another_programs_database_on_a_server_is_refused_before_any_write(pg_db):  # noqa: F811
+    """A PostgreSQL database holding another program's tables (none of labtool's) is refused
+    in one line, by the command line and by labtool.open, and gets no table of labtool's."""
+    import psycopg
+
+    with psycopg.connect(pg_db, autocommit=True) as conn:
+        conn.execute("CREATE TABLE invoices (id bigint PRIMARY KEY, total double precision)")
+        conn.execute("INSERT INTO invoices VALUES (1, 99.5)")
+    tables = "SELECT tablename FROM pg_tables WHERE schemaname = 'public' ORDER BY tablename"
+    result = cli(pg_db, "import", TEMPLATE)
+    assert result.returncode == 1 and len(result.stderr.strip().splitlines()) == 1
+    assert result.stderr.strip().endswith(": the database holds tables of another program (invoices; none of "
+                                          "labtool's); expected a labtool store or an empty database (nothing was "
+                                          "changed)")
+    assert "***@" in result.stderr and pg_db.split(":")[2].split("@")[0] not in result.stderr  # password masked
+    with pytest.raises(LabtoolError, match="another program"):
+        labtool.open(pg_db, create=True)
+    with psycopg.connect(pg_db) as conn:
+        assert [r[0] for r in conn.execute(tables)] == ["invoices"]
+        assert conn.execute("SELECT * FROM invoices").fetchall() == [(1, 99.5)]
+
+
+def test_a_store_on_a_server_of_a_newer_schema_is_refused_and_left_as_it_was(pg_db):  # noqa: F811
+    import psycopg
+
+    with labtool.open(pg_db, create=True) as store:
+        store.import_files([TEMPLATE])
+    with psycopg.connect(pg_db, autocommit=True) as conn:
+        conn.execute("INSERT INTO labtool_schema_version VALUES (999, '999_future.sql', '2030-01-01T00:00:00+00:00')")
+    from engines import dump_store
+
+    before = dump_store(pg_db)
+    result = cli(pg_db, "mixes")
+    assert result.returncode == 1 and len(result.stderr.strip().splitlines()) == 1
+    assert "store schema version 999 is newer than this labtool knows" in result.stderr
+    with pytest.raises(LabtoolError, match="newer than this labtool"):
+        labtool.open(pg_db)
+    assert dump_store(pg_db) == before

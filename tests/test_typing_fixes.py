@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from conftest import ROOT, dump_store
+from conftest import ROOT
+from engines import db_path, dump_store, pg_db, pg_server  # noqa: F401
 
 
-def test_mix_design_cell_without_digits_is_one_clear_error(run, db_path, tmp_path):
+def test_mix_design_cell_without_digits_is_one_clear_error(run, db_path, tmp_path):  # noqa: F811
     # parse_number reads '%' as an empty cell (None); the mix property checks compared it with
     # the Pb range and stopped with a TypeError instead of naming the cell.
     run("import", ROOT / "templates" / "import" / "run_template.xlsx")
@@ -18,7 +19,7 @@ def test_mix_design_cell_without_digits_is_one_clear_error(run, db_path, tmp_pat
     assert dump_store(db_path) == before
 
 
-def test_log_metadata_cell_without_digits_is_one_clear_error(run, db_path, tmp_path):
+def test_log_metadata_cell_without_digits_is_one_clear_error(run, db_path, tmp_path):  # noqa: F811
     # The same '%' as a compaction log's mass stopped with a TypeError while scaling it to grams.
     run("import", ROOT / "templates" / "import" / "run_template.xlsx")
     before = dump_store(db_path)
