@@ -1205,7 +1205,7 @@ class Store:
 
         if self.url:  # nothing is beside a store on a server: the current folder, named after the
             # database the server says this is (a URL may name it in a parameter, or not at all)
-            return Path.cwd() / f"{self.conn.raw.info.dbname}.dem"
+            return Path.cwd() / f"{self.conn.raw.info.dbname}.dem"  # type: ignore[attr-defined]
         return work_root(self.path)
 
     def dem_runs(self) -> list[dict]:

@@ -103,16 +103,17 @@ def dump_store(target, columns: dict[str, list[str]] | None = None) -> dict:
 # ---- branch pgcal: module-scoped stores on either engine ----------------------------------------
 
 @contextlib.contextmanager
-def server_database(pg_server, prefix: str = "m"):
-    """A new database on the test server for a module's shared store: its URL; dropped after."""
+def server_database(server, prefix: str = "m"):
+    """A new database on the test server (``pg_server``) for a module's shared store: its URL;
+    dropped after."""
     import uuid
 
     name = f"{prefix}_{uuid.uuid4().hex[:12]}"
-    pg_server.sql(f"CREATE DATABASE {name}")
+    server.sql(f"CREATE DATABASE {name}")
     try:
-        yield pg_server.url(name)
+        yield server.url(name)
     finally:
-        pg_server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+        server.sql(f"DROP DATABASE {name} WITH (FORCE)")
 
 
 @contextlib.contextmanager

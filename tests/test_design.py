@@ -15,7 +15,7 @@ import pytest
 from openpyxl import Workbook
 
 from conftest import SAMPLE
-from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server, row  # noqa: F401
+from engines import SQLITE_ONLY, db_path, dump_store, pg_db, pg_server, rows  # noqa: F401
 from labtool.importers.dates import DateError, normalise_date
 
 GSE, GSB, GB, NDES = 2.700, 2.650, 1.030, 100
@@ -233,8 +233,8 @@ def test_import_refuses_an_ambiguous_date_and_leaves_the_store(run, tmp_path, db
     assert dump_store(db_path) == before
     run("import", path, "--date-format", "DMY")
     r = json.loads(run("specimens", "--mix", "AMB-5.00", "--json").stdout)
-    assert tuple(row(db_path, "SELECT compacted_on, compaction_temp_c, compactor_id, operator FROM specimens "
-                     "WHERE id = 'AMB-5.00-1'").values()) == ("2024-06-05", 150.0, "SGC-7", "R. Tester")
+    assert rows(db_path, "SELECT compacted_on, compaction_temp_c, compactor_id, operator FROM specimens "
+                "WHERE id = 'AMB-5.00-1'") == [("2024-06-05", 150.0, "SGC-7", "R. Tester")]
     assert len(r) == 3
 
 
