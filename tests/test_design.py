@@ -331,6 +331,7 @@ def test_predicting_the_series_from_one_trial_by_hand():
     assert a["va_rmse"] == pytest.approx(math.sqrt(0.125)) and a["va_max_abs_error"] == pytest.approx(0.5)
 
 
+@SQLITE_ONLY  # PDFs byte for byte; report --all's workers on a server: tests/test_sheet_one_writer.py
 def test_report_all_in_parallel_writes_the_same_files_as_one_by_one(run, tmp_path, monkeypatch):
     path = tmp_path / "s.xlsx"
     write_series(path, "PAR", [4.5, 5.0, 5.5], hidden_va)

@@ -105,6 +105,9 @@ def test_delete_removes_the_stored_run_and_keeps_it_in_the_audit_trail(server_ru
     kept = rows(url, "SELECT details FROM audit_log WHERE action = 'delete' AND entity = 'dem_run' AND entity_id = ?",
                 (RUN,))
     assert len(kept) == 1 and json.loads(kept[0][0])["row_count"] == 3
+    history = json.loads(run("history", RUN, "--json").stdout)
+    assert [e["action"] for e in history] == ["simulate", "delete"]
+    assert [r["phi"] for r in history[-1]["details"]["rows"]] == json.loads(saved.read_text())["phi"]
     # the append-only guards are back: a deletion outside labtool is refused
     import psycopg
 
