@@ -97,7 +97,37 @@ def dump_store(target, columns: dict[str, list[str]] | None = None) -> dict:
                 for t in tables(conn)}
 
 
-# ---- branch pgimp: the import and QC tests on both engines ----------------------------------
+# ---- module-scoped stores on either engine ---------------------------------------------------
+
+@contextlib.contextmanager
+def server_database(server, prefix: str = "m"):
+    """A new database on the test server (``pg_server``) for a module's shared store: its URL;
+    dropped after."""
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    server.sql(f"CREATE DATABASE {name}")
+    try:
+        yield server.url(name)
+    finally:
+        server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+
+
+@contextlib.contextmanager
+def module_target(request, tmp_path_factory, filename: str):
+    """The target of a module-scoped store fixture with ``params=ENGINES``: a new file on
+    SQLite, a new database on PostgreSQL (``yield`` inside it; the database goes after)."""
+    if request.param == "sqlite":
+        yield tmp_path_factory.mktemp(Path(filename).stem) / filename
+        return
+    with server_database(request.getfixturevalue("pg_server")) as url:
+        yield url
+
+
+def sqlite_only(fixture: str):
+    """SQLITE_ONLY for a test on a module-scoped store fixture named ``fixture``."""
+    return pytest.mark.parametrize(fixture, ["sqlite"], indirect=True)
+
+
+# ---- the import and QC tests on both engines ------------------------------------------------
 
 def no_store(target) -> bool:
     """Nothing of a store at ``target``: no SQLite file, or a database without any table (a
@@ -127,14 +157,8 @@ ON_BOTH_ENGINES = pytest.mark.parametrize("db_path", ENGINES, indirect=True)
 def module_db_path(request, tmp_path_factory) -> Path | str:
     """A store that the tests of one module share (built once by a module fixture), once per
     engine: a file path on SQLite, the URL of a database of its own on PostgreSQL."""
-    if request.param == "sqlite":
-        yield tmp_path_factory.mktemp("module-store") / "store.db"
-        return
-    server = request.getfixturevalue("pg_server")
-    name = "m_" + uuid.uuid4().hex[:12]
-    server.sql(f"CREATE DATABASE {name}")
-    yield server.url(name)
-    server.sql(f"DROP DATABASE {name} WITH (FORCE)")
+    with module_target(request, tmp_path_factory, "store.db") as target:
+        yield target
 
 
 @pytest.fixture
