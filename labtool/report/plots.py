@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -60,10 +61,82 @@ RC: dict[RcKeyType, Any] = {
 def _svg(fig, font_family: str | None) -> str:
     buf = io.StringIO()
     fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
-    svg = buf.getvalue()
+    svg = simplify_svg(buf.getvalue())
     if font_family is not None:
         svg = svg.replace(f"font-family: '{MPL_FAMILY}'", f"font-family: '{font_family}'")
     return svg
+
+
+_SVG_NS = "http://www.w3.org/2000/svg"
+_XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
+_PATH_TOKEN = re.compile(r"[MLCQz]|[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\S")
+
+
+def _style(text: str | None) -> dict[str, str]:
+    pairs = (part.split(":", 1) for part in (text or "").split(";") if ":" in part)
+    return {key.strip(): value.strip() for key, value in pairs}
+
+
+def _moved(d: str, dx: float, dy: float) -> str | None:
+    """Path data ``d`` (matplotlib's absolute M, L, C, Q and z) moved by (dx, dy); None for
+    anything else."""
+    out, k = [], 0
+    for tok in _PATH_TOKEN.findall(d):
+        if tok in "MLCQz":
+            out.append(tok)
+        elif tok[0].isdigit() or tok[0] in "+-.":
+            out.append(f"{float(tok) + (dy if k % 2 else dx):.6f}".rstrip("0").rstrip("."))
+            k += 1
+        else:
+            return None
+    return " ".join(out)
+
+
+def simplify_svg(svg: str) -> str:
+    """matplotlib's SVG with the same drawing in fewer elements, which WeasyPrint (it draws
+    SVG element by element, in Python) renders in about half the time: the groups that only
+    carry an id are dissolved into their parent, each marker (a ``<use>`` of a marker
+    shape) becomes a path, and the markers of one series, side by side with the same style,
+    become one path of many closed shapes (markers are opaque or unfilled, so overlapping
+    shapes look the same). Text stays text; the metadata block is dropped."""
+    import xml.etree.ElementTree as ET
+
+    ET.register_namespace("", _SVG_NS)
+    ET.register_namespace("xlink", "http://www.w3.org/1999/xlink")
+    root = ET.fromstring(svg)
+    tag = lambda name: f"{{{_SVG_NS}}}{name}"  # noqa: E731
+    shapes = {el.get("id"): el for el in root.iter(tag("path")) if el.get("id")}
+
+    markers: set[int] = set()  # the paths made from markers here (ids of the elements)
+
+    def visit(parent):
+        kids: list = []
+        for el in list(parent):
+            if el.tag == tag("metadata"):
+                continue
+            visit(el)
+            if el.tag == tag("g") and set(el.attrib) <= {"id"}:
+                kids.extend(list(el))
+                continue
+            shape = shapes.get((el.get(_XLINK_HREF) or "").lstrip("#")) if el.tag == tag("use") else None
+            d = None if shape is None else _moved(shape.get("d", ""), float(el.get("x", 0)), float(el.get("y", 0)))
+            if shape is None or d is None:
+                kids.append(el)
+                continue
+            style = {**_style(el.get("style")), **_style(shape.get("style"))}  # the shape's own win
+            text = "; ".join(f"{k}: {v}" for k, v in style.items())
+            opaque = all(v in ("0", "1") for k, v in style.items() if k.endswith("opacity"))
+            prev = kids[-1] if kids else None
+            if opaque and prev is not None and id(prev) in markers and prev.get("style") == text:
+                prev.set("d", prev.get("d", "") + " " + d)
+            else:
+                path = ET.Element(tag("path"), {"d": d, "style": text})
+                markers.add(id(path))
+                kids.append(path)
+        parent[:] = kids
+
+    visit(root)
+    return ET.tostring(root, encoding="unicode")
 
 
 def _figure(width_in: float, height_in: float, left_in=0.5, right_in=0.12, bottom_in=0.45, top_in=0.1):

@@ -16,6 +16,7 @@ import importlib.util
 import math
 import re
 import sys
+import types
 from pathlib import Path
 from typing import Any
 
@@ -69,16 +70,67 @@ def _import_weasyprint() -> None:
     the names WeasyPrint ends with (``lib*.so.0``) are opened by the dynamic loader
     directly, so while WeasyPrint is first imported the search answers "not found" at
     once and the loader finds the same files. Elsewhere the import is left as it is."""
-    if "weasyprint" in sys.modules or not sys.platform.startswith("linux"):
+    if "weasyprint" in sys.modules:
         return
-    import ctypes.util
+    with _font_tools_deferred():
+        if not sys.platform.startswith("linux"):
+            import weasyprint  # noqa: F401 - the import is the point
+            return
+        import ctypes.util
 
-    search = ctypes.util.find_library
-    ctypes.util.find_library = lambda name: None
+        search = ctypes.util.find_library
+        ctypes.util.find_library = lambda name: None
+        try:
+            import weasyprint  # noqa: F401 - the import is the point
+        finally:
+            ctypes.util.find_library = search
+
+
+_DEFERRED_FONT_TOOLS = {"fontTools.subset": (), "fontTools.varLib.instancer": ("instantiateVariableFont",)}
+"""The fontTools modules WeasyPrint imports at its start but uses only for fonts a sheet never
+has (subsetting when HarfBuzz cannot, variable fonts; the sheet's DejaVu files are static
+and HarfBuzz subsets them), with the names WeasyPrint imports from them."""
+
+
+class _DeferredModule(types.ModuleType):
+    """A stand-in for a module, importing the real one on the first use of any attribute."""
+
+    def __getattr__(self, attr):
+        if attr.startswith("__"):  # the import system's probes (__path__, ...) are no use
+            raise AttributeError(attr)
+        if sys.modules.get(self.__name__) is self:
+            del sys.modules[self.__name__]
+        return getattr(importlib.import_module(self.__name__), attr)
+
+
+@contextlib.contextmanager
+def _font_tools_deferred():
+    """While WeasyPrint is imported, the modules of :data:`_DEFERRED_FONT_TOOLS` are
+    stand-ins that import the real module when WeasyPrint first uses it (about a tenth of a
+    second of start-up otherwise: fontTools' subsetter and its OpenType tables). Afterwards
+    the stand-ins leave ``sys.modules``, so any other import gets the real modules."""
+    stand_ins = {}
+    for name, functions in _DEFERRED_FONT_TOOLS.items():
+        if name in sys.modules:
+            continue
+        module = stand_ins[name] = _DeferredModule(name)
+        for function in functions:
+            setattr(module, function, _deferred_function(name, function))
+        sys.modules[name] = module
     try:
-        import weasyprint  # noqa: F401 - the import is the point
+        yield
     finally:
-        ctypes.util.find_library = search
+        for name, module in stand_ins.items():
+            if sys.modules.get(name) is module:
+                del sys.modules[name]
+
+
+def _deferred_function(module: str, name: str):
+    def call(*args, **kwargs):
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__name__ = name
+    return call
 
 
 def _sheet_fetcher():
