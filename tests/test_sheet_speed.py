@@ -141,3 +141,36 @@ def test_a_sheet_process_leaves_fonttools_subsetter_and_variable_fonts_unloaded(
     # both still work for WeasyPrint when it needs them, and other imports get the real modules
     assert got["subsetter"] == "fontTools.subset"
     assert got["instancer"] == "fontTools.varLib.instancer"
+
+
+def _log_plot(axis) -> str:
+    import matplotlib
+
+    with matplotlib.rc_context(plots.RC):
+        fig = plots._figure(4.0, 2.0)
+        ax = fig.add_subplot()
+        n = np.arange(1, 161)
+        ax.plot(n, 84 + 6.5 * np.log10(n), color="black")
+        axis(ax)
+        return plots._svg(fig, FONT_FAMILY)
+
+
+def _matplotlib_log_axis(ax, minor: bool = True) -> None:
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
+
+    ax.set_xscale("log")
+    ax.set_xlim(1, 173)
+    ax.xaxis.set_major_locator(FixedLocator([1, 2, 5, 10, 20, 50, 100]))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if not minor:
+        ax.xaxis.set_minor_locator(NullLocator())
+
+
+def test_log_axis_minor_tick_marks_look_as_matplotlibs_own():
+    own = _raster(_log_plot(_matplotlib_log_axis))
+    ours = _raster(_log_plot(lambda ax: plots.log_n_axis(ax, 173)))
+    without = _raster(_log_plot(lambda ax: _matplotlib_log_axis(ax, minor=False)))
+    differ = lambda a, b: int((np.abs(a - b) > 64).sum())  # noqa: E731
+    assert differ(own, without) > 50  # the minor tick marks are visible at this size
+    assert differ(own, ours) == 0

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from labtool.report.plots import COLOURS, MARKERS, RC, _figure, _marker_positions, _svg
+from labtool.report.plots import COLOURS, MARKERS, RC, _figure, _marker_positions, _svg, log_n_axis
 
 LIMIT_COLOUR = "#D55E00"
 MODEL_COLOUR = "#555555"
@@ -93,7 +93,6 @@ def trial_curves_plot(work: list[dict], model_curves: dict | None, levels: dict,
     """%Gmm against gyrations (log N): each trial's specimens in its colour and marker, and
     the model's curve of that trial as a dashed line."""
     import matplotlib
-    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
     with matplotlib.rc_context(RC):
         fig = _figure(width_in, height_in, left_in=0.55, right_in=0.3, top_in=0.2)
@@ -122,11 +121,7 @@ def trial_curves_plot(work: list[dict], model_curves: dict | None, levels: dict,
                 shown.add(extrapolated)
         y_all = np.concatenate(ys) if ys else np.array([80.0, 100.0])
         ax.set_ylim(math.floor(float(np.nanmin(y_all)) - 0.5), math.ceil(max(float(np.nanmax(y_all)), 97.0) + 0.5))
-        ax.set_xscale("log")
-        ax.set_xlim(1, n_hi * 1.08)
-        ax.xaxis.set_major_locator(FixedLocator([t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500) if t <= n_hi * 1.08]))
-        ax.xaxis.set_major_formatter(ScalarFormatter())
-        ax.xaxis.set_minor_formatter(NullFormatter())
+        log_n_axis(ax, n_hi * 1.08)
         for key, name in (("nini", "Nini"), ("ndes", "Ndes"), ("nmax", "Nmax")):
             at = levels.get(key)
             if at and at <= n_hi * 1.08:

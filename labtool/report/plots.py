@@ -215,6 +215,28 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
         return _svg(fig, font_family)
 
 
+def log_n_axis(ax, n_max: float) -> None:
+    """A log gyration axis from 1 to ``n_max``, labelled at 1, 2, 5, 10, 20, ... Its minor
+    tick marks (2 to 9 times each power of ten, where matplotlib's log axis puts them) are
+    drawn as one series of tick-shaped markers that looks the same as matplotlib's own
+    minor ticks: each of those is an object with its own lines and label, about a third of
+    a compaction plot's drawing time."""
+    from matplotlib import rcParams
+    from matplotlib.lines import TICKDOWN
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
+
+    ax.set_xscale("log")
+    ax.set_xlim(1, n_max)
+    ax.xaxis.set_major_locator(FixedLocator([t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= n_max]))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    minor = [float(t) for t in ax.xaxis.get_minor_locator()() if 1 <= t <= n_max]
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.plot(minor, [0.0] * len(minor), transform=ax.get_xaxis_transform(), ls="none", marker=TICKDOWN,
+            ms=rcParams["xtick.minor.size"], mew=rcParams["xtick.minor.width"], color=rcParams["xtick.color"],
+            clip_on=False)
+
+
 def _marker_positions(n: np.ndarray, ndes: int | None, points: int = MARKER_POINTS) -> np.ndarray:
     """Indices of the records to mark: log-spaced gyrations, Ndes and the last record."""
     pos = n >= 1
@@ -294,13 +316,7 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
         if linear:
             ax.set_xlim(0, n_hi * 1.02)
         else:
-            from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
-            ax.set_xscale("log")
-            ax.set_xlim(1, n_hi * 1.08)
-            major = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= n_hi * 1.08]
-            ax.xaxis.set_major_locator(FixedLocator(major))
-            ax.xaxis.set_major_formatter(ScalarFormatter())
-            ax.xaxis.set_minor_formatter(NullFormatter())
+            log_n_axis(ax, n_hi * 1.08)
         for key, name in (("nini", "Nini"), ("ndes", "Ndes"), ("nmax", "Nmax")):
             at = levels.get(key)
             if at:
