@@ -222,7 +222,7 @@ def log_n_axis(ax, n_max: float) -> None:
     minor ticks: each of those is an object with its own lines and label, about a third of
     a compaction plot's drawing time."""
     from matplotlib import rcParams
-    from matplotlib.lines import TICKDOWN
+    from matplotlib.markers import TICKDOWN
     from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
 
     ax.set_xscale("log")
