@@ -174,3 +174,44 @@ def test_log_axis_minor_tick_marks_look_as_matplotlibs_own():
     differ = lambda a, b: int((np.abs(a - b) > 64).sum())  # noqa: E731
     assert differ(own, without) > 50  # the minor tick marks are visible at this size
     assert differ(own, ours) == 0
+
+
+# Runs in a fresh interpreter: the HTML of one sheet, counting the templates Jinja2 compiled.
+HTML_PROCESS = r"""
+import hashlib, json, sys
+import jinja2
+compiled = []
+real = jinja2.Environment.compile
+def counting(self, source, name=None, *a, **k):
+    compiled.append(name)
+    return real(self, source, name, *a, **k)
+jinja2.Environment.compile = counting
+from labtool.report.render import render_html
+from labtool.report.sheet import mix_sheet
+from labtool.store.db import connect
+html = render_html(mix_sheet(connect(sys.argv[1]), "3N50", date="2024-05-01"))
+print(json.dumps({"compiled": compiled, "html": hashlib.sha256(html.encode()).hexdigest()}))
+"""
+
+
+def _html_process(db: Path, tmp: Path) -> dict:
+    import os
+
+    done = subprocess.run([sys.executable, "-c", HTML_PROCESS, str(db)], env=dict(os.environ, TMPDIR=str(tmp)),
+                          capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_a_second_sheet_process_loads_the_compiled_templates(sample_db, tmp_path):
+    first = _html_process(sample_db, tmp_path)
+    assert "sheet.html" in first["compiled"] and "sheet.css" in first["compiled"]
+    second = _html_process(sample_db, tmp_path)
+    assert second["compiled"] == []  # every template came from the cache
+    assert second["html"] == first["html"]
+    # a damaged cache (say a truncated file) is compiled afresh, never a failed sheet
+    entries = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert entries
+    for entry in entries:
+        entry.write_bytes(entry.read_bytes()[:20])
+    third = _html_process(sample_db, tmp_path)
+    assert "sheet.html" in third["compiled"] and third["html"] == first["html"]

@@ -279,15 +279,43 @@ def path_inside(folder: Path, name: str) -> Path:
 @functools.cache
 def _environment():
     """The templates' environment, made once per process: each template is compiled on its
-    first use only (a batch renders every sheet from the same compiled templates)."""
+    first use only (a batch renders every sheet from the same compiled templates), and
+    its compiled code is kept in Jinja2's bytecode cache (:func:`_template_cache`), so a
+    new process loads it instead of compiling the templates again."""
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.PackageLoader(TEMPLATE_PACKAGE, "report"),
                              autoescape=True, undefined=jinja2.StrictUndefined,
-                             trim_blocks=True, lstrip_blocks=True)
+                             trim_blocks=True, lstrip_blocks=True, bytecode_cache=_template_cache())
     env.filters.update(fmt=fmt, fmt_g=fmt_g, fmt_sig=fmt_sig, verdict=verdict, sieve=sieve, quantity=quantity)
     env.globals.update(unit=unit)
     return env
+
+
+def _template_cache():
+    """Jinja2's bytecode cache in its default folder (``_jinja2-cache-<uid>`` in the
+    temporary folder, made private to this user, its owner checked by Jinja2): compiling
+    the sheet's templates costs about 0.2 s of a single sheet's process, loading them
+    0.005 s. An entry is used only for the same template source (Jinja2 keys it by a
+    checksum of the source), so an edited template is compiled afresh. A folder that
+    cannot be made or written means no cache, never a failed sheet."""
+    import jinja2
+
+    class Cache(jinja2.FileSystemBytecodeCache):
+        def load_bytecode(self, bucket):
+            try:
+                super().load_bytecode(bucket)
+            except Exception:  # an unreadable or damaged entry (say a truncated file): compile
+                bucket.reset()
+
+        def dump_bytecode(self, bucket):
+            with contextlib.suppress(OSError):
+                super().dump_bytecode(bucket)
+
+    try:
+        return Cache()
+    except (OSError, RuntimeError):  # no private cache folder can be made here
+        return None
 
 
 def _plots(sheet: Sheet, linear: bool, units: str = "si") -> dict:
