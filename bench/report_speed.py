@@ -7,10 +7,13 @@ The batch rounds alternate with single-sheet runs of every mix, so both see the 
 on the machine. Beside the sheets it times two baselines on the same load (a bare
 `python -c pass` and a one-page WeasyPrint PDF, each in its own process) and prints each
 sheet as a multiple of them, with the 1-minute load average, so a reader can judge numbers
-taken on a busy machine. Exit status 1 when even the fastest run of a mix is over its limit, or the
-best batch round is over 0.4 of the median single sheet.
+taken on a busy machine. Last, a fresh process per mix times one sheet stage by stage in CPU
+seconds (``time.process_time``: the imports, the sheet's numbers, the plots, the HTML, WeasyPrint's
+layout and its drawing and writing), which a loaded machine inflates much less than wall time.
+Exit status 1 when even the fastest run of a mix is over its limit, or the best batch round is
+over 0.4 of the median single sheet.
 
-    .venv/bin/python bench/report_speed.py [--runs 5] [--batch-rounds 3]
+    .venv/bin/python bench/report_speed.py [--runs 5] [--batch-rounds 3] [--stage-runs 3]
 """
 
 from __future__ import annotations
@@ -79,6 +82,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--batch-rounds", type=int, default=3)
+    parser.add_argument("--stage-runs", type=int, default=3)
     args_ns = parser.parse_args()
     runs = args_ns.runs
     with tempfile.TemporaryDirectory() as tmp:
@@ -101,6 +105,7 @@ def main() -> int:
                 loads.append(load_now())
             rows.append((mix, times, max(loads), statistics.median(cpus)))
         batch = batch_rounds(db, folder, args_ns.batch_rounds)
+        stages = {mix: [stage_times(db, mix) for _ in range(args_ns.stage_runs)] for mix in MIXES}
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"labtool report: wall time per sheet, start-up included ({runs} runs; "
           f"{os.cpu_count()} CPUs, load {load:.2f}; `labtool --help` alone {help_s:.2f} s)")
@@ -140,7 +145,70 @@ def main() -> int:
     print("(wall time decides; CPU time, user + system of the process and its helpers, shows the work "
           "per sheet whatever the load; load: the 1-minute load average, highest seen around the runs; "
           "above the CPU count the runs wait for a core and the wall times say more about the machine)")
+    print()
+    print(f"one sheet in a fresh process, CPU s per stage (median of {args_ns.stage_runs} processes; "
+          f"load {load_now():.2f})")
+    print(f"{'stage':<48} " + " ".join(f"{mix:>7}" for mix in MIXES))
+    for name in STAGES:
+        print(f"{name:<48} " + " ".join(f"{statistics.median(run[name] for run in stages[mix]):>7.2f}"
+                                        for mix in MIXES))
+    print(f"{'total':<48} " + " ".join(f"{statistics.median(sum(run.values()) for run in stages[mix]):>7.2f}"
+                                      for mix in MIXES))
     return 0 if ok and best <= BATCH_RATIO_LIMIT else 1
+
+
+STAGES = ("interpreter and `import labtool.cli`", "numpy", "labtool's sheet modules (store, model, QC)",
+          "Jinja2", "matplotlib (Figure, SVG backend)", "WeasyPrint import", "the sheet's numbers and the model",
+          "the plots as SVG", "the HTML (templates)", "WeasyPrint: parse and style",
+          "WeasyPrint: layout", "WeasyPrint: drawing, fonts, writing")
+"""The stages :data:`STAGE_PROBE` times, in its order."""
+
+# Runs in a fresh interpreter: the steps of one `labtool report MIX` sheet (the same calls
+# labtool.report.write makes), timed one by one in CPU seconds of this process.
+STAGE_PROBE = r"""
+import json, sys, time
+marks = [0.0]  # the interpreter's start-up counts in the first stage
+import labtool.cli; marks.append(time.process_time())
+import numpy; marks.append(time.process_time())
+import labtool.report.sheet, labtool.calibration.predict, labtool.store.imports, labtool.qc.series
+marks.append(time.process_time())
+import jinja2; marks.append(time.process_time())
+import matplotlib.figure, matplotlib.backends.backend_svg; marks.append(time.process_time())
+from labtool.report import render
+render._import_weasyprint(); marks.append(time.process_time())
+from labtool.report.sheet import mix_sheet
+from labtool.store.db import connect
+sheet = mix_sheet(connect(sys.argv[1]), sys.argv[2], date="2024-05-01"); marks.append(time.process_time())
+plots = render._plots(sheet, False); marks.append(time.process_time())
+render._plots = lambda *a, **k: plots  # the HTML below embeds these plots, not drawn again
+html = render.render_html(sheet); marks.append(time.process_time())
+from weasyprint import HTML
+from weasyprint.text.fonts import FontConfiguration
+page = HTML(string=html, url_fetcher=render._sheet_fetcher())
+config = FontConfiguration()
+from weasyprint.document import Document
+styled = {}
+real = Document._build_layout_context
+def timed(*a, **k):
+    out = real(*a, **k)
+    styled["at"] = time.process_time()
+    return out
+Document._build_layout_context = staticmethod(timed)
+doc = page.render(font_config=config)
+marks += [styled["at"], time.process_time()]
+doc.write_pdf(pdf_identifier=render.PDF_IDENTIFIER); marks.append(time.process_time())
+print(json.dumps([b - a for a, b in zip(marks, marks[1:])]))
+"""
+
+
+def stage_times(db: Path, mix: str) -> dict[str, float]:
+    """CPU s of each of :data:`STAGES` in one fresh process rendering ``mix``'s sheet (the
+    interpreter's own start-up counted in the first)."""
+    import json
+
+    done = subprocess.run([sys.executable, "-c", STAGE_PROBE, str(db), mix], check=True, capture_output=True, text=True)
+    times = json.loads(done.stdout.strip().splitlines()[-1])
+    return dict(zip(STAGES, times))
 
 
 def load_now() -> float:
