@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -60,10 +61,82 @@ RC: dict[RcKeyType, Any] = {
 def _svg(fig, font_family: str | None) -> str:
     buf = io.StringIO()
     fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
-    svg = buf.getvalue()
+    svg = simplify_svg(buf.getvalue())
     if font_family is not None:
         svg = svg.replace(f"font-family: '{MPL_FAMILY}'", f"font-family: '{font_family}'")
     return svg
+
+
+_SVG_NS = "http://www.w3.org/2000/svg"
+_XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
+_PATH_TOKEN = re.compile(r"[MLCQz]|[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\S")
+
+
+def _style(text: str | None) -> dict[str, str]:
+    pairs = (part.split(":", 1) for part in (text or "").split(";") if ":" in part)
+    return {key.strip(): value.strip() for key, value in pairs}
+
+
+def _moved(d: str, dx: float, dy: float) -> str | None:
+    """Path data ``d`` (matplotlib's absolute M, L, C, Q and z) moved by (dx, dy); None for
+    anything else."""
+    out, k = [], 0
+    for tok in _PATH_TOKEN.findall(d):
+        if tok in "MLCQz":
+            out.append(tok)
+        elif tok[0].isdigit() or tok[0] in "+-.":
+            out.append(f"{float(tok) + (dy if k % 2 else dx):.6f}".rstrip("0").rstrip("."))
+            k += 1
+        else:
+            return None
+    return " ".join(out)
+
+
+def simplify_svg(svg: str) -> str:
+    """matplotlib's SVG with the same drawing in fewer elements, which WeasyPrint (it draws
+    SVG element by element, in Python) renders in about half the time: the groups that only
+    carry an id are dissolved into their parent, each marker (a ``<use>`` of a marker
+    shape) becomes a path, and the markers of one series, side by side with the same style,
+    become one path of many closed shapes (markers are opaque or unfilled, so overlapping
+    shapes look the same). Text stays text; the metadata block is dropped."""
+    import xml.etree.ElementTree as ET
+
+    ET.register_namespace("", _SVG_NS)
+    ET.register_namespace("xlink", "http://www.w3.org/1999/xlink")
+    root = ET.fromstring(svg)
+    tag = lambda name: f"{{{_SVG_NS}}}{name}"  # noqa: E731
+    shapes = {el.get("id"): el for el in root.iter(tag("path")) if el.get("id")}
+
+    markers: set[int] = set()  # the paths made from markers here (ids of the elements)
+
+    def visit(parent):
+        kids: list = []
+        for el in list(parent):
+            if el.tag == tag("metadata"):
+                continue
+            visit(el)
+            if el.tag == tag("g") and set(el.attrib) <= {"id"}:
+                kids.extend(list(el))
+                continue
+            shape = shapes.get((el.get(_XLINK_HREF) or "").lstrip("#")) if el.tag == tag("use") else None
+            d = None if shape is None else _moved(shape.get("d", ""), float(el.get("x", 0)), float(el.get("y", 0)))
+            if shape is None or d is None:
+                kids.append(el)
+                continue
+            style = {**_style(el.get("style")), **_style(shape.get("style"))}  # the shape's own win
+            text = "; ".join(f"{k}: {v}" for k, v in style.items())
+            opaque = all(v in ("0", "1") for k, v in style.items() if k.endswith("opacity"))
+            prev = kids[-1] if kids else None
+            if opaque and prev is not None and id(prev) in markers and prev.get("style") == text:
+                prev.set("d", prev.get("d", "") + " " + d)
+            else:
+                path = ET.Element(tag("path"), {"d": d, "style": text})
+                markers.add(id(path))
+                kids.append(path)
+        parent[:] = kids
+
+    visit(root)
+    return ET.tostring(root, encoding="unicode")
 
 
 def _figure(width_in: float, height_in: float, left_in=0.5, right_in=0.12, bottom_in=0.45, top_in=0.1):
@@ -140,6 +213,28 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
         ax.set_ylabel("% passing")
         ax.legend(loc="upper left", frameon=False)
         return _svg(fig, font_family)
+
+
+def log_n_axis(ax, n_max: float) -> None:
+    """A log gyration axis from 1 to ``n_max``, labelled at 1, 2, 5, 10, 20, ... Its minor
+    tick marks (2 to 9 times each power of ten, where matplotlib's log axis puts them) are
+    drawn as one series of tick-shaped markers that looks the same as matplotlib's own
+    minor ticks: each of those is an object with its own lines and label, about a third of
+    a compaction plot's drawing time."""
+    from matplotlib import rcParams
+    from matplotlib.markers import TICKDOWN
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
+
+    ax.set_xscale("log")
+    ax.set_xlim(1, n_max)
+    ax.xaxis.set_major_locator(FixedLocator([t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= n_max]))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    minor = [float(t) for t in ax.xaxis.get_minor_locator()() if 1 <= t <= n_max]
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.plot(minor, [0.0] * len(minor), transform=ax.get_xaxis_transform(), ls="none", marker=TICKDOWN,
+            ms=rcParams["xtick.minor.size"], mew=rcParams["xtick.minor.width"], color=rcParams["xtick.color"],
+            clip_on=False)
 
 
 def _marker_positions(n: np.ndarray, ndes: int | None, points: int = MARKER_POINTS) -> np.ndarray:
@@ -221,13 +316,7 @@ def compaction_plot(curves: list[SpecimenCurve], predicted: dict | None, levels:
         if linear:
             ax.set_xlim(0, n_hi * 1.02)
         else:
-            from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
-            ax.set_xscale("log")
-            ax.set_xlim(1, n_hi * 1.08)
-            major = [t for t in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if t <= n_hi * 1.08]
-            ax.xaxis.set_major_locator(FixedLocator(major))
-            ax.xaxis.set_major_formatter(ScalarFormatter())
-            ax.xaxis.set_minor_formatter(NullFormatter())
+            log_n_axis(ax, n_hi * 1.08)
         for key, name in (("nini", "Nini"), ("ndes", "Ndes"), ("nmax", "Nmax")):
             at = levels.get(key)
             if at:
