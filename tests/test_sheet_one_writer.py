@@ -13,6 +13,7 @@ from pypdf import PdfReader
 
 import labtool
 from labtool.errors import LabtoolError
+from labtool.store.engine import is_server_url
 
 from conftest import FHWA, PAPER_RUN, SAMPLE
 from engines import SQLITE_ONLY, db_path, pg_db, pg_server  # noqa: F401
@@ -98,10 +99,13 @@ def test_all_mixes_from_python_as_from_the_command(run, db_path, tmp_path):  # n
             encoding="utf-8")
 
 
-@SQLITE_ONLY  # labtool.toml beside the store's file
-def test_lab_config_beside_the_store_reaches_python_too(run, db_path, tmp_path):  # noqa: F811
+def test_lab_config_beside_the_store_reaches_python_too(run, db_path, tmp_path, monkeypatch):  # noqa: F811
     run("import", PAPER_RUN)
-    (db_path.parent / "labtool.toml").write_text('[lab]\nname = "County Lab"\n[submittal]\nproject = "SR 7"\n')
+    # beside a store file; a store on a server has no folder: the one the command runs in
+    folder = tmp_path / "site" if is_server_url(db_path) else db_path.parent
+    folder.mkdir(exist_ok=True)
+    monkeypatch.chdir(folder if is_server_url(db_path) else tmp_path.parent)
+    (folder / "labtool.toml").write_text('[lab]\nname = "County Lab"\n[submittal]\nproject = "SR 7"\n')
     with labtool.open(db_path) as store:
         html = store.report("3N50", tmp_path / "s.html", date=DATE).path.read_text(encoding="utf-8")
         other = tmp_path / "other.toml"

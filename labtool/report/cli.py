@@ -70,7 +70,7 @@ def _say(done: list, as_json: bool) -> None:
               help="Format of sheets written into a folder (default pdf; a file name's .pdf/.html decides for it).")
 @click.option("--lab", default=None, envvar=LAB_ENV, help=f"Laboratory name for the header (or ${LAB_ENV}); replaces the name in labtool.toml.")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
-              help="Laboratory details (name, address, logo) from this TOML file (default: labtool.toml beside the store).")
+              help="Laboratory details (name, address, logo) from this TOML file (default: labtool.toml beside the store; on a server, in the current folder).")
 @click.option("--units", type=click.Choice(["si", "us"]), default="si", show_default=True,
               help="si, or us: US sieve names, heights in inches, temperatures in °F, pressures in psi.")
 @click.option("--target-va", type=float, default=4.0, show_default=True, help="With --design: air voids at Ndes to design for, %.")

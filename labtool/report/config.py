@@ -43,14 +43,15 @@ MAX_SVG_ELEMENTS = 20_000
 KEYS = ("name", "address", "logo")
 
 
-def config_path(db_path: Path, given: str | os.PathLike | None) -> Path | None:
-    """``--config`` if given (it must exist), else ``labtool.toml`` beside the store if there."""
+def config_path(folder: Path, given: str | os.PathLike | None) -> Path | None:
+    """``--config`` if given (it must exist), else ``labtool.toml`` in ``folder`` if there
+    (the store file's folder; for a store on a server, which has no folder, the current one)."""
     if given is not None:
         path = Path(given)
         if not path.is_file():
             raise LabtoolError([Problem(str(path), "no such configuration file; expected a labtool.toml (see docs/report.md)")])
         return path
-    beside = Path(db_path).resolve().parent / CONFIG_NAME
+    beside = Path(folder) / CONFIG_NAME
     return beside if beside.is_file() else None
 
 

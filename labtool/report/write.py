@@ -97,11 +97,11 @@ def model_choice(model: str | bool) -> str:
     return model
 
 
-def lab_details(store_file: Path, lab: str | None, config: str | os.PathLike | None,
+def lab_details(folder: Path, lab: str | None, config: str | os.PathLike | None,
                 warn: Callable[[str], None]) -> dict | None:
-    """The header's laboratory (``labtool.toml`` beside the store, or ``config``; ``lab``
+    """The header's laboratory (``labtool.toml`` in ``folder``, or ``config``; ``lab``
     replaces its name) with the ``[submittal]`` defaults."""
-    toml = config_path(store_file, config)
+    toml = config_path(folder, config)
     details = load_lab(toml, lab)
     for line in (details or {}).get("warnings", []):
         warn(line)
@@ -141,7 +141,10 @@ def write_report(conn, mix: str | None = None, output: str | os.PathLike | None 
     model = model_choice(model)
     warn = warn or (lambda line: warnings.warn(line, stacklevel=3))
     store = Path(db_file(conn))
-    common: dict[str, Any] = dict(criteria=criteria, lab=lab_details(store, lab, config, warn), date=sheet_date(date))
+    # labtool.toml sits beside a store file; a store on a server has no folder: the current one
+    toml_folder = Path.cwd() if getattr(conn, "engine", "sqlite") == "postgresql" else store.resolve().parent
+    common: dict[str, Any] = dict(criteria=criteria, lab=lab_details(toml_folder, lab, config, warn),
+                                  date=sheet_date(date))
     render: dict[str, Any] = dict(linear=linear, page_size=page_size, units=units, model_details=model_details)
     mix_options: dict[str, Any] = dict(common, ndes=ndes, include_flagged=include_flagged, specimens=chosen, model=model)
     if all_mixes:
