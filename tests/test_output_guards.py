@@ -214,16 +214,21 @@ def test_sweep_keeps_the_temporary_files_of_running_processes(tmp_path):
 @pytest.mark.parametrize("worker", ["1", "0"])
 def test_pdf_report_leaves_no_temporary_font_folder(paper, db_path, tmp_path, worker):
     """Every PDF used to leave a 2.7 MB /tmp/weasyprint-* folder (the forked helper never
-    removed the fonts WeasyPrint copies there)."""
+    removed the fonts WeasyPrint copies there). What a sheet may keep in the temporary folder
+    is Jinja2's bytecode cache of the templates, one private folder per user, reused by the
+    next sheet (labtool.report.render), and nothing else."""
     tmp = tmp_path / "tmpdir"
     tmp.mkdir()
     env = _child_env(tmp_path, TMPDIR=str(tmp), LABTOOL_REPORT_WORKER=worker)
     out = tmp_path / "sheets"
-    result = subprocess.run([*LABTOOL, "--db", str(db_path), "report", "3N30", "-o", f"{out}/", "--date", DATE],
-                            env=env, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["3N30.pdf"]
-    assert list(tmp.iterdir()) == []
+    for _ in range(2):  # the second sheet reuses the cache and adds nothing
+        result = subprocess.run([*LABTOOL, "--db", str(db_path), "report", "3N30", "-o", f"{out}/", "--date", DATE,
+                                 "--force"], env=env, capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        assert sorted(p.name for p in out.iterdir()) == ["3N30.pdf"]
+        cache = tmp / f"_jinja2-cache-{os.getuid()}"
+        assert list(tmp.iterdir()) == [cache]
+        assert cache.stat().st_mode & 0o777 == 0o700
 
 
 def test_the_python_api_never_writes_a_sheet_over_the_store(tmp_path):
