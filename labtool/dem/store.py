@@ -114,8 +114,9 @@ def _delete_guards_lifted(conn):
         for table, name in _DELETE_GUARDS:
             conn.execute(f"ALTER TABLE {table} ENABLE TRIGGER {name}")
         return
-    guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' "
-                          "AND name IN ('dem_runs_no_delete', 'dem_phi_no_delete')").fetchall()
+    names = [name for _, name in _DELETE_GUARDS]
+    guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND name IN (?, ?)",
+                          names).fetchall()
     for name, _ in guards:
         conn.execute(f'DROP TRIGGER "{name}"')
     yield
