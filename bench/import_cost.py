@@ -28,9 +28,9 @@ MODULES = (
     ("labtool.dem.store", "labtool dem, --eq7-from-dem (scipy)"),
     ("labtool.qc", "labtool qc"),
     ("labtool.report.sheet", "a sheet's numbers"),
-    ("labtool.report.render", "a sheet's PDF (WeasyPrint, matplotlib on use)"),
+    ("labtool.report.render", "a sheet's PDF (WeasyPrint on use)"),
+    ("labtool.report.plots", "the sheet's plots (written as SVG)"),
     ("scipy.optimize", "scipy's optimisers"),
-    ("matplotlib.pyplot", "the sheet's plots"),
     ("weasyprint", "the PDF renderer"),
 )
 

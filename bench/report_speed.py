@@ -158,7 +158,7 @@ def main() -> int:
 
 
 STAGES = ("interpreter and `import labtool.cli`", "numpy", "labtool's sheet modules (store, model, QC)",
-          "Jinja2", "matplotlib (Figure, SVG backend)", "WeasyPrint import", "the sheet's numbers and the model",
+          "Jinja2", "WeasyPrint import", "the sheet's numbers and the model",
           "the plots as SVG", "the HTML (templates)", "WeasyPrint: parse and style",
           "WeasyPrint: layout", "WeasyPrint: drawing, fonts, writing")
 """The stages :data:`STAGE_PROBE` times, in its order."""
@@ -173,7 +173,6 @@ import numpy; marks.append(time.process_time())
 import labtool.report.sheet, labtool.calibration.predict, labtool.store.imports, labtool.qc.series
 marks.append(time.process_time())
 import jinja2; marks.append(time.process_time())
-import matplotlib.figure, matplotlib.backends.backend_svg; marks.append(time.process_time())
 from labtool.report import render
 render._import_weasyprint(); marks.append(time.process_time())
 from labtool.report.sheet import mix_sheet

@@ -15,7 +15,7 @@ dimensionless). Nothing here writes outside labtool's own transactions.
 Imports are deferred here, at the library's entry point: a Store method imports the
 subsystem it drives (calibration, DEM, sheets, QC) when it is first called, and pandas loads
 with the first table (``labtool.frames.pandas``), so that ``labtool import`` does not pay
-for scipy, matplotlib, WeasyPrint and pandas (bench/import_cost.py; docs/data-flow.md
+for scipy, WeasyPrint and pandas (bench/import_cost.py; docs/data-flow.md
 "Layers").
 """
 

@@ -209,7 +209,7 @@ def test_production_report_title_glyphs_and_captions(plant, tmp_path):
     import re
     import unicodedata
 
-    from matplotlib.ft2font import FT2Font
+    from fontTools.ttLib import TTFont
     from pypdf import PdfReader
 
     from labtool.report import plots
@@ -222,7 +222,7 @@ def test_production_report_title_glyphs_and_captions(plant, tmp_path):
     html = render_html(sheet)
     title = "Production quality control — PLANT-9.5, 2026-04-01 to 2026-04-12"
     assert f"<h1>{title}</h1>" in html and "Mix design sheet" not in html
-    charset = set(FT2Font(str(font_dir() / "DejaVuSans.ttf")).get_charmap())
+    charset = set(TTFont(font_dir() / "DejaVuSans.ttf", lazy=True).getBestCmap())
     svgs = [plots.control_chart(q) for q in sheet.data["qc"]["quantities"]]
     for svg in svgs:
         text = "".join(re.findall(r">([^<>]+)</text>", svg))

@@ -207,13 +207,19 @@ def test_only_the_bundled_font_is_embedded(sheet_3n50):
     assert names and all(n == FONT_FAMILY or n.startswith(FONT_FAMILY + "-") for n in names), names
 
 
-def test_matplotlib_measures_with_its_bundled_dejavu():
-    from matplotlib import font_manager
+def test_the_sheet_fonts_are_the_bundled_dejavu_files_with_their_licence():
+    from fontTools.ttLib import TTFont
 
-    from labtool.report.plots import MPL_FAMILY
-    from labtool.report.render import font_dir
+    from labtool.report.render import _FONT_FILES, font_dir
 
-    assert Path(font_manager.findfont(MPL_FAMILY, fallback_to_default=False)).parent == font_dir()
+    assert font_dir().parts[-2:] == ("templates", "fonts")  # inside the package, not a plotting library
+    assert "Bitstream Vera" in (font_dir() / "LICENSE_DEJAVU").read_text(encoding="utf-8")
+    for (weight, style), name in _FONT_FILES.items():
+        font = TTFont(font_dir() / name, lazy=True)
+        family = font["name"].getDebugName(1)
+        subfamily = font["name"].getDebugName(2)
+        assert family == "DejaVu Sans", name
+        assert ("Bold" in subfamily) == (weight == "bold") and ("Oblique" in subfamily) == (style == "italic")
 
 
 def test_linear_axis_and_html(sample_db):
@@ -319,7 +325,7 @@ def test_cli_usage_errors(sample_db):
 
 def test_report_module_starts_light():
     code = ("import sys, labtool.report.cli; "
-            "print(any(m in sys.modules for m in ('weasyprint', 'matplotlib', 'openpyxl', 'jinja2')))")
+            "print(any(m in sys.modules for m in ('weasyprint', 'openpyxl', 'jinja2')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

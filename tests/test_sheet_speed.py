@@ -1,11 +1,11 @@
 """The structural cuts that make a single sheet cheaper to render, each checked by what it
 changes: the plots reach WeasyPrint (which draws SVG element by element, in Python) with
-few elements and draw the same picture, and a sheet process loads no library it does not
-use."""
+few elements, and a sheet process loads no library it does not use."""
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 import sys
@@ -16,7 +16,7 @@ import pytest
 
 from labtool.records import SpecimenCurve
 from labtool.report import plots
-from labtool.report.render import FONT_FAMILY, _pdf_from_html, _data_uri, font_faces
+from labtool.report.render import FONT_FAMILY
 from labtool.store.db import connect
 from labtool.store.imports import import_files
 
@@ -35,71 +35,38 @@ def _elements(svg: str) -> list[str]:
     return re.findall(r"<([A-Za-z][\w:]*)", svg)
 
 
-def _raster(svg: str) -> np.ndarray:
-    """The SVG drawn by WeasyPrint on a page, as grey pixels."""
-    import pypdfium2 as pdfium
-
-    faces = "".join(f'@font-face {{ font-family: "{f["family"]}"; font-weight: {f["weight"]}; '
-                    f'font-style: {f["style"]}; src: url("{f["url"]}"); }}' for f in font_faces())
-    html = (f"<html><head><style>{faces} @page {{ size: 200mm 100mm; margin: 5mm }}</style></head><body>"
-            f'<img style="width: 190mm" src="{_data_uri(svg)}"></body></html>')
-    pdf, _ = _pdf_from_html(html, None)
-    page = pdfium.PdfDocument(pdf)[0]
-    return np.asarray(page.render(scale=2.0).to_pil().convert("L"), dtype=int)
-
-
-@pytest.fixture(scope="module")
-def compaction_svgs():
-    """The compaction plot of eight replicates (about 30 markers each), as matplotlib writes it and
-    as the sheet gets it."""
-    captured = {}
-    real = plots.simplify_svg
-
-    def keep(svg):
-        captured["raw"] = svg
-        return real(svg)
-
+def test_the_compaction_plot_reaches_the_page_in_few_elements():
+    """Eight replicates of about 30 markers each: one path per series of markers, one for the
+    grid, one for the tick marks (a plotting library's SVG had an element per marker and per
+    tick mark, each in its own groups: several times as many for WeasyPrint to draw)."""
     levels = {"nini": 8, "ndes": 100, "nmax": 160}
-    plots.simplify_svg, saved = keep, plots.simplify_svg
-    try:
-        sheet = plots.compaction_plot(_curves(8), None, levels, font_family=FONT_FAMILY)
-    finally:
-        plots.simplify_svg = saved
-    return captured["raw"], sheet
+    svg = plots.compaction_plot(_curves(8), None, levels, font_family=FONT_FAMILY)
+    kinds = _elements(svg)
+    assert "use" not in kinds and "g" not in kinds
+    marker_paths = [d for d in re.findall(r'<path d="([^"]*)"', svg) if d.count("A") >= 2 * 25 or d.count("Z") >= 25]
+    assert len(marker_paths) == 8  # one per replicate, each with all its markers
+    # 8 marker series + frame, grid, major and minor ticks, 3 level lines, tick and axis
+    # labels, the level labels and the legend (box, 8 handles, 8 labels)
+    assert len(kinds) <= 90, len(kinds)
+    assert all(f"measured R{i}" in svg for i in range(8))
 
 
-def test_markers_reach_the_page_as_one_path_per_series(compaction_svgs):
-    raw, svg = compaction_svgs
-    assert raw.count("<use") > 8 * 25  # matplotlib: one element per marker and per tick mark
-    assert "<use" not in svg
-    # 8 series of markers + the frame, grid, ticks, level lines and the legend; matplotlib's
-    # own output has several times as many
-    assert len(_elements(svg)) <= 160, len(_elements(svg))
-    assert len(_elements(raw)) > 3 * len(_elements(svg))
-    assert svg.count("<text") == raw.count("<text")  # text stays text
+def test_the_log_axis_has_its_minor_tick_marks_at_2_to_9_times_each_power_of_ten():
+    from labtool.report.chart import TICK_MINOR_PT, Chart
 
-
-def test_the_simplified_plot_draws_the_same_picture(compaction_svgs):
-    raw, svg = compaction_svgs
-    before, after = _raster(raw), _raster(svg)
-    assert before.shape == after.shape
-    inked = before < 200
-    assert inked.mean() > 0.02  # a drawn plot, not an empty page
-    # anti-aliasing may move an edge pixel's grey level; no shape moves
-    assert (np.abs(before - after) > 64).mean() < 1e-4
-
-
-def test_simplified_marker_paths_keep_their_place():
-    svg = ('<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink">'
-           '<defs><path id="m1" d="M 0 -1 L 1 0 L 0 1 z" style="stroke: #000000"/></defs>'
-           '<g id="line2d_1"><g clip-path="url(#c)">'
-           '<use xlink:href="#m1" x="10" y="20" style="fill: #ff0000; stroke: #000000"/>'
-           '<use xlink:href="#m1" x="30.5" y="40" style="fill: #ff0000; stroke: #000000"/>'
-           '</g></g></svg>')
-    out = plots.simplify_svg(svg)
-    paths = re.findall(r'<path d="([^"]*)" style="([^"]*)"', out)
-    assert paths == [("M 10 19 L 11 20 L 10 21 z M 30.5 39 L 31.5 40 L 30.5 41 z", "fill: #ff0000; stroke: #000000")]
-    assert 'clip-path="url(#c)"' in out and 'id="line2d_1"' not in out
+    chart = Chart(4.0, 2.0)
+    ax = chart.axes(0.5, 0.1, 0.4, 0.1)
+    plots.log_n_axis(ax, 173)
+    ax.plot(np.arange(1, 161), 84 + 6.5 * np.log10(np.arange(1, 161)))
+    svg = chart.svg()
+    left, width = 0.5 * 72, (4.0 - 0.6) * 72
+    minor = re.search(r'<path d="([^"]*)" style="stroke: #000000; stroke-width: 0.6"', svg).group(1)
+    xs = [float(x) for x in re.findall(r"M([\d.]+) [\d.]+v" + str(TICK_MINOR_PT).rstrip("0").rstrip("."), minor)]
+    # 2..9, 20..90 and 200 is beyond 173
+    want = [left + math.log10(m * 10 ** e) / math.log10(173) * width for e in (0, 1) for m in range(2, 10)]
+    assert xs == pytest.approx(want, abs=0.006)
+    labels = re.findall(r">(\d+)</text>", svg)
+    assert labels[:6] == ["1", "2", "5", "10", "20", "50"] and "100" in labels and "200" not in labels
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +86,7 @@ from labtool.report.cli import report_cmd
 if "report" not in cli.commands:
     cli.add_command(report_cmd)
 cli(["--db", sys.argv[1], "report", "3N50", "-o", sys.argv[2], "--date", "2024-05-01"], standalone_mode=False)
-loaded = sorted(m for m in sys.modules if m.startswith(("fontTools", "mpl_toolkits")))
+loaded = sorted(m for m in sys.modules if m.startswith(("fontTools", "matplotlib")))
 import weasyprint.pdf.fonts as pdf_fonts
 import fontTools.varLib.instancer as instancer
 print(json.dumps({"loaded": loaded, "subsetter": pdf_fonts.subset.Subsetter.__module__,
@@ -138,42 +105,10 @@ def test_a_sheet_process_leaves_fonttools_subsetter_and_variable_fonts_unloaded(
     unused = [m for m in got["loaded"] if m.startswith(("fontTools.subset", "fontTools.varLib",
                                                           "fontTools.ttLib.tables.otTables"))]
     assert unused == []
+    assert not [m for m in got["loaded"] if m.startswith("matplotlib")]  # the charts are written directly
     # both still work for WeasyPrint when it needs them, and other imports get the real modules
     assert got["subsetter"] == "fontTools.subset"
     assert got["instancer"] == "fontTools.varLib.instancer"
-
-
-def _log_plot(axis) -> str:
-    import matplotlib
-
-    with matplotlib.rc_context(plots.RC):
-        fig = plots._figure(4.0, 2.0)
-        ax = fig.add_subplot()
-        n = np.arange(1, 161)
-        ax.plot(n, 84 + 6.5 * np.log10(n), color="black")
-        axis(ax)
-        return plots._svg(fig, FONT_FAMILY)
-
-
-def _matplotlib_log_axis(ax, minor: bool = True) -> None:
-    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
-
-    ax.set_xscale("log")
-    ax.set_xlim(1, 173)
-    ax.xaxis.set_major_locator(FixedLocator([1, 2, 5, 10, 20, 50, 100]))
-    ax.xaxis.set_major_formatter(ScalarFormatter())
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    if not minor:
-        ax.xaxis.set_minor_locator(NullLocator())
-
-
-def test_log_axis_minor_tick_marks_look_as_matplotlibs_own():
-    own = _raster(_log_plot(_matplotlib_log_axis))
-    ours = _raster(_log_plot(lambda ax: plots.log_n_axis(ax, 173)))
-    without = _raster(_log_plot(lambda ax: _matplotlib_log_axis(ax, minor=False)))
-    differ = lambda a, b: int((np.abs(a - b) > 64).sum())  # noqa: E731
-    assert differ(own, without) > 50  # the minor tick marks are visible at this size
-    assert differ(own, ours) == 0
 
 
 # Runs in a fresh interpreter: the HTML of one sheet, counting the templates Jinja2 compiled.

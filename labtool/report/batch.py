@@ -1,5 +1,5 @@
 """``report --all``: one sheet per mix, rendered in parallel by a pool of forked worker
-processes (one per available core). WeasyPrint, matplotlib and the model are imported once,
+processes (one per available core). WeasyPrint and the model are imported once,
 before the fork, so the workers share them; each worker opens its own read connection to
 the store (``labtool.report.write`` starts the pool; ``labtool report --all`` and
 ``Store.report(all_mixes=True)`` both use it). The start-up is paid once for
@@ -24,7 +24,7 @@ _CONN_DB: str | None = None
 
 def _warm() -> None:
     """Everything a sheet loads on first use, loaded once before the workers fork: the
-    libraries, the fonts (WeasyPrint's and matplotlib's) and the templates."""
+    libraries, the fonts (WeasyPrint's, and the charts' font widths) and the templates."""
     import labtool.calibration.predict  # noqa: F401
     import labtool.report.sheet  # noqa: F401
     from labtool.report.render import warm_fonts

@@ -3,8 +3,8 @@ numbers as a workbook. Registered on the main group by labtool/cli.py. ``report`
 arguments, calls ``Store.report`` (``labtool.report.write.write_report``) and prints what was
 written.
 
-Only click and the standard library are imported at module level: WeasyPrint, matplotlib
-and openpyxl load inside the commands, so ``labtool --help`` stays fast.
+Only click and the standard library are imported at module level: WeasyPrint and
+openpyxl load inside the commands, so ``labtool --help`` stays fast.
 """
 
 from __future__ import annotations

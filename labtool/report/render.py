@@ -1,8 +1,8 @@
 """Sheet -> HTML (Jinja2, autoescaped) -> PDF (WeasyPrint), and safe output file names.
 
-The PDF uses only the DejaVu fonts that matplotlib ships (pinned with matplotlib in
-constraints.txt), loaded by ``@font-face`` under a family name no system font has, so the
-same input gives the same pages on every machine. WeasyPrint and Jinja2 are imported here
+The PDF uses only the DejaVu Sans files shipped in the package (templates/fonts/, DejaVu
+2.35, with their licence), loaded by ``@font-face`` under a family name no system font has,
+so the same input gives the same pages on every machine. WeasyPrint and Jinja2 are imported here
 only.
 """
 
@@ -12,7 +12,6 @@ import contextlib
 import functools
 import hashlib
 import importlib.resources
-import importlib.util
 import math
 import re
 import sys
@@ -34,11 +33,8 @@ FONT_FAMILY = "labtool-dejavu"
 
 
 def font_dir() -> Path:
-    """matplotlib's bundled TrueType folder (found without importing matplotlib)."""
-    spec = importlib.util.find_spec("matplotlib")
-    if spec is None or not spec.submodule_search_locations:
-        raise RuntimeError("matplotlib is not installed; the report needs its bundled DejaVu fonts")
-    return Path(list(spec.submodule_search_locations)[0]) / "mpl-data" / "fonts" / "ttf"
+    """The folder of the sheet's DejaVu Sans files, inside the installed package."""
+    return Path(str(importlib.resources.files(TEMPLATE_PACKAGE) / "fonts"))
 
 
 FONT_SCHEME = "labtool-font"
@@ -48,7 +44,7 @@ sheet with its own fonts)."""
 
 
 def font_faces() -> list[dict]:
-    """The ``@font-face`` entries of the sheet: matplotlib's DejaVu fonts under
+    """The ``@font-face`` entries of the sheet: the bundled DejaVu fonts under
     :data:`FONT_FAMILY`, as ``labtool-font:`` URLs (the same glyphs on every machine).
 
     Returns
@@ -385,15 +381,15 @@ sheets renders about 40 % faster)."""
 
 
 def warm_fonts() -> None:
-    """Load the sheet's fonts into this process's font configuration (and matplotlib's font
-    cache) with a one-line page, so that processes forked afterwards share them."""
-    from labtool.report import plots
+    """Load the sheet's fonts into this process's font configuration (and the charts' font
+    widths) with a one-line page, so that processes forked afterwards share them."""
+    from labtool.report.chart import text_width
 
     env = _environment()
     css = env.get_template("sheet.css").render(fonts=font_faces(), page_size=PAGE_SIZES["letter"], family=FONT_FAMILY)
     _pdf_from_html(f"<html><head><style>{css}</style></head><body><p>labtool <b>b</b> <i>i</i> <b><i>bi</i></b></p>"
                    "</body></html>", None)
-    plots.warm()
+    text_width("labtool", 8.0)
 
 
 def _pdf_from_html(html: str, target: str | None) -> tuple[bytes | None, int]:

@@ -8,7 +8,7 @@ folder, or ``./reports`` for every mix. Names made from ids never leave the fold
 
 Imports: this module is imported by ``labtool.api`` (and so by every command that opens a
 store), so only light modules are imported at its top. The sheet's own modules — which pull
-numpy, the model, Jinja2, matplotlib and WeasyPrint, about a second of start-up — are
+numpy, the model, Jinja2 and WeasyPrint, about a second of start-up — are
 imported inside :func:`write_report` and :func:`_all_sheets` when a sheet is made: that is
 the report path's one lazy-import place.
 """
