@@ -1177,16 +1177,9 @@ class Store:
         from labtool.store.maintenance import backup
 
         if self.url:  # a store on a server: its SQLite copy, one consistent snapshot
-            from labtool.errors import StoreError
-            from labtool.store.transfer import copy_store
+            from labtool.store.maintenance import backup_server
 
-            if Path(path).exists():
-                raise StoreError(f"{path}: exists; expected a new file for the SQLite copy of a store on a server")
-            done = copy_store(self.url, str(path))
-            from labtool.store.db import latest_schema_version
-
-            return {"backup": str(path), "source": done["from"], "schema_version": latest_schema_version(),
-                    "rows": done["rows"]}
+            return backup_server(self.url, Path(path), force=force)
         return backup(self.conn, Path(path), force=force)
 
     def restore_backup(self, backup_file: str | os.PathLike) -> dict:

@@ -221,6 +221,7 @@ def saved_copies(folder) -> list:
 
 def test_an_admin_restores_a_backup_onto_the_server_table_by_table(on_server, tmp_path):
     backup = on_server["backup"]
+    sha = hashlib.sha256(backup.read_bytes()).hexdigest()  # before reading it below (an open sets WAL mode)
     done = Runner(on_server["admin"])("restore-backup", backup, "--json")
     result = json.loads(done.stdout)
     assert SECRET not in done.stdout and ":***@" in result["store"]
@@ -233,7 +234,6 @@ def test_an_admin_restores_a_backup_onto_the_server_table_by_table(on_server, tm
             assert (restore_row["action"], restore_row["entity"], restore_row["entity_id"]) == ("restore", "store", "backup")
         else:
             assert got == expected, table
-    sha = hashlib.sha256(backup.read_bytes()).hexdigest()
     (details, file_sha) = rows(on_server["superuser"], "SELECT details, file_sha256 FROM audit_log "
                                                        "WHERE action = 'restore' AND entity = 'store'")[0]
     assert file_sha == sha == result["sha256"] and json.loads(details)["backup_schema_version"] == 9
@@ -342,3 +342,31 @@ def test_a_killed_restore_leaves_the_server_as_it_was(on_server, tmp_path):
     saved.unlink()
     done = Runner(on_server["admin"])("restore-backup", on_server["backup"])  # the server is free again
     assert "restored from" in done.stdout
+
+
+# --------------------------------------------------------------------- backup over an earlier one
+
+def test_backup_writes_over_an_earlier_backup_only_with_force(store, tmp_path):
+    """On both engines: an existing file needs --force and must be an SQLite backup; a refused
+    backup leaves the file as it was, and no partial file stays in the folder."""
+    target = tmp_path / "lab.db"
+    store("backup", target)
+    first = hashlib.sha256(target.read_bytes()).hexdigest()
+    done = store("backup", target, expect=1)
+    assert "already exists; expected a new file name (or --force to replace a backup labtool wrote)" in done.stderr
+    assert hashlib.sha256(target.read_bytes()).hexdigest() == first
+    with contextlib.chdir(ROOT):
+        store("import", FHWA)
+    store("backup", target, "--force")
+    assert len(table_rows(target, "specimens")) == len(table_rows(store.db, "specimens"))
+    if is_server_url(store.db):  # the copy's audit row names the file, not the temporary name it was written under
+        conn = sqlite3.connect(target)
+        details = conn.execute("SELECT details FROM audit_log WHERE action = 'migrate' AND entity = 'store' "
+                               "AND entity_id = 'copy'").fetchall()
+        conn.close()
+        assert [json.loads(d)["to"] for d, in details] == [str(target.resolve())]
+    notes = tmp_path / "notes.db"
+    notes.write_text("not a store\n")
+    done = store("backup", notes, "--force", expect=1)
+    assert "is not a backup written by labtool" in done.stderr and notes.read_text() == "not a store\n"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []

@@ -90,6 +90,41 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
     return summary
 
 
+def backup_server(url: str, target: Path, *, force: bool = False) -> dict:
+    """Copy the store on a server at ``url`` to ``target``: one SQLite file made from one
+    consistent snapshot of the server's tables, checked before it gets its name. The same
+    rules for ``target`` as :func:`backup` (a new file, or with ``force`` an SQLite backup no
+    program holds open); a failed copy leaves no file. Returns what was copied."""
+    from labtool.store.transfer import copy_store
+
+    target = Path(target)
+    out = OutputFile(target, "backup", force=force)
+    pending = _side_files(target) if target.exists() else []
+    if pending:
+        raise InvalidInput([Problem(str(target), f"is an SQLite file in use or not closed cleanly ({pending[0].name} beside "
+                                    "it); expected a backup no program holds open (labtool never writes over a live "
+                                    "store, even with --force)")])
+    try:
+        with store_errors(target, "cannot write the backup"):
+            done = copy_store(url, str(out.tmp), target_name=str(target.resolve()))
+            dest = sqlite3.connect(out.tmp, isolation_level=None)
+            try:
+                dest.execute("PRAGMA journal_mode = DELETE")  # one file, no -wal beside it
+                ok = dest.execute("PRAGMA integrity_check").fetchall()
+                if [r[0] for r in ok] != ["ok"]:
+                    raise StoreError(f"{target}: the copy failed its integrity check ({ok[0][0]}); expected an intact copy")
+                summary = {"backup": str(target), "source": done["from"],
+                           "schema_version": dest.execute("PRAGMA user_version").fetchone()[0], "rows": done["rows"]}
+            finally:
+                dest.close()
+        out.commit()
+    except OSError as exc:
+        raise write_error(target, exc, "backup") from exc
+    finally:
+        out.discard()
+    return summary
+
+
 def restore_backup(store: Path | str, backup_file: Path, *, command: str | None = None) -> dict:
     """Make the store at ``store`` a copy of ``backup_file`` (a file ``labtool backup``
     wrote). Nothing of the live store changes until the backup has passed every check

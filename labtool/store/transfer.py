@@ -55,10 +55,11 @@ def _holds_data(conn) -> list[str]:
     return full
 
 
-def copy_store(source: str, target: str) -> dict:
+def copy_store(source: str, target: str, *, target_name: str | None = None) -> dict:
     """Copy every row of the store ``source`` into the new store ``target`` (file paths or
     PostgreSQL URLs). Returns ``{"from", "to", "rows": {table: n}}``; raises StoreError, with
-    ``target`` unchanged, when it already holds data."""
+    ``target`` unchanged, when it already holds data. ``target_name``: the name the copy's
+    audit row gives the target (a file written under a temporary name, then renamed)."""
     src = connect(source, create=False)
     try:
         dst = connect(target, create=True)
@@ -67,18 +68,18 @@ def copy_store(source: str, target: str) -> dict:
         raise
     try:
         _read_snapshot(src)  # every table as of one moment, while others go on writing
-        return copy_into(src, dst)
+        return copy_into(src, dst, target_name=target_name)
     finally:
         src.close()
         dst.close()
 
 
-def copy_into(src, dst) -> dict:
+def copy_into(src, dst, *, target_name: str | None = None) -> dict:
     """Copy every row of the open store ``src`` (read in one snapshot or under its write lock:
     the caller's transaction) into the new store ``dst``, in one transaction on ``dst`` with
     the audit row of the copy. Returns ``{"from", "to", "rows": {table: n}}``; a ``dst``
     holding data is refused and left as it was."""
-    src_name, dst_name = db_file(src), db_file(dst)
+    src_name, dst_name = db_file(src), target_name or db_file(dst)
     full = _holds_data(dst)
     if full:
         raise StoreError([Problem(dst_name, f"already holds data ({', '.join(full)}); expected a new store "
