@@ -60,9 +60,34 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
     SQLite file (labtool.files), and one with a -wal, hot -journal or -shm beside it (another
     store in use: SQLite would replay them onto the copy). Returns what was copied (schema
     version, row counts)."""
-    target = Path(target)
     source = _main_file(conn)
-    out = OutputFile(target, "backup", force=force, store=source)
+
+    def fill(tmp: Path) -> str:
+        dest = sqlite3.connect(tmp, isolation_level=None)
+        try:
+            conn.backup(dest)  # one step: a single consistent snapshot of the source
+        finally:
+            dest.close()
+        return source
+
+    return _write_backup(Path(target), fill, force=force, store=source)
+
+
+def backup_server(url: str, target: Path, *, force: bool = False) -> dict:
+    """Copy the store on a server at ``url`` to ``target``: one SQLite file made from one
+    consistent snapshot of the server's tables, under the same rules as :func:`backup`."""
+    from labtool.store.transfer import copy_store
+
+    target = Path(target)
+    return _write_backup(target, lambda tmp: copy_store(url, str(tmp), target_name=str(target.resolve()))["from"],
+                         force=force, store=None)
+
+
+def _write_backup(target: Path, fill, *, force: bool, store: str | None) -> dict:
+    """The backup file: ``fill(path)`` writes the copy to a temporary file and returns the
+    source's name; the copy is made one file (no -wal) and must pass SQLite's integrity check
+    before it gets its name, so a failed backup leaves no file."""
+    out = OutputFile(target, "backup", force=force, store=store)
     pending = _side_files(target) if target.exists() else []
     if pending:  # a live store: its -wal would be replayed onto the copy, its users' writes lost
         raise InvalidInput([Problem(str(target), f"is an SQLite file in use or not closed cleanly ({pending[0].name} beside "
@@ -70,51 +95,16 @@ def backup(conn: sqlite3.Connection, target: Path, *, force: bool = False) -> di
                                     "holds open (labtool never writes over a live store, even with --force)")])
     try:
         with store_errors(target, "cannot write the backup"):
+            source = fill(out.tmp)
             dest = sqlite3.connect(out.tmp, isolation_level=None)
             try:
-                conn.backup(dest)  # one step: a single consistent snapshot of the source
                 dest.execute("PRAGMA journal_mode = DELETE")  # one file, no -wal beside it
                 ok = dest.execute("PRAGMA integrity_check").fetchall()
                 if [r[0] for r in ok] != ["ok"]:
                     raise StoreError(f"{target}: the copy failed its integrity check ({ok[0][0]}); expected an intact copy "
                                        "(run 'labtool check' on the store)")
-                summary = {"backup": str(target), "source": source, "schema_version": dest.execute("PRAGMA user_version").fetchone()[0],
-                           "rows": _row_counts(dest)}
-            finally:
-                dest.close()
-        out.commit()
-    except OSError as exc:
-        raise write_error(target, exc, "backup") from exc
-    finally:
-        out.discard()
-    return summary
-
-
-def backup_server(url: str, target: Path, *, force: bool = False) -> dict:
-    """Copy the store on a server at ``url`` to ``target``: one SQLite file made from one
-    consistent snapshot of the server's tables, checked before it gets its name. The same
-    rules for ``target`` as :func:`backup` (a new file, or with ``force`` an SQLite backup no
-    program holds open); a failed copy leaves no file. Returns what was copied."""
-    from labtool.store.transfer import copy_store
-
-    target = Path(target)
-    out = OutputFile(target, "backup", force=force)
-    pending = _side_files(target) if target.exists() else []
-    if pending:
-        raise InvalidInput([Problem(str(target), f"is an SQLite file in use or not closed cleanly ({pending[0].name} beside "
-                                    "it); expected a backup no program holds open (labtool never writes over a live "
-                                    "store, even with --force)")])
-    try:
-        with store_errors(target, "cannot write the backup"):
-            done = copy_store(url, str(out.tmp), target_name=str(target.resolve()))
-            dest = sqlite3.connect(out.tmp, isolation_level=None)
-            try:
-                dest.execute("PRAGMA journal_mode = DELETE")  # one file, no -wal beside it
-                ok = dest.execute("PRAGMA integrity_check").fetchall()
-                if [r[0] for r in ok] != ["ok"]:
-                    raise StoreError(f"{target}: the copy failed its integrity check ({ok[0][0]}); expected an intact copy")
-                summary = {"backup": str(target), "source": done["from"],
-                           "schema_version": dest.execute("PRAGMA user_version").fetchone()[0], "rows": done["rows"]}
+                summary = {"backup": str(target), "source": source,
+                           "schema_version": dest.execute("PRAGMA user_version").fetchone()[0], "rows": _row_counts(dest)}
             finally:
                 dest.close()
         out.commit()
