@@ -5,7 +5,9 @@ For a run file (as 'labtool dem show RUN --json' writes it), the free Knight fit
 tau, labtool.dem.fit.fit_knight_free) on the first N gyrations for growing N: A with its
 95 % interval, the half-width as a share of A, corr(A, B). When the whole run does not
 identify A (half-width > 30 %), the half-width's trend over the last windows (a power law
-in N, fitted on the windows of at least half the run) gives the run length that would.
+in N, fitted on the windows of at least half the run) gives the run length that would; when
+it does, whether A holds: every window of the run's last third identifies an A inside the
+whole run's interval.
 
     .venv/bin/python bench/dem_identifiability.py sample_data/dem/periodic/RUN.json
 """
@@ -24,7 +26,7 @@ from labtool.dem.store import reference_radius_m
 
 
 def windows(n_max: int) -> list[int]:
-    out = [n for n in (10, 20, 30, 40, 60, 80, 100, 120, 150, 200, 300, 500, 1000) if n < n_max]
+    out = [n for n in (10, 20, 30, 40, 60, 80, 100, 120, 150, 200, 300, 400, 500, 600, 700, 800, 1000) if n < n_max]
     return out + [n_max]
 
 
@@ -63,6 +65,7 @@ def main() -> None:
     print("| first N gyrations | dphi(N) | A | A 95 % CI | half-width / A | B | tau | corr(A, B) |")
     print("|---:|---:|---:|---|---:|---:|---:|---:|")
     trend = []
+    late = []  # the fits of the windows of at least two thirds of the run
     for w in windows(int(n[-1])):
         keep = n <= w
         f = fit_knight_free(ts[keep], y[keep] - y[0])
@@ -73,6 +76,8 @@ def main() -> None:
               f"{corr} |{'' if f['status'] == 'fitted' else ' ' + f['status']}")
         if f["a_half_width_rel"] is not None and w >= n[-1] / 2:
             trend.append((w, f["a_half_width_rel"]))
+        if w >= 2 * n[-1] / 3:
+            late.append((w, f))
     last = trend[-1][1] if trend else None
     if "a" in f["at_bound"]:
         print(f"A runs to its bound ({f['a']:g}) on the whole run: the run shows no asymptote (Knight's form in its "
@@ -82,6 +87,15 @@ def main() -> None:
               f"within it; A {f['a']:.4f} is the asymptote of its limit, its interval conditional on the bound")
     elif last is not None and last <= IDENTIFIABLE_HALF_WIDTH:
         print(f"A identified: half-width {last:.0%} <= {IDENTIFIABLE_HALF_WIDTH:.0%} at N = {int(n[-1])}")
+        lo, hi = f["a_ci"]
+        moved = [w for w, g in late if not g["identifiable"] or g["a_ci"][1] < lo or g["a_ci"][0] > hi]
+        windows_named = ", ".join(str(w) for w, _ in late)
+        if moved:
+            print(f"  but not held: of the windows of the last third (N = {windows_named}), those ending at "
+                  f"{', '.join(map(str, moved))} leave A unidentified or outside this interval; an A that one window "
+                  "identifies is not yet evidence of an asymptote")
+        else:
+            print(f"  and held: every window of the last third (N = {windows_named}) identifies A within this interval")
     elif len(trend) >= 2 and trend[-1][1] < trend[0][1]:
         (w0, h0), (w1, h1) = trend[0], trend[-1]
         slope = math.log(h1 / h0) / math.log(w1 / w0)
