@@ -167,8 +167,6 @@ class _Series:
     alpha: float = 1.0
     label: str | None = None
     zorder: float = 2.0
-    coords: tuple[str, str] = ("data", "data")
-    clip: bool = True
     cap: str | None = None
 
 
@@ -190,16 +188,15 @@ class _Text:
 class Axes:
     """One plotting frame of a :class:`Chart`, ``box`` = (left, top, width, height) in points."""
 
-    chart: Chart
     box: tuple[float, float, float, float]
     xscale: str = "linear"
     xlim: tuple[float, float] | None = None
     ylim: tuple[float, float] | None = None
     xticks: list[float] | None = None
     xtick_labels: list[str] | None = None
-    xtick_rotation: float = 0.0
+    xtick_vertical: bool = False
+    """x tick labels turned to read upwards (long labels side by side)."""
     yticks: list[float] | None = None
-    ytick_labels: list[str] | None = None
     yformat: str | None = None
     y_steps: Sequence[float] = (1, 2, 2.5, 5, 10)
     y_max_ticks: int | None = None
@@ -214,7 +211,7 @@ class Axes:
     texts: list[_Text] = field(default_factory=list)
     hlines: list[tuple[float, str, float, str, float]] = field(default_factory=list)
     vlines: list[tuple[float, str, float, str, float]] = field(default_factory=list)
-    _lims: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 1.0), (0.0, 1.0))
+    _lims: tuple[tuple[float, float], tuple[float, float]] = field(init=False, default=((0.0, 1.0), (0.0, 1.0)))
 
     # ---- what a chart draws ------------------------------------------------------------
 
@@ -285,8 +282,8 @@ class Axes:
             lo, hi = lo - pad, hi + pad
             return (10 ** lo, 10 ** hi) if log else (lo, hi)
 
-        xlim = self.xlim or auto([s.x for s in self.series if s.coords[0] == "data"]
-                                 + [np.array([v[0] for v in self.vlines])], self.xscale == "log")
+        xlim = self.xlim or auto([s.x for s in self.series] + [np.array([v[0] for v in self.vlines])],
+                                 self.xscale == "log")
         ylim = self.ylim or auto([s.y for s in self.series] + [s.y2 for s in self.series if s.y2 is not None]
                                  + [np.array([h[0] for h in self.hlines])], False)
         return xlim, ylim
@@ -321,7 +318,7 @@ class Axes:
             xl = [tick_label(v, step) for v in xt]
         if self.yticks is not None:
             yt = list(self.yticks)
-            yl = self.ytick_labels if self.ytick_labels is not None else [f"{v:g}" for v in yt]
+            yl = [f"{v:g}" for v in yt]
         else:
             yt = nice_ticks(y0, y1, self.y_max_ticks or max(1, min(9, int(height // (TICK_LABEL_PT * 2)))),
                             self.y_steps)
@@ -369,7 +366,7 @@ class Axes:
         label_depth = 0.0  # how far below the frame the x tick labels reach
         for x, (_, text) in zip(xs, xt):
             y = bottom + TICK_MAJOR_PT + TICK_PAD_PT
-            if self.xtick_rotation:
+            if self.xtick_vertical:
                 label_depth = max(label_depth, text_width(text, TICK_LABEL_PT))
                 out.append((3.0, _text_el(x + (ASCENT_EM - DESCENT_EM) / 2 * TICK_LABEL_PT, y, text, TICK_LABEL_PT,
                                           "end", "#000000", family, rotation=-90)))
@@ -401,7 +398,7 @@ class Axes:
             out.append((z, f'<path d="M{_num(px)} {_num(top)}V{_num(bottom)}" style="{_line_style(color, lw, ls)}"{clip}/>'))
         for s in self.series:
             for el in self._series_svg(s):
-                out.append((s.zorder, el + (clip if s.clip else "") + "/>"))
+                out.append((s.zorder, el + clip + "/>"))
         for t in self.texts:
             px, py = self.to_pt(t.x, t.y, t.coords)
             out.append((t.zorder, _placed_text(float(px), float(py), t, family)))
@@ -413,11 +410,11 @@ class Axes:
 
     def _series_svg(self, s: _Series) -> list[str]:
         """The elements of one series, each open (without its closing '/>')."""
-        px, py = self.to_pt(s.x, s.y, s.coords)
+        px, py = self.to_pt(s.x, s.y)
         ok = np.isfinite(px) & np.isfinite(py)
         if s.kind == "fill":
             assert s.y2 is not None
-            _, py2 = self.to_pt(s.x, s.y2, s.coords)
+            _, py2 = self.to_pt(s.x, s.y2)
             ok &= np.isfinite(py2)
             d = "".join(
                 "M" + "L".join(f"{_num(a)} {_num(b)}" for a, b in zip(px[run], py[run]))
@@ -534,7 +531,7 @@ class Chart:
 
     def axes_at(self, left: float, top: float, width: float, height: float) -> Axes:
         """A frame at (left, top), ``width`` x ``height``, in points."""
-        ax = Axes(self, (left, top, width, height))
+        ax = Axes((left, top, width, height))
         self.frames.append(ax)
         return ax
 

@@ -73,7 +73,7 @@ def gradation_chart(gradation: dict, mix_sieves, mix_passing, *, width_in=3.7, h
             first = False
     ticks = sorted(set(shown) | ({max_size} if max_size ** POWER <= x_top else set()))
     labels = [_sieve_label(s) for s in ticks] if units != "us" else [sieve(s, "us").removesuffix(" mm") for s in ticks]
-    ax.xticks, ax.xtick_labels, ax.xtick_rotation = [s ** POWER for s in ticks], labels, 90
+    ax.xticks, ax.xtick_labels, ax.xtick_vertical = [s ** POWER for s in ticks], labels, True
     ax.xlim, ax.ylim = (0.0, x_top), (0.0, 102.0)
     ax.yticks = list(range(0, 101, 10))
     ax.grid()
