@@ -425,3 +425,24 @@ def test_export_lab_name_is_limited_the_same_way(run, tmp_path):
     result = run("export", "3N50", "-o", tmp_path / "x.xlsx", "--lab", "x" * 121, expect=1)
     assert "--lab: the laboratory name is 121 characters; expected at most 120" in result.stderr
     assert not (tmp_path / "x.xlsx").exists()
+
+
+def test_the_font_folder_is_gone_when_the_report_command_returns(run, tmp_path, db_path):
+    """The command removes WeasyPrint's font folder before it returns, while its SIGTERM
+    handler still unwinds: a signal between the command's end and the process's exit (the
+    default handler, no exit code run) cannot leave the folder behind."""
+    import subprocess
+    import sys
+
+    run("import", PAPER_RUN)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    code = ("import pathlib, sys\n"
+            "from labtool.cli import cli\n"
+            "cli(['--db', sys.argv[1], 'report', '3N50', '-o', sys.argv[2]], standalone_mode=False)\n"
+            "print(sorted(p.name for p in pathlib.Path(sys.argv[3]).iterdir() if p.name.startswith('weasyprint-')))\n")
+    done = subprocess.run([sys.executable, "-c", code, str(db_path), str(tmp_path / "k.pdf"), str(tmp)],
+                          env=dict(os.environ, TMPDIR=str(tmp)), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "k.pdf").read_bytes().startswith(b"%PDF")
+    assert done.stdout.strip().splitlines()[-1] == "[]"

@@ -119,13 +119,18 @@ def report_cmd(obj, mix_id, output, specimen_id, design_id, all_mixes, criteria,
     bar = _Progress() if all_mixes and sys.stderr.isatty() else None
     try:
         with removed_on_terminate():
-            done = obj.store.report(mix_id, output, specimen=specimen_id, design=design_id,
-                                    all_mixes=all_mixes, format=fmt, criteria=criteria, ndes=ndes, lab=lab,
-                                    config=config, units=units, target_va=target_va,
-                                    include_flagged=include_flagged, linear=linear,
-                                    model="none" if no_model else model, model_details=model_details,
-                                    date=date_text, page_size=page_size, specimens=selection, force=force,
-                                    warn=lambda line: click.echo(f"warning: {line}", err=True), progress=bar)
+            try:
+                done = obj.store.report(mix_id, output, specimen=specimen_id, design=design_id,
+                                        all_mixes=all_mixes, format=fmt, criteria=criteria, ndes=ndes, lab=lab,
+                                        config=config, units=units, target_va=target_va,
+                                        include_flagged=include_flagged, linear=linear,
+                                        model="none" if no_model else model, model_details=model_details,
+                                        date=date_text, page_size=page_size, specimens=selection, force=force,
+                                        warn=lambda line: click.echo(f"warning: {line}", err=True), progress=bar)
+            finally:  # the fonts' temporary folder goes with the command, while SIGTERM still unwinds
+                render = sys.modules.get("labtool.report.render")
+                if render is not None:
+                    render.release_fonts()
     except PartlyWritten as exc:
         _say(exc.written, False)
         raise

@@ -442,6 +442,15 @@ def _remove_font_folder() -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def release_fonts() -> None:
+    """Remove WeasyPrint's copy of the sheet fonts now, for a command whose sheets are
+    written: a signal after the command (when the default handler, which runs no exit code,
+    is back) cannot leave it behind. A later sheet in this process loads the fonts afresh."""
+    global _FONT_CONFIG
+    _remove_font_folder()
+    _FONT_CONFIG = None
+
+
 def _remove_fonts_at_exit() -> None:
     """WeasyPrint copies the @font-face fonts into a temporary folder (2.7 MB) that it removes
     only when the configuration is garbage-collected, which never happens in a forked helper
