@@ -21,8 +21,8 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from html import escape
 from typing import Any, Sequence
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -501,7 +501,7 @@ def _text_el(x: float, y: float, text: str, size: float, anchor: str, color: str
              rotation: float = 0.0) -> str:
     turn = f' transform="rotate({_num(rotation)} {_num(x)} {_num(y)})"' if rotation else ""
     return (f'<text x="{_num(x)}" y="{_num(y)}"{turn} style="font-size: {_num(size)}px; font-family: \'{family}\'; '
-            f'text-anchor: {anchor}; fill: {color}">{escape(text)}</text>')
+            f'text-anchor: {anchor}; fill: {color}">{escape(text, quote=False)}</text>')
 
 
 def _placed_text(px: float, py: float, t: _Text, family: str) -> str:
