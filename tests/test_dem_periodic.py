@@ -203,7 +203,7 @@ def test_the_shipped_long_periodic_run_imports_with_its_free_knight_fit(tmp_path
 
     run = Runner(tmp_path / "store.db")
     res = json.loads(run("dem", "import", str(SAMPLE / "dem" / "periodic"), "--json").stdout)
-    assert res["imported"] == ["periodic-200g-s1"]
+    assert sorted(res["imported"]) == ["periodic-200g-900-s1", "periodic-200g-s1"]
     rec = json.loads(run("dem", "show", "periodic-200g-s1", "--json").stdout)
     assert rec["settings"]["scene"] == "periodic" and rec["settings"]["gyrations"] == 100
     assert len(rec["phi"]) == 101 and rec["escaped"] == 0 and rec["sessions"] == 2  # interrupted once, resumed
@@ -212,3 +212,29 @@ def test_the_shipped_long_periodic_run_imports_with_its_free_knight_fit(tmp_path
     again = fit_knight_free(t_star(n, 0.5e-3 * rec["settings"]["d_mm"]), np.array(rec["phi"]) - rec["phi"][0])
     assert kf["a"] == pytest.approx(again["a"], rel=1e-9) and kf["status"] == again["status"]
     assert "Eq. 7 free: A" in run("dem", "show", "periodic-200g-s1").stdout
+
+
+def test_the_shipped_900_gyration_run_finished_over_three_sittings_and_identifies_a(tmp_path):
+    """The long periodic run: 900 whole gyrations made in three sittings (resumed twice), no
+    grain escaped, and its free Knight fit, recomputed from phi(N) on import, identifies A by
+    the 30 % rule; the asymptote it puts phi at lies beyond random close packing of spheres."""
+    from conftest import SAMPLE
+
+    run = Runner(tmp_path / "store.db")
+    run("dem", "import", str(SAMPLE / "dem" / "periodic" / "periodic-200g-900-s1.json"))
+    rec = json.loads(run("dem", "show", "periodic-200g-900-s1", "--json").stdout)
+    assert rec["settings"]["gyrations"] == 900 and len(rec["phi"]) == 901 and rec["sessions"] == 3
+    assert rec["escaped"] == 0
+    n = np.arange(901)
+    again = fit_knight_free(t_star(n, 0.5e-3 * rec["settings"]["d_mm"]), np.array(rec["phi"]) - rec["phi"][0])
+    kf = rec["fit"]["global"]["knight_free"]
+    assert kf["a"] == pytest.approx(again["a"], rel=1e-9) and again["identifiable"]
+    assert again["a_half_width_rel"] <= 0.30
+    assert rec["phi"][0] + again["a"] > 0.66  # beyond random close packing: a shape parameter, not a density
+    assert max(rec["phi"]) < 0.66
+    shown = run("dem", "show", "periodic-200g-900-s1").stdout
+    options = f"--option rp_a={kf['a']:.4g} --option rp_b={kf['b']:.4g} --option rp_tau={kf['tau']:.4g}"
+    assert f"calibrate with it: labtool calibrate {options}" in shown
+    # the 100-gyration run's A is not identified: no such line
+    run("dem", "import", str(SAMPLE / "dem" / "periodic" / "periodic-200g-s1.json"))
+    assert "calibrate with it" not in run("dem", "show", "periodic-200g-s1").stdout

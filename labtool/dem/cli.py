@@ -44,7 +44,11 @@ def _print_run(record: dict, as_json: bool) -> None:
                    f"(rmse {lg['rmse']:.1e}); Eq. 7 A {kn['a']:g} fixed: B {kn['b']:.4g}, tau {kn['tau']:.4g} "
                    f"(rmse {kn['rmse']:.1e}, {kn['status']})")
         if f.get("knight_free"):
-            click.echo(f"fit ({key}): {knight_free_line(f['knight_free'])}")
+            kf = f["knight_free"]
+            click.echo(f"fit ({key}): {knight_free_line(kf)}")
+            if key == "global" and kf["identifiable"]:  # Eq. 7 as this run identifies it, for calibrate
+                click.echo(f"  calibrate with it: labtool calibrate --option rp_a={kf['a']:.4g} "
+                           f"--option rp_b={kf['b']:.4g} --option rp_tau={kf['tau']:.4g}")
 
 
 def knight_free_line(kf: dict) -> str:
