@@ -218,9 +218,10 @@ class Axes:
     def plot(self, x, y, *, color: str = "#000000", lw: float = 1.2, ls: str | None = "-", marker: str | None = None,
              ms: float = 6.0, mew: float = 1.0, mfc: str | None = None, label: str | None = None,
              zorder: float = 2.0, butt: bool = False) -> None:
-        """A line through (x, y) (``ls`` None: markers only); a NaN or None breaks the line.
-        Markers are ``ms`` points across with edges ``mew`` wide, filled with ``mfc`` ('none':
-        open; default the line's colour); ``butt`` ends a solid line at its end points."""
+        """A line through (x, y) (``ls`` None: markers only), ``lw`` points wide; a NaN or None
+        breaks the line. Markers are ``ms`` points across with edges ``mew`` points wide,
+        filled with ``mfc`` ('none': open; default the line's colour); ``butt`` ends a solid
+        line at its end points."""
         self.series.append(_Series("line", _array(x), _array(y), color=color, lw=lw, ls=ls, marker=marker, ms=ms,
                                    mew=mew, mfc=mfc, label=label, zorder=zorder, cap="butt" if butt else None))
 
