@@ -115,8 +115,8 @@ def _delete_guards_lifted(conn):
             conn.execute(f"ALTER TABLE {table} ENABLE TRIGGER {name}")
         return
     names = [name for _, name in _DELETE_GUARDS]
-    guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND name IN (?, ?)",
-                          names).fetchall()
+    guards = conn.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' "
+                          f"AND name IN ({', '.join('?' * len(names))})", names).fetchall()
     for name, _ in guards:
         conn.execute(f'DROP TRIGGER "{name}"')
     yield
