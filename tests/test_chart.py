@@ -143,3 +143,17 @@ def test_weasyprint_draws_a_marker_where_it_was_written():
     cx, cy = round((LEFT + 0.25 * WIDTH) * 100 / 72), round((TOP + 0.2 * HEIGHT) * 100 / 72)
     assert px[cy, cx] < 60  # filled black
     assert px[cy, cx + 12] > 200 and px[cy + 12, cx] > 200  # 10 pt across: 7 px of radius, white beyond
+
+
+def test_titles_sit_their_pad_above_the_frame_and_inside_the_chart():
+    # the design sheet's 2 x 3 panels: 0.18 in (13 pt) above the first row for its titles
+    c = Chart(7.3, 4.9)
+    frames = c.grid(2, 3, left_in=0.55, right_in=0.12, bottom_in=0.42, top_in=0.18, wspace=0.42, hspace=0.42)
+    for i, ax in enumerate(frames):
+        ax.plot([5.0, 6.5], [1.0, 2.0])
+        ax.set_title(f"panel {i}")
+    svg = c.svg()
+    for i, ax in enumerate(frames):
+        y = float(re.search(rf'<text x="[\d.]+" y="([\d.]+)"[^>]*>panel {i}</text>', svg).group(1))
+        assert y == pytest.approx(ax.box[1] - chart.TITLE_PAD_PT, abs=0.006)  # the baseline, 6 pt above
+        assert y - chart.ASCENT_EM * chart.TITLE_PT >= 0  # the letters' tops are on the page, not cut off

@@ -250,7 +250,7 @@ class Axes:
         self.grid_axes = "xy" if axis == "both" else axis
 
     def set_title(self, text: str, *, size: float = TITLE_PT, pad: float = TITLE_PAD_PT) -> None:
-        """A title above the frame, at its left edge."""
+        """A title above the frame, at its left edge, its baseline ``pad`` points above it."""
         self.title = (text, size, pad)
 
     def legend(self, loc: str, *, frameon: bool = True, framealpha: float = 0.8, edgecolor: str = "#cccccc",
@@ -390,7 +390,7 @@ class Axes:
                                       rotation=-90)))
         if self.title:
             text, size, pad = self.title
-            out.append((3.0, _text_el(left, top - pad - DESCENT_EM * size, text, size, "start", "#000000", family)))
+            out.append((3.0, _text_el(left, top - pad, text, size, "start", "#000000", family)))  # baseline pad above
         for y, color, lw, ls, z in self.hlines:
             py = float(self.to_pt(0, y)[1])
             out.append((z, f'<path d="M{_num(left)} {_num(py)}H{_num(right)}" style="{_line_style(color, lw, ls)}"{clip}/>'))
